@@ -60,6 +60,40 @@ def test_batched_equals_one_by_one(batched, single):
         np.testing.assert_allclose(together.F[b, act], alone.F[0, act], atol=2e-4)
 
 
+
+def test_where_the_active_particles_sit_in_the_padding_does_not_matter(single):
+    """The particle loops run over [0, highest active slot]; particles moved to scattered slots up
+    to the very last one must advance exactly as the same particles packed at the front."""
+    from dataclasses import replace
+
+    cfg = lab_config()
+    small = [{"center": (0.11, 0.11, 0.06), "size": (0.025, 0.025, 0.025), "material": "plasticine",
+              "velocity": (0.2, 0, -0.5)}]
+    st = block_state([small], cfg, seed=3, jitter=0.3)
+    act = np.flatnonzero(st.active[0])
+    n = len(act)
+    assert n < LAB_N // 2, "the test needs free slots"
+    slots = np.sort(np.random.default_rng(0).choice(LAB_N - 1, n - 1, replace=False))
+    slots = np.append(slots, LAB_N - 1)  # the last slot is in use
+    spread = {}
+    for name in ("x", "v", "C", "F", "Jp", "vol", "material", "active"):
+        a = getattr(st, name)
+        b = np.zeros_like(a) if name != "F" else np.broadcast_to(np.eye(3, dtype=a.dtype), a.shape).copy()
+        b[0, slots] = a[0, act]
+        spread[name] = b
+    _defaults(single)
+    results = []
+    for state in (st, replace(st, **spread)):
+        single.set_state(state)
+        single.step(60)
+        results.append(single.get_state())
+    packed, scattered = results
+    assert np.abs(packed.x[0, act] - st.x[0, act]).max() > 1e-3  # it did move
+    np.testing.assert_allclose(scattered.x[0, slots], packed.x[0, act], atol=2e-6)
+    np.testing.assert_allclose(scattered.v[0, slots], packed.v[0, act], atol=2e-4)
+    free = np.setdiff1d(np.arange(LAB_N), slots)
+    np.testing.assert_array_equal(scattered.x[0, free], spread["x"][0, free])  # padding untouched
+
 def test_per_scene_params_and_flags_without_recompiling(batched):
     kernel = batched._engine.substep._primal
     n_compiled = len(kernel.compiled_kernels)

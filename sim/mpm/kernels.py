@@ -6,7 +6,9 @@ substep costs one launch.
 
 Layout (B scenes, N padded particles per scene, grid res = (R0, R1, R2)):
     particles P.x, P.v [B, N] 3-vectors; P.C, P.F [B, N] 3x3; P.Jp, P.vol [B, N] f32;
-              P.mat, P.active [B, N] i32 (memory order: see solver.Layout.scene_fastest)
+              P.mat, P.active [B, N] i32 (memory order: see solver.Layout.scene_fastest);
+              P.hi [] i32: 1 + the highest active particle index over the scenes (particle loops
+              run over [0, hi) only, see particle_at)
     grid      G.packed False: G.v [B, R0, R1, R2] 3-vectors (momentum after P2G, velocity after the
               grid stage), G.m [B, R0, R1, R2] f32;  G.packed True: G.vm [B, R0, R1, R2] 4-vectors
               (v, m) in one 16-byte record per node. G.loop is the field the grid loops run over.
@@ -31,6 +33,20 @@ def stencil(xp, geo: ti.template()):
     fr = fx - ti.cast(base, ti.f32)  # in [0.5, 1.5) for a particle inside the domain
     w = [0.5 * (1.5 - fr) ** 2, 0.75 - (fr - 1.0) ** 2, 0.5 * (fr - 0.5) ** 2]
     return base, fr, w
+
+
+@ti.func
+def particle_at(P: ti.template(), i):
+    """Scene and particle of flat index i of a particle loop `for i in range(P.B * P.hi[None])`.
+    Why not `for b, p in P.x`: a struct-for covers all N padded slots, and Taichi's CPU backend
+    splits it into contiguous chunks, so when the active particles are a prefix (an env padded
+    for its largest object) one thread gets them all (2-core CPU: p2g 3.8 ms serial vs ~2 ms)."""
+    b, p = 0, 0
+    if ti.static(P.scene_fastest):  # consecutive i: the same particle of consecutive scenes
+        b, p = i % P.B, i // P.B
+    else:
+        b, p = i // P.hi[None], i % P.hi[None]
+    return b, p
 
 
 @ti.func
@@ -104,7 +120,8 @@ def p2g(P: ti.template(), G: ti.template(), materials: ti.template(), geo: ti.te
     """Particle to grid: F_trial = (I + dt C) F, material update (return mapping + Kirchhoff stress
     tau), then scatter mass and MLS momentum m v + (m C - dt V0 4/dx^2 tau) (x_i - x_p)."""
     _particle_loop_config(geo)
-    for b, p in P.x:
+    for i in range(P.B * P.hi[None]):
+        b, p = particle_at(P, i)
         if P.active[b, p] != 0:
             xp = P.x[b, p]
             base, fr, w = stencil(xp, geo)
@@ -187,7 +204,8 @@ def g2p(P: ti.template(), G: ti.template(), materials: ti.template(), effects: t
     """Grid to particle: v = sum w v_i, C = 4/dx^2 sum w v_i (x_i - x_p)^T, x += dt v, then the
     particle-stage effects."""
     _particle_loop_config(geo)
-    for b, p in P.x:
+    for i in range(P.B * P.hi[None]):
+        b, p = particle_at(P, i)
         if P.active[b, p] != 0:
             xp = P.x[b, p]
             base, fr, w = stencil(xp, geo)
@@ -282,7 +300,8 @@ def build_check(P, geo, report):
             report[b, q] = 0
             if q >= 4 and q < 8:
                 report[b, q] = 2147483647
-        for b, p in P.x:
+        for i in range(P.B * P.hi[None]):
+            b, p = particle_at(P, i)
             if P.active[b, p] != 0:
                 xp = P.x[b, p]
                 vp = P.v[b, p]

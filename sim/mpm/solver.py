@@ -96,9 +96,10 @@ def _particle_fields(ti, B: int, N: int, scene_fastest: bool) -> SimpleNamespace
             ti.root.dense(ti.j, N).dense(ti.i, B).place(f)
         return f
 
+    hi = ti.field(ti.i32, shape=())  # particle loop bound (kernels.particle_at), set by set_state
     return SimpleNamespace(x=make("v", ti.f32), v=make("v", ti.f32), C=make("m", ti.f32), F=make("m", ti.f32),
                            Jp=make("s", ti.f32), vol=make("s", ti.f32), mat=make("s", ti.i32),
-                           active=make("s", ti.i32))
+                           active=make("s", ti.i32), hi=hi, B=B, scene_fastest=scene_fastest)
 
 
 class _Engine:
@@ -240,6 +241,8 @@ class Solver:
         P.vol.from_numpy(state.vol)
         P.mat.from_numpy(state.material)
         P.active.from_numpy(state.active.astype(np.int32))
+        live = np.flatnonzero(state.active.any(axis=0))
+        P.hi[None] = int(live[-1]) + 1 if live.size else 0
         self.time = float(state.time)
         self.substep_count = int(state.substep)
         if state.active.any():
