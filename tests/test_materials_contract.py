@@ -69,6 +69,30 @@ def test_von_mises_yield_surface_and_hardening(ti_backend):
             assert abs(t[0, 0, 0] - t[0, 1, 1]) == pytest.approx(5e3 + 1e4 * jp[0], rel=1e-3)
 
 
+
+def _uniaxial_flow_stress(material, rate: float, dt: float, strain: float = 0.3) -> float:
+    """Drive one material point by an isochoric uniaxial compression at axial rate `rate` [1/s]
+    (F <- exp(dt L) F, L = diag(-r, r/2, r/2)) to `strain`; return |tau_xx - tau_yy| at the end."""
+    from sim.materials.contract import built_copy
+
+    m = built_copy(material, dt=dt)
+    step = np.diag(np.exp(dt * np.array([-rate, rate / 2, rate / 2])))[None].astype(np.float32)
+    F, Jp = np.eye(3, dtype=np.float32)[None], np.zeros(1, np.float32)
+    for _ in range(int(round(strain / (rate * dt)))):
+        F, Jp, tau = evaluate_update(m, step @ F, Jp=Jp)
+    return float(abs(tau[0, 0, 0] - tau[0, 1, 1]))
+
+
+@pytest.mark.parametrize("rate,dt", [(2.0, 1e-4), (8.0, 1e-4), (8.0, 4e-4)])
+def test_von_mises_rate_dependent_yield_plateaus_at_overstress(ti_backend, rate, dt):
+    """Viscosity eta (off value 0): steady plastic flow at axial strain rate r plateaus at
+    sigma_y + eta r, whatever the substep (the rate term is solved implicitly, not lagged)."""
+    eta = 500.0
+    base = VonMises(E=2e5, nu=0.3, yield_stress=5e3)
+    viscous = VonMises(E=2e5, nu=0.3, yield_stress=5e3, viscosity=eta)
+    assert _uniaxial_flow_stress(base, rate, dt) == pytest.approx(5e3, rel=2e-3)
+    assert _uniaxial_flow_stress(viscous, rate, dt) == pytest.approx(5e3 + eta * rate, rel=5e-3)
+
 def test_drucker_prager_cone_and_tip(ti_backend):
     m = check_material_contract(SOLIDS[2], n=4)
     # tension: sand carries none (cone tip: stress-free, F a pure rotation)

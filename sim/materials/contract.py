@@ -23,12 +23,12 @@ from sim.mpm.params import ModelInfo
 _KERNELS: dict[int, Any] = {}
 
 
-def built_copy(material: Any, name: str = "m") -> Any:
-    """A built (per-scene fields, B = 1) deep copy of a material config, for evaluation."""
+def built_copy(material: Any, name: str = "m", dt: float = 1e-4) -> Any:
+    """A built (per-scene fields, B = 1) deep copy of a material config, for evaluation at substep dt."""
     import copy
 
     m = copy.deepcopy(material)
-    m.build(name, ModelInfo(batch=1, dx=0.01, lo=(0.0, 0.0, 0.0), res=(8, 8, 8), padding=1, dt=1e-4))
+    m.build(name, ModelInfo(batch=1, dx=0.01, lo=(0.0, 0.0, 0.0), res=(8, 8, 8), padding=1, dt=float(dt)))
     return m
 
 

@@ -8,9 +8,13 @@ Yield convention (stated once, tested by the uniaxial compression test):
     with linear isotropic hardening sigma_y(eps_p) = yield_stress + hardening * eps_p, eps_p the
     accumulated equivalent plastic strain (stored in Jp). Under uniaxial stress tau = diag(s, 0, 0),
     ||dev tau|| = sqrt(2/3) |s|, so frictionless uniaxial compression plateaus at |s| = sigma_y.
+Rate-dependent yield (off value viscosity = 0): a linear overstress (Perzyna/Bingham) law,
+    sigma_y = yield_stress + hardening * eps_p + viscosity * d(eps_p)/dt,
+    with d(eps_p)/dt = (increment of eps_p in the substep) / dt, solved implicitly in the same
+    radial return; steady uniaxial flow at axial strain rate r plateaus at sigma_y + viscosity |r|.
 Return mapping (radial, exact for this model because dev tau is linear in dev eps):
-    f = 2 mu ||dev eps_tr|| - sqrt(2/3) sigma_y;  if f > 0:
-        dgamma = f / (2 mu + 2/3 hardening)
+    f = 2 mu ||dev eps_tr|| - sqrt(2/3) (yield_stress + hardening eps_p);  if f > 0:
+        dgamma = f / (2 mu + 2/3 hardening + 2/3 viscosity / dt)
         eps    = eps_tr - dgamma dev eps_tr / ||dev eps_tr||      (volume, tr eps, unchanged)
         eps_p += sqrt(2/3) dgamma
 
@@ -42,22 +46,26 @@ class VonMises(HenckyPlastic):
     nu: float = 0.3                  # Poisson ratio [-]
     yield_stress: float = 5.0e3      # uniaxial initial yield stress sigma_y [Pa]
     hardening: float = 0.0           # linear hardening modulus d sigma_y / d eps_p [Pa]
+    viscosity: float = 0.0           # rate-dependent yield: d sigma_y / d(eps_p rate) [Pa s]; 0 = off
 
-    PARAMS: ClassVar[tuple[str, ...]] = ("density", "E", "nu", "yield_stress", "hardening")
+    PARAMS: ClassVar[tuple[str, ...]] = ("density", "E", "nu", "yield_stress", "hardening", "viscosity")
     UNITS: ClassVar[dict[str, str]] = {"density": "kg/m^3", "E": "Pa", "nu": "-", "yield_stress": "Pa",
-                                       "hardening": "Pa"}
+                                       "hardening": "Pa", "viscosity": "Pa s"}
     BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {"density": (1e-6, 1e6), "E": (0.0, 1e12),
                                                         "nu": (-0.99, 0.499), "yield_stress": (0.0, 1e12),
-                                                        "hardening": (0.0, 1e12)}
+                                                        "hardening": (0.0, 1e12), "viscosity": (0.0, 1e12)}
     INITIAL_JP: ClassVar[float] = 0.0
     JP_MEANING: ClassVar[str] = "accumulated equivalent plastic strain eps_p (0 at rest)"
-    # per scene, from E, nu, hardening (host side, once per set_param): Lame mu, lambda [Pa] and
-    # 1 / (2 mu + 2/3 hardening) [1/Pa], the return-mapping divisor
+    # per scene, from E, nu, hardening, viscosity and the substep dt (host side, once per set_param):
+    # Lame mu, lambda [Pa] and 1 / (2 mu + 2/3 hardening + 2/3 viscosity / dt) [1/Pa], the divisor
     DERIVED: ClassVar[tuple[str, ...]] = ("mu", "la", "return_scale")
+
+    def resolve(self, info) -> None:
+        self._dt = float(info.dt)  # the rate term's substep (an engine rebuilt for a new dt re-resolves)
 
     def derive(self, values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         mu, la = lame(values["E"], values["nu"])
-        denom = 2.0 * mu + (2.0 / 3.0) * values["hardening"]
+        denom = 2.0 * mu + (2.0 / 3.0) * (values["hardening"] + values["viscosity"] / self._dt)
         with np.errstate(divide="ignore"):  # E = 0 = hardening: never yields (f <= 0), any value works
             scale = np.where(denom > 0.0, 1.0 / np.where(denom > 0.0, denom, 1.0), 0.0)
         return {"mu": mu, "la": la, "return_scale": scale}
