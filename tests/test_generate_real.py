@@ -140,3 +140,49 @@ def test_hidden_config_keys_leave_the_data_file(tmp_path):
     assert "envs" not in shown and "prior" not in shown["domain"] and shown["seed"] == 11
     full = yaml.safe_load(read_labels(tmp_path / "labels", p)["config"])
     assert full["envs"] == {"plasticine": {"n_object": 20}} and set(full["domain"]["prior"]) == set(PRIOR)
+
+
+def test_time_offset_shifts_and_clamps_the_observed_times():
+    from sim.generate.measured import interpolate_frames, interpolate_poses, shifted_frames
+
+    T, dt = 6, 0.05
+    x = np.arange(T, dtype=float)[:, None, None] * np.array([1.0, 0.0, 0.0])  # frame k at x = k
+    for offset, want in ((0.0, np.arange(T)), (0.5 * dt, np.r_[0.0, np.arange(T - 1) + 0.5]),
+                         (-dt, np.r_[np.arange(1, T), T - 1]), (10 * dt, np.zeros(T))):
+        got = interpolate_frames(x, *shifted_frames(T, dt, offset))[:, 0, 0]
+        np.testing.assert_allclose(got, want, atol=1e-12)
+    # poses: position lerp, rotation slerp (a quarter turn about z between two frames -> an eighth)
+    half = np.sqrt(0.5)
+    poses = np.array([[0, 0, 0, 1, 0, 0, 0], [1, 0, 0, half, 0, 0, half]], float)
+    mid = interpolate_poses(poses, *shifted_frames(2, dt, 0.5 * dt))[1]
+    np.testing.assert_allclose(mid, [0.5, 0, 0, np.cos(np.pi / 8), 0, 0, np.sin(np.pi / 8)], atol=1e-12)
+
+
+def test_camera_latency_makes_a_moving_object_appear_where_it_was(tmp_path):
+    """A cube moving +x at 1 cm per frame, seen with time_offset = one frame, appears ~1 cm behind
+    where the same cameras see it without the offset (centroid of the measured points)."""
+    from dataclasses import replace
+
+    from sim.generate.measured import MeasuredProfile
+
+    cfg = real_config(tmp_path / "d", tmp_path / "l")
+    cfg.domain.observe.count = 4000  # a dense resample: the centroid is then a sharp measure
+    profile = MeasuredProfile(cfg, hand=None)
+    g = np.linspace(-0.015, 0.015, 16)
+    cube = np.stack(np.meshgrid(g, g, g + 0.015, indexing="ij"), -1).reshape(-1, 3)
+    T, dt = 6, 0.05
+    dense = cube[None] + np.arange(T)[:, None, None] * np.array([0.01, 0.0, 0.0])
+    qpos, wrist = np.zeros((T, 1)), np.tile([0, 0, 1.0, 1, 0, 0, 0], (T, 1))
+    far = np.full((T, 1, 3), 10.0)  # the hand is far away: no occlusion
+    draws = profile.draw(3)
+    quiet = replace(draws.noise, sigma_a=0.0, sigma_b=0.0, bias=0.0, outlier_fraction=0.0, dropout=0.0)
+
+    def centroids(offset):
+        d = replace(draws, noise=quiet, time_offset=offset)
+        frames = profile.observe_episode(dense, qpos, wrist, far, d, np.random.default_rng(0), dt)
+        return np.array([f.points[f.real].mean(axis=0) for f in frames])
+
+    shift = centroids(dt) - centroids(0.0)
+    assert shift[0] == pytest.approx(np.zeros(3), abs=1e-9)  # before the episode: held at frame 0
+    np.testing.assert_allclose(shift[1:, 0], -0.01, atol=1.5e-3)
+    assert np.abs(shift[1:, 1:]).max() < 1.5e-3

@@ -30,6 +30,7 @@ domain:
     observe.noise.bias: {dist: normal, mean: 0.0, std: 5.0e-4}
     observe.camera_offset.translation: {dist: uniform, low: 0.0, high: 2.0e-3}
     observe.camera_offset.rotation: {dist: uniform, low: 0.0, high: 3.0e-3}
+    observe.time_offset: {dist: uniform, low: 0.0, high: 0.02}   # camera latency vs the joint encoders [s]
   observe:
     count: 300
     surface_radius: 0.0015

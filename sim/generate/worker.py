@@ -151,7 +151,7 @@ def _rollout(env: Any, cfg: GenerateConfig, seeds: list[int], profile: Any, live
         obs = env.observe()
         rec.observed = [[] for _ in range(B)]
     rec.params = scene_params(env)
-    obs_rngs = [episode_rng(s, STREAM_OBSERVE) for s in seeds]
+    dense_frames: list[list[np.ndarray]] = [[] for _ in range(B)]
 
     def record(o: Any) -> None:
         rec.frames.append(o)
@@ -160,15 +160,10 @@ def _rollout(env: Any, cfg: GenerateConfig, seeds: list[int], profile: Any, live
                 why = _finite_problem(o, b)
                 if why:
                     rec.bad[b] = why
-        if profile is not None:
-            meshes = profile.hand_meshes(o.qpos, o.wrist_pose)
-            for b in range(B):
-                if b in rec.bad or b >= live:
-                    rec.observed[b].append(None)
-                    continue
+        if profile is not None:  # what the cameras will see, observed after the rollout (time offsets)
+            for b in range(min(B, live)):
                 dense = dense_object_points(env, o, b) if cfg.domain.object_source == "dense" else o.object_particles[b]
-                rec.observed[b].append(profile.observe(dense, rec.draws[b], obs_rngs[b],
-                                                       meshes[b] if meshes else None, o.hand_particles[b]))
+                dense_frames[b].append(np.array(dense, np.float64))
 
     record(obs)
     steps = cfg.episode.steps_per_primitive
@@ -181,6 +176,15 @@ def _rollout(env: Any, cfg: GenerateConfig, seeds: list[int], profile: Any, live
             rec.action_q.append(q[t])
             rec.action_w.append(w[t])
             record(env.step(Action(q[t], w[t])))
+    if profile is not None:
+        F = rec.frames
+        for b in range(min(B, live)):
+            if b in rec.bad:
+                continue
+            per_frame = lambda name: np.stack([np.asarray(getattr(o, name)[b]) for o in F])  # noqa: E731
+            rec.observed[b] = profile.observe_episode(
+                np.stack(dense_frames[b]), per_frame("qpos"), per_frame("wrist_pose"), per_frame("hand_particles"),
+                rec.draws[b], episode_rng(seeds[b], STREAM_OBSERVE), float(env.spec.dt))
     return rec
 
 
