@@ -143,6 +143,7 @@ class Colliders(Effect):
         self.vol_id = ti.field(ti.i32, shape=S)                      # mesh: volume index in self.volumes
         self.bound = ti.field(ti.f32, shape=S)                       # early-out radius about the origin [m]
         self.motion = ti.field(ti.f32, shape=(info.batch, S, M.K))   # packed motion (motion.py layout)
+        self.sweep = ti.Vector.field(4, ti.f32, shape=(info.batch, S))  # broad phase (MotionTable.swept_spheres)
         self.impulse = ti.Vector.field(3, ti.f32, shape=(info.batch, S))          # [N s]
         self.angular_impulse = ti.Vector.field(3, ti.f32, shape=(info.batch, S))  # [N m s] about the origin
         self.kind.from_numpy(np.array([KIND_IDS[s.kind] for s in self.shapes], np.int32))
@@ -273,7 +274,9 @@ class Colliders(Effect):
                 f"it could pass through material; use more substeps per step (dt <= {self.max_cfl * self._dx / vmax[b]:.3g} s)")
         if self._dirty or step_len != self._step_len or np.any(self.table.mode == M.WINDOW) or \
                 np.any(self.table.v != 0) or np.any(self.table.w != 0):
-            self.motion.from_numpy(self.table.pack(step_len))
+            packed = self.table.pack(step_len)
+            self.motion.from_numpy(packed)
+            self.sweep.from_numpy(self.table.swept_spheres(packed, self._radius + self._skin))
             self._dirty = False
         self._step_len = step_len
 
@@ -332,9 +335,16 @@ class Colliders(Effect):
         return phi, n
 
     @ti.func
+    def _near(self, b, s, x):
+        """Broad phase: x inside shape s's swept sphere this step (False for an inactive shape).
+        One 16-byte read per shape; most (node, shape) pairs stop here (a hand has ~70 pieces)."""
+        c = self.sweep[b, s]
+        return (x - ti.Vector([c[0], c[1], c[2]])).norm_sqr() < c[3]
+
+    @ti.func
     def apply_grid(self, b, I, x, v, m, dt, t, alpha):
         for s in range(self.n_shapes):
-            if self.motion[b, s, M.ACTIVE] != 0.0:
+            if self._near(b, s, x):
                 p = self._position(b, s, alpha)
                 d = x - p
                 if d.norm() < self.bound[s]:
@@ -353,7 +363,7 @@ class Colliders(Effect):
         """Put a particle that ended inside a shape back on its surface (no tunnelling); its
         momentum change joins the shape's reaction like the grid's."""
         for s in range(self.n_shapes):
-            if self.motion[b, s, M.ACTIVE] != 0.0:
+            if self._near(b, s, x):
                 p = self._position(b, s, alpha)
                 d = x - p
                 if d.norm() < self.bound[s]:

@@ -210,6 +210,27 @@ class MotionTable:
         out[..., ACTIVE] = self.active
         return out
 
+    def swept_spheres(self, packed: np.ndarray, bound: np.ndarray) -> np.ndarray:
+        """[B, S, 4] float32 (centre xyz, radius^2; -1 for an inactive shape): a sphere holding
+        every point within `bound` [S] of the shape's origin during the step `packed` describes.
+        Both modes move the origin along a straight segment over alpha in [0, 1] (lerp, or
+        p0 + alpha T v) and rotate about it, so the segment's midpoint with radius half its length
+        plus the bound covers the whole step: the kernels' exact tests only run inside it."""
+        p = packed.astype(np.float64)
+        start = p[..., P0:P0 + 3]
+        lam0 = np.minimum(p[..., LAM0], 1.0)[..., None]
+        lam1 = np.minimum(p[..., LAM0] + p[..., RATE], 1.0)[..., None]
+        seg = p[..., P1:P1 + 3] - start
+        window = (p[..., MODE] == WINDOW)[..., None]
+        a = np.where(window, start + lam0 * seg, start)
+        b = np.where(window, start + lam1 * seg, start + p[..., TSTEP:TSTEP + 1] * p[..., V:V + 3])
+        r = 0.5 * np.linalg.norm(b - a, axis=-1) + bound[None, :]
+        r = r * (1.0 + 1e-5) + 1e-6  # float32 round-off of the kernels' own pose arithmetic
+        out = np.empty(p.shape[:2] + (4,), np.float32)
+        out[..., :3] = 0.5 * (a + b)
+        out[..., 3] = np.where(p[..., ACTIVE] != 0.0, np.minimum(r, 1e15) ** 2, -1.0)
+        return out
+
     def advance(self, step_len: float) -> None:
         """The end of a step: twists integrate their pose (exactly, constant twist), windows age."""
         tw = self.mode == TWIST
