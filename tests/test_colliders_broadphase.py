@@ -38,3 +38,27 @@ def test_swept_spheres_cover_the_whole_step():
         moved = max(moved, np.abs(_origin(packed, 1.0) - _origin(packed, 0.0))[:, :3].max())
         table.advance(0.0025)
     assert moved > 0.005  # the shapes did move well beyond their smallest bound
+
+
+def test_group_spheres_enclose_their_active_members():
+    rng = np.random.default_rng(5)
+    B, S = 2, 7
+    spheres = np.zeros((B, S, 4), np.float32)
+    spheres[..., :3] = rng.normal(scale=0.05, size=(B, S, 3))
+    spheres[..., 3] = rng.uniform(0.001, 0.02, size=(B, S)) ** 2
+    spheres[0, 2, 3] = -1.0       # an inactive member of group 0 in scene 0 is left out
+    spheres[:, 5:, 3] = -1.0      # group 2 has no active member
+    starts = np.array([0, 3, 5])
+    g = M.enclosing_spheres(spheres, starts)
+    assert g.shape == (B, 3, 4) and np.all(g[:, 2, 3] == -1.0)
+    for b in range(B):
+        for k, (lo, hi) in enumerate(zip(starts, [3, 5, 7])):
+            for s in range(lo, hi):
+                if spheres[b, s, 3] < 0:
+                    continue
+                gap = np.linalg.norm(spheres[b, s, :3].astype(float) - g[b, k, :3]) + np.sqrt(spheres[b, s, 3])
+                assert gap <= np.sqrt(g[b, k, 3])
+    # the inactive shape does not widen its group: scene 0's group 0 sphere is no larger than needed
+    far = spheres.copy()
+    far[0, 2, :3] = 10.0
+    assert np.allclose(M.enclosing_spheres(far, starts)[0, 0], g[0, 0])

@@ -59,19 +59,19 @@ def link_colliders(hand: "Hand", method: str = "coacd", mu: float = 0.5,
         for k, cs in enumerate(link_collision_shapes(hand.urdf.links[name], method)):
             label = f"{name}/{k}"
             if cs.kind == "box":
-                spec = ShapeSpec(kind="box", name=label, half_extents=tuple(float(x) / 2 for x in cs.size), mu=mu)
+                spec = ShapeSpec(kind="box", name=label, half_extents=tuple(float(x) / 2 for x in cs.size), mu=mu, group=name)
                 T = cs.pose
             elif cs.kind == "sphere":
-                spec = ShapeSpec(kind="sphere", name=label, radius=float(cs.size[0]), mu=mu)
+                spec = ShapeSpec(kind="sphere", name=label, radius=float(cs.size[0]), mu=mu, group=name)
                 T = cs.pose
             elif cs.kind in ("cylinder", "capsule"):  # URDF: axis along the geometry's z, `length` of the core
                 spec = ShapeSpec(kind=cs.kind, name=label, radius=float(cs.size[0]),
-                                 half_length=float(cs.size[1]) / 2, mu=mu)
+                                 half_length=float(cs.size[1]) / 2, mu=mu, group=name)
                 T = cs.pose
             elif cs.kind == "convex":
                 v = np.asarray(cs.part.vertices, np.float64)
                 c = 0.5 * (v.min(0) + v.max(0))
-                spec = ShapeSpec.from_arrays(v - c, cs.part.faces, name=label, mu=mu, spacing=sdf_spacing)
+                spec = ShapeSpec.from_arrays(v - c, cs.part.faces, name=label, mu=mu, spacing=sdf_spacing, group=name)
                 T = cs.pose @ _translation(c)
             else:
                 raise AssetError(f"hand {hand.uid}: link {name!r}: collision shape kind {cs.kind!r} has no collider")

@@ -144,6 +144,14 @@ class Colliders(Effect):
         self.bound = ti.field(ti.f32, shape=S)                       # early-out radius about the origin [m]
         self.motion = ti.field(ti.f32, shape=(info.batch, S, M.K))   # packed motion (motion.py layout)
         self.sweep = ti.Vector.field(4, ti.f32, shape=(info.batch, S))  # broad phase (MotionTable.swept_spheres)
+        # groups: runs of consecutive shapes with the same `group` (a shape without one is alone)
+        starts = [i for i in range(S) if i == 0 or self.shapes[i].group is None
+                  or self.shapes[i].group != self.shapes[i - 1].group]
+        self._group_starts = np.array(starts, np.int64)
+        self.n_groups = len(starts)
+        self.group_start = ti.field(ti.i32, shape=self.n_groups + 1)
+        self.group_start.from_numpy(np.array(starts + [S], np.int32))
+        self.group_sweep = ti.Vector.field(4, ti.f32, shape=(info.batch, self.n_groups))
         self.impulse = ti.Vector.field(3, ti.f32, shape=(info.batch, S))          # [N s]
         self.angular_impulse = ti.Vector.field(3, ti.f32, shape=(info.batch, S))  # [N m s] about the origin
         self.kind.from_numpy(np.array([KIND_IDS[s.kind] for s in self.shapes], np.int32))
@@ -165,7 +173,7 @@ class Colliders(Effect):
     # what the compiled kernels and the allocated fields depend on; initial poses, friction and
     # flags are run-time data, so configs differing only in those share one compiled engine
     _STATIC_SHAPE_FIELDS: ClassVar[tuple[str, ...]] = (
-        "kind", "name", "half_extents", "radius", "half_length", "mesh", "mesh_scale", "allow_open", "spacing")
+        "kind", "name", "half_extents", "radius", "half_length", "mesh", "mesh_scale", "allow_open", "spacing", "group")
 
     def static_signature(self) -> tuple:
         shapes = tuple(tuple((f, repr(getattr(s, f))) for f in self._STATIC_SHAPE_FIELDS) for s in self.shapes)
@@ -276,7 +284,9 @@ class Colliders(Effect):
                 np.any(self.table.v != 0) or np.any(self.table.w != 0):
             packed = self.table.pack(step_len)
             self.motion.from_numpy(packed)
-            self.sweep.from_numpy(self.table.swept_spheres(packed, self._radius + self._skin))
+            sweep = self.table.swept_spheres(packed, self._radius + self._skin)
+            self.sweep.from_numpy(sweep)
+            self.group_sweep.from_numpy(M.enclosing_spheres(sweep, self._group_starts))
             self._dirty = False
         self._step_len = step_len
 
@@ -335,48 +345,56 @@ class Colliders(Effect):
         return phi, n
 
     @ti.func
-    def _near(self, b, s, x):
-        """Broad phase: x inside shape s's swept sphere this step (False for an inactive shape).
-        One 16-byte read per shape; most (node, shape) pairs stop here (a hand has ~70 pieces)."""
-        c = self.sweep[b, s]
+    def _inside(self, c, x):
         return (x - ti.Vector([c[0], c[1], c[2]])).norm_sqr() < c[3]
 
     @ti.func
+    def _near(self, b, s, x):
+        """Broad phase: x inside shape s's swept sphere this step (False for an inactive shape).
+        One 16-byte read per shape; most (node, shape) pairs stop here, and the group spheres
+        (a hand's links) skip whole runs of shapes (a hand has ~70 pieces on ~15 links)."""
+        return self._inside(self.sweep[b, s], x)
+
+    @ti.func
     def apply_grid(self, b, I, x, v, m, dt, t, alpha):
-        for s in range(self.n_shapes):
-            if self._near(b, s, x):
-                p = self._position(b, s, alpha)
-                d = x - p
-                if d.norm() < self.bound[s]:
-                    R, vl, w = self._frame(b, s, alpha)
-                    phi, nl = self.shape_sdf(s, R.transpose() @ d)
-                    if phi < self._skin:
-                        v_new = project_velocity(v, vl + w.cross(d), R @ nl, self.motion[b, s, M.MU])
-                        dp = m * (v - v_new)  # momentum the node gave the shape this substep
-                        self.impulse[b, s] += dp
-                        self.angular_impulse[b, s] += d.cross(dp)
-                        v = v_new
+        for g in range(self.n_groups):
+            if self._inside(self.group_sweep[b, g], x):
+                for s in range(self.group_start[g], self.group_start[g + 1]):
+                    if self._near(b, s, x):
+                        p = self._position(b, s, alpha)
+                        d = x - p
+                        if d.norm() < self.bound[s]:
+                            R, vl, w = self._frame(b, s, alpha)
+                            phi, nl = self.shape_sdf(s, R.transpose() @ d)
+                            if phi < self._skin:
+                                v_new = project_velocity(v, vl + w.cross(d), R @ nl, self.motion[b, s, M.MU])
+                                dp = m * (v - v_new)  # momentum the node gave the shape this substep
+                                self.impulse[b, s] += dp
+                                self.angular_impulse[b, s] += d.cross(dp)
+                                v = v_new
         return v
 
     @ti.func
     def guard_particle(self, b, x, v, m, alpha):
         """Put a particle that ended inside a shape back on its surface (no tunnelling); its
         momentum change joins the shape's reaction like the grid's."""
-        for s in range(self.n_shapes):
-            if self._near(b, s, x):
-                p = self._position(b, s, alpha)
-                d = x - p
-                if d.norm() < self.bound[s]:
-                    R, vl, w = self._frame(b, s, alpha)
-                    phi, nl = self.shape_sdf(s, R.transpose() @ d)
-                    if phi < 0.0:
-                        n = R @ nl
-                        x = x - phi * n
-                        v_new = project_velocity(v, vl + w.cross(x - p), n, self.motion[b, s, M.MU])
-                        dp = m * (v - v_new)
-                        self.impulse[b, s] += dp
-                        self.angular_impulse[b, s] += (x - p).cross(dp)
-                        v = v_new
+        for g in range(self.n_groups):
+            if self._inside(self.group_sweep[b, g], x):
+                for s in range(self.group_start[g], self.group_start[g + 1]):
+                    if self._near(b, s, x):
+                        p = self._position(b, s, alpha)
+                        d = x - p
+                        if d.norm() < self.bound[s]:
+                            R, vl, w = self._frame(b, s, alpha)
+                            phi, nl = self.shape_sdf(s, R.transpose() @ d)
+                            if phi < 0.0:
+                                n = R @ nl
+                                x = x - phi * n
+                                v_new = project_velocity(v, vl + w.cross(x - p), n, self.motion[b, s, M.MU])
+                                dp = m * (v - v_new)
+                                self.impulse[b, s] += dp
+                                self.angular_impulse[b, s] += (x - p).cross(dp)
+                                v = v_new
         return x, v
 
     @ti.func

@@ -248,3 +248,22 @@ class MotionTable:
         v, w = self.velocity()
         s = np.linalg.norm(v, axis=-1) + np.linalg.norm(w, axis=-1) * radius[None, :]
         return np.where(self.active, s, 0.0).max(axis=1)
+
+
+def enclosing_spheres(spheres: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """[B, S, 4] swept spheres (radius^2, -1 inactive) -> [B, G, 4] one sphere per group of
+    consecutive shapes starting at `starts` [G], holding every active member (-1: none active).
+    Centre: the members' mean centre (not the smallest sphere, but cheap and always enclosing)."""
+    c = spheres[..., :3].astype(np.float64)
+    live = spheres[..., 3] >= 0.0
+    r = np.sqrt(np.where(live, spheres[..., 3], 0.0).astype(np.float64))
+    w = live.astype(np.float64)
+    count = np.add.reduceat(w, starts, axis=1)
+    centre = np.add.reduceat(c * w[..., None], starts, axis=1) / np.maximum(count, 1.0)[..., None]
+    owner = np.repeat(np.arange(len(starts)), np.diff(np.append(starts, spheres.shape[1])))
+    reach = np.where(live, np.linalg.norm(c - centre[:, owner], axis=-1) + r, -np.inf)
+    radius = np.maximum.reduceat(reach, starts, axis=1)
+    out = np.empty(count.shape + (4,), np.float32)
+    out[..., :3] = centre
+    out[..., 3] = np.where(count > 0, (np.minimum(radius, 1e15) * (1.0 + 1e-5) + 1e-6) ** 2, -1.0)
+    return out

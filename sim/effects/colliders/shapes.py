@@ -41,6 +41,9 @@ class ShapeSpec:
     position: tuple[float, float, float] = (0.0, 0.0, 0.0)  # initial pose, world [m]
     quaternion: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)  # wxyz
     active: bool = True                                     # initial per-scene flag of this shape
+    group: Optional[str] = None                             # broad-phase group: consecutive shapes of
+                                                            # one group (a link's pieces) are tested
+                                                            # against their common sphere first
 
     def label(self, index: int) -> str:
         return f"shapes[{index}] ({self.kind} {self.name!r})" if self.name else f"shapes[{index}] ({self.kind})"
