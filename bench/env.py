@@ -8,7 +8,7 @@ hour, measured in the same run.
 What is compared (both sides run the same particles, grid, material, dt and number of substeps):
   coupled  env.step(): B SAPIEN scenes + link colliders in the MPM + the host side of the coupling
            (link poses, collider motion upload, reaction readout, forces back to SAPIEN), during a
-           PalmPress into the dough (so contact is on)
+           PalmPress into the dough, timed from the first step with contact on (printed)
   mpm+col  the env's solver alone (materials, effects and the hand's colliders), solver.step(n)
            per coupling interval: the kernel share of the coupled step
   bare     a solver of the same model without the hand's colliders, the same call pattern
@@ -48,11 +48,19 @@ def bench_plasticine(args, device: str) -> None:
     rng = np.random.default_rng(args.seed)
     name = "PalmPress" if "PalmPress" in env.primitive_names() else env.primitive_names()[0]
     params = env.sample_primitive(name, rng)
-    seq = env.primitive_actions(name, params, args.steps * (args.repeats + 1))
+    seq = env.primitive_actions(name, params, args.episode_steps)
     t0 = time.perf_counter()
-    env.step(seq[0])  # compiles the coupled kernels
+    obs = env.step(seq[0])  # compiles the coupled kernels
     _sync()
     compile_s = time.perf_counter() - t0
+    # time the coupled step in contact (the costly regime): advance, untimed, until the hand
+    # touches the dough, keeping enough steps of the press for the timed rounds
+    t = 1
+    last_start = len(seq) - args.steps * args.repeats
+    while not obs.contact.any() and t < last_start:
+        obs = env.step(seq[t])
+        t += 1
+    contact_from = t if obs.contact.any() else None
 
     sc = env.solver_config
     bare_cfg = SolverConfig(grid=sc.grid, dt=sc.dt, materials=sc.materials,
@@ -74,12 +82,12 @@ def bench_plasticine(args, device: str) -> None:
 
     run_bare(1)
     best = {"coupled": np.inf, "mpm+col": np.inf, "bare": np.inf}
-    t = 1
+    touching = []
     for _ in range(args.repeats):
         _sync()
         a = time.perf_counter()
         for _ in range(args.steps):
-            env.step(seq[t])
+            touching.append(int(env.step(seq[t]).contact.sum()))
             t += 1
         _sync()
         best["coupled"] = min(best["coupled"], time.perf_counter() - a)
@@ -98,7 +106,8 @@ def bench_plasticine(args, device: str) -> None:
     eph = env.B * 3600.0 / (args.episode_steps * per_step)
     tag = f"plasticine hand={cfg.hand} B={env.B} particles={n_particles} grid={'x'.join(map(str, env.solver.res))} " \
           f"shapes={env.colliders.n_shapes} substeps/step={n_phys * n_sub}"
-    print(f"{tag} build={build_s:.1f}s first_step(compile)={compile_s:.1f}s")
+    print(f"{tag} build={build_s:.1f}s first_step(compile)={compile_s:.1f}s contact_from_step={contact_from} "
+          f"links_in_contact_while_timed={min(touching)}-{max(touching)}")
     print(f"{tag} coupled_vs_bare_mpm ratio={best['bare'] / best['coupled']:.3f} (goal >= 0.7) coupled={rate['coupled']:.4g} "
           f"bare={rate['bare']:.4g} scene-substeps/s device={device}")
     print(f"{tag} mpm_with_colliders_vs_bare_mpm ratio={best['bare'] / best['mpm+col']:.3f} "

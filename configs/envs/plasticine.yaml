@@ -5,7 +5,7 @@ batch: 1
 dt: 0.05                 # control step = frame interval [s]
 physics_dt: 0.0025       # SAPIEN step = coupling interval [s] (25 MPM substeps)
 n_object_particles: 300
-wrist_start: [0.0, 0.0, 0.01, 1.0, 0.0, 0.0, 0.0]   # hand centred over the dough, 1 cm above its top; palm down
+wrist_start: [0.0, 0.0, 0.01, 1.0, 0.0, 0.0, 0.0]   # hand centred over the dough, its lowest part over the dough 1 cm above its top; palm down
 articulation: {convex: coacd}
 dough:
   shape: random          # cube | cylinder | blob | random

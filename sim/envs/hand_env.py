@@ -111,9 +111,9 @@ class HandEnv(Env):
         """Called after the articulations were teleported (reset, set_state)."""
 
     # ---- helpers for placing the hand --------------------------------------------------------
-    def rest_extent(self, quaternion: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
-        """Bounding box (lo [3], hi [3]) of the rest-pose hand particles for a wrist at the origin
-        with this orientation: what placing the hand relative to an object needs."""
+    def rest_particles(self, quaternion: Sequence[float]) -> np.ndarray:
+        """[Ne, 3] rest-pose hand particles for a wrist at the origin with this orientation: what
+        placing the hand relative to an object needs (cached per orientation)."""
         key = tuple(np.round(np.asarray(quaternion, float), 12))
         if key not in self._rest_extent_cache:
             import torch
@@ -121,8 +121,13 @@ class HandEnv(Env):
             w = np.concatenate([[0.0, 0.0, 0.0], quat_normalize(np.asarray(quaternion, float))])
             X = self.kin.particles(torch.as_tensor(self.hand.rest_q[None], dtype=self.kin.dtype),
                                    torch.as_tensor(w[None], dtype=self.kin.dtype))[0].numpy()
-            self._rest_extent_cache[key] = (X.min(0).astype(np.float64), X.max(0).astype(np.float64))
+            self._rest_extent_cache[key] = X.astype(np.float64)
         return self._rest_extent_cache[key]
+
+    def rest_extent(self, quaternion: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+        """Bounding box (lo [3], hi [3]) of rest_particles(quaternion)."""
+        X = self.rest_particles(quaternion)
+        return X.min(0), X.max(0)
 
     # ---- protocol ----------------------------------------------------------------------------
     def reset(self, seed: int | Sequence[int] | None = None) -> Observation:

@@ -23,6 +23,7 @@ from sim.envs.hand_env import HandEnv
 
 MATERIAL = "plasticine"
 COLLIDERS = "hand"
+TABLE_CLEARANCE = 0.002  # [m] the reset hand's lowest particle stays at least this far above the table
 
 
 def domain_grid(cfg: PlasticineConfig) -> tuple[tuple[float, float, float], tuple[int, int, int]]:
@@ -73,6 +74,7 @@ class PlasticineEnv(HandEnv):
         self._active_cache: np.ndarray | None = None  # [B, N] bool; changes only with set_state / reset
         self.shapes_drawn: list[str] = [""] * self.B
         self._dough_top = np.zeros(self.B)
+        self._dough_xy = np.zeros((self.B, 2, 2))  # per scene: xy min, xy max of the dough at reset
 
     # ---- objects -----------------------------------------------------------------------------
     def _reset_objects(self, rngs: list[np.random.Generator]) -> None:
@@ -92,6 +94,7 @@ class PlasticineEnv(HandEnv):
             sets.append([ParticleSet(x, vol, MATERIAL)])
             self.shapes_drawn[b] = shape
             self._dough_top[b] = x[:, 2].max()
+            self._dough_xy[b] = x[:, :2].min(0), x[:, :2].max(0)
             # farthest point sampling from a seeded start: a fixed, evenly spread subset whose
             # indices are the correspondences of every later frame
             start = int(rng.integers(len(x)))
@@ -104,16 +107,25 @@ class PlasticineEnv(HandEnv):
 
     def _start_wrist(self, b: int, rng: np.random.Generator) -> np.ndarray:
         """The rest-pose hand's particle box centred over the dough (x, y: dough.center + wrist_start
-        xy), its lowest particle wrist_start z above the dough's top."""
+        xy); height: the lowest hand particle above the dough's footprint sits wrist_start z above
+        the dough's top, so a press of depth d reaches d - z into it. Why not the lowest particle of
+        the whole hand: a part outside the footprint (Ability's thumb base hangs 1.8 cm below its
+        palm) would hold the palm so high that most presses never touch. The hand is never put
+        closer than TABLE_CLEARANCE to the table; without any particle over the footprint the
+        lowest particle of the hand is used."""
         cfg = self.config
         q = np.asarray(cfg.wrist_start[3:], float)
-        lo, hi = self.rest_extent(q)
+        X = self.rest_particles(q)
+        lo, hi = X.min(0), X.max(0)
         jit = rng.uniform(-1, 1, 2) * cfg.wrist_start_jitter if cfg.wrist_start_jitter > 0 else np.zeros(2)
-        target = np.array([cfg.dough.center[0] + cfg.wrist_start[0] + jit[0],
-                           cfg.dough.center[1] + cfg.wrist_start[1] + jit[1],
-                           self._dough_top[b] + cfg.wrist_start[2]])
-        here = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
-        return np.concatenate([target - here, q / np.linalg.norm(q)])
+        target_xy = np.array([cfg.dough.center[0] + cfg.wrist_start[0] + jit[0],
+                              cfg.dough.center[1] + cfg.wrist_start[1] + jit[1]])
+        shift_xy = target_xy - (lo[:2] + hi[:2]) / 2
+        xy = X[:, :2] + shift_xy
+        over = np.all((xy >= self._dough_xy[b, 0]) & (xy <= self._dough_xy[b, 1]), axis=1)
+        low = X[over, 2].min() if over.any() else lo[2]
+        shift_z = max(self._dough_top[b] + cfg.wrist_start[2] - low, TABLE_CLEARANCE - lo[2])
+        return np.concatenate([shift_xy, [shift_z], q / np.linalg.norm(q)])
 
     def _after_hand_teleport(self) -> None:
         from sim.coupling.two_way import link_poses_pq
