@@ -356,22 +356,34 @@ class Colliders(Effect):
         return self._inside(self.sweep[b, s], x)
 
     @ti.func
+    def _probe(self, b, s, x, alpha):
+        """Shape s at x (inside its swept sphere): origin p, d = x - p, orientation R, twist (vl, w)
+        and the SDF (phi, local normal); phi = 1e30 beyond the exact bound (no frame or SDF cost)."""
+        p = self._position(b, s, alpha)
+        d = x - p
+        R = ti.Matrix.identity(ti.f32, 3)
+        vl = vec3(0.0, 0.0, 0.0)
+        w = vec3(0.0, 0.0, 0.0)
+        phi = 1e30
+        nl = vec3(0.0, 0.0, 1.0)
+        if d.norm() < self.bound[s]:
+            R, vl, w = self._frame(b, s, alpha)
+            phi, nl = self.shape_sdf(s, R.transpose() @ d)
+        return p, d, R, vl, w, phi, nl
+
+    @ti.func
     def apply_grid(self, b, I, x, v, m, dt, t, alpha):
         for g in range(self.n_groups):
             if self._inside(self.group_sweep[b, g], x):
                 for s in range(self.group_start[g], self.group_start[g + 1]):
                     if self._near(b, s, x):
-                        p = self._position(b, s, alpha)
-                        d = x - p
-                        if d.norm() < self.bound[s]:
-                            R, vl, w = self._frame(b, s, alpha)
-                            phi, nl = self.shape_sdf(s, R.transpose() @ d)
-                            if phi < self._skin:
-                                v_new = project_velocity(v, vl + w.cross(d), R @ nl, self.motion[b, s, M.MU])
-                                dp = m * (v - v_new)  # momentum the node gave the shape this substep
-                                self.impulse[b, s] += dp
-                                self.angular_impulse[b, s] += d.cross(dp)
-                                v = v_new
+                        p, d, R, vl, w, phi, nl = self._probe(b, s, x, alpha)
+                        if phi < self._skin:
+                            v_new = project_velocity(v, vl + w.cross(d), R @ nl, self.motion[b, s, M.MU])
+                            dp = m * (v - v_new)  # momentum the node gave the shape this substep
+                            self.impulse[b, s] += dp
+                            self.angular_impulse[b, s] += d.cross(dp)
+                            v = v_new
         return v
 
     @ti.func
@@ -382,19 +394,15 @@ class Colliders(Effect):
             if self._inside(self.group_sweep[b, g], x):
                 for s in range(self.group_start[g], self.group_start[g + 1]):
                     if self._near(b, s, x):
-                        p = self._position(b, s, alpha)
-                        d = x - p
-                        if d.norm() < self.bound[s]:
-                            R, vl, w = self._frame(b, s, alpha)
-                            phi, nl = self.shape_sdf(s, R.transpose() @ d)
-                            if phi < 0.0:
-                                n = R @ nl
-                                x = x - phi * n
-                                v_new = project_velocity(v, vl + w.cross(x - p), n, self.motion[b, s, M.MU])
-                                dp = m * (v - v_new)
-                                self.impulse[b, s] += dp
-                                self.angular_impulse[b, s] += (x - p).cross(dp)
-                                v = v_new
+                        p, d, R, vl, w, phi, nl = self._probe(b, s, x, alpha)
+                        if phi < 0.0:
+                            n = R @ nl
+                            x = x - phi * n
+                            v_new = project_velocity(v, vl + w.cross(x - p), n, self.motion[b, s, M.MU])
+                            dp = m * (v - v_new)
+                            self.impulse[b, s] += dp
+                            self.angular_impulse[b, s] += (x - p).cross(dp)
+                            v = v_new
         return x, v
 
     @ti.func
