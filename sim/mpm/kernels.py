@@ -40,7 +40,8 @@ def particle_at(P: ti.template(), i):
     """Scene and particle of flat index i of a particle loop `for i in range(P.B * P.hi[None])`.
     Why not `for b, p in P.x`: a struct-for covers all N padded slots, and Taichi's CPU backend
     splits it into contiguous chunks, so when the active particles are a prefix (an env padded
-    for its largest object) one thread gets them all (2-core CPU: p2g 3.8 ms serial vs ~2 ms)."""
+    for its largest object) one thread gets them all (a toy kernel over 1854 active of 28358
+    slots on 2 threads: 78.8 ms as a struct-for, 38.8 ms as this range-for)."""
     b, p = 0, 0
     if ti.static(P.scene_fastest):  # consecutive i: the same particle of consecutive scenes
         b, p = i % P.B, i // P.B
