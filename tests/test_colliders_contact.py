@@ -251,3 +251,27 @@ def test_bad_run_time_input_gives_clear_errors(rig):
         col.set_friction(-0.1)
     with pytest.raises(ConfigError, match=r"expected shape \(2, 3, 3\)"):
         col.set_pose(np.zeros((5, 3)), (1, 0, 0, 0))
+
+
+def test_friction_scale_is_a_per_scene_parameter_of_every_shape(ti_backend):
+    """`<colliders>.friction_scale` multiplies each shape's mu per scene at run time (what diagnosis
+    fits for hand-object friction); sticky shapes stay sticky, even at scale 0."""
+    from sim.effects.colliders import Colliders
+    from sim.effects.colliders import motion as M
+    from sim.mpm import GridConfig, SolverConfig
+    from sim.mpm.solver import Solver
+    from sim.materials import VonMises
+
+    shapes = [{"kind": "box", "name": "a", "half_extents": [0.02, 0.02, 0.01], "mu": 0.4},
+              {"kind": "sphere", "name": "b", "radius": 0.01, "mu": float("inf")}]
+    cfg = SolverConfig(grid=GridConfig(res=(16, 16, 16), dx=0.01), dt=1e-4,
+                       materials={"clay": VonMises()}, effects={"tool": Colliders(shapes=shapes)})
+    s = Solver(cfg, batch=3, n_particles=8)
+    assert "tool.friction_scale" in s.param_names()
+    s.set_param("tool.friction_scale", [1.0, 0.5, 0.0])
+    s.step(1)
+    mu = s.effects["tool"].motion.to_numpy()[..., M.MU]
+    np.testing.assert_allclose(mu[:, 0], [0.4, 0.2, 0.0], rtol=1e-6)
+    assert np.all(mu[:, 1] > 1e30)
+    with pytest.raises(ConfigError, match="friction_scale"):
+        s.set_param("tool.friction_scale", -1.0)

@@ -77,6 +77,12 @@ class Colliders(Effect):
     skin: Optional[float] = None      # contact layer [m]; None: dx / 2 (see module doc)
     max_cfl: float = 0.5              # refuse a shape point speed with v dt > max_cfl dx
     guard: bool = True                # particle-stage correction (no tunnelling); False: grid only
+    friction_scale: float = 1.0       # per-scene run-time factor on every shape's mu (diagnosis fits
+                                      # hand-object friction with it; 0: frictionless, sticky stays sticky)
+
+    PARAMS: ClassVar[tuple[str, ...]] = ("friction_scale",)
+    UNITS: ClassVar[dict[str, str]] = {"friction_scale": "-"}
+    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {"friction_scale": (0.0, 1e6)}
 
     STAGE: ClassVar[str] = "both"     # grid projection + particle-stage guard
     ORDER: ClassVar[int] = 100        # with the walls, after the forces
@@ -212,6 +218,10 @@ class Colliders(Effect):
                               shapes, scenes)
         self._dirty = True
 
+    def set_param(self, p: str, values: Any) -> None:
+        super().set_param(p, values)
+        self._dirty = True  # friction_scale enters the packed motion table (begin_step)
+
     def set_friction(self, mu: Any, shapes: Any = None, scenes: Any = None) -> None:
         """Coulomb coefficient per scene and shape (inf: sticky, 0: slip)."""
         self.table.set_mu(mu, shapes, scenes)
@@ -283,6 +293,9 @@ class Colliders(Effect):
         if self._dirty or step_len != self._step_len or np.any(self.table.mode == M.WINDOW) or \
                 np.any(self.table.v != 0) or np.any(self.table.w != 0):
             packed = self.table.pack(step_len)
+            mu, scale = packed[..., M.MU], self._host_values["friction_scale"][:, None]
+            sticky = mu > STICKY_MU
+            packed[..., M.MU] = np.where(sticky, mu, np.where(sticky, 0.0, mu) * scale)  # no inf * 0
             self.motion.from_numpy(packed)
             sweep = self.table.swept_spheres(packed, self._radius + self._skin)
             self.sweep.from_numpy(sweep)
