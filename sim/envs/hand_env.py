@@ -81,7 +81,7 @@ class HandEnv(Env):
         self._time = 0.0
         self._obs: Optional[Observation] = None
         self._dof = dof
-        self._rest_extent_cache: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+        self._rest_particles_cache: dict[tuple, np.ndarray] = {}
 
     # ---- subclass hooks ----------------------------------------------------------------------
     def _reset_objects(self, rngs: list[np.random.Generator]) -> None:
@@ -115,14 +115,14 @@ class HandEnv(Env):
         """[Ne, 3] rest-pose hand particles for a wrist at the origin with this orientation: what
         placing the hand relative to an object needs (cached per orientation)."""
         key = tuple(np.round(np.asarray(quaternion, float), 12))
-        if key not in self._rest_extent_cache:
+        if key not in self._rest_particles_cache:
             import torch
 
             w = np.concatenate([[0.0, 0.0, 0.0], quat_normalize(np.asarray(quaternion, float))])
             X = self.kin.particles(torch.as_tensor(self.hand.rest_q[None], dtype=self.kin.dtype),
                                    torch.as_tensor(w[None], dtype=self.kin.dtype))[0].numpy()
-            self._rest_extent_cache[key] = X.astype(np.float64)
-        return self._rest_extent_cache[key]
+            self._rest_particles_cache[key] = X.astype(np.float64)
+        return self._rest_particles_cache[key]
 
     def rest_extent(self, quaternion: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
         """Bounding box (lo [3], hi [3]) of rest_particles(quaternion)."""
