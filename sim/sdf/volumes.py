@@ -103,7 +103,12 @@ class SDFVolumes:
         top = ti.cast(d - 1, ti.f32)
         gc = ti.min(ti.max(g, 0.0), top)
         phi_c, grad_c = self._trilinear(vid, gc)
-        out = (g - gc) * h  # offset from the nearest box point [m]; zero inside
+        # offset from the nearest box point [m], per axis the part of g beyond [0, top]. Why not
+        # (g - gc) * h: CUDA's code for that left ~1e-9 m at points well inside the box (g and
+        # gc rounded apart), so every interior point took the outside branch, whose value is
+        # never negative: the collider had no inside (measured on an H100; exact on CPU). A
+        # max(., 0) is exactly zero inside whatever g's rounding.
+        out = (ti.max(g - top, 0.0) - ti.max(-g, 0.0)) * h
         a = out.norm()
         phi = phi_c
         n = grad_c
