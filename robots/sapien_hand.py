@@ -436,9 +436,10 @@ class SapienHand:
     def apply_link_force_torque(self, forces: np.ndarray, torques: np.ndarray, mode: str = "force") -> None:
         """Add world forces [L, 3] at each link's COM and torques [L, 3] about it for the next step
         (mode "impulse" for impulses, e.g. summed MPM grid reactions over one physics step)."""
-        for c, f, t in zip(self.link_order, np.asarray(forces, np.float32), np.asarray(torques, np.float32)):
-            if np.any(f) or np.any(t):
-                c.add_force_torque(f, t, mode)
+        f32, t32 = np.asarray(forces, np.float32), np.asarray(torques, np.float32)
+        # one vectorised test instead of two per link: most links touch nothing in most steps
+        for i in np.flatnonzero(np.any(f32 != 0, axis=1) | np.any(t32 != 0, axis=1)):
+            self.link_order[i].add_force_torque(f32[i], t32[i], mode)
 
     # ---- state ----------------------------------------------------------------------------
     def get_state(self) -> ArticulationState:

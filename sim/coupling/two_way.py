@@ -41,8 +41,8 @@ if TYPE_CHECKING:
 
 def link_poses_pq(sh: "SapienHand") -> tuple[np.ndarray, np.ndarray]:
     """World link frames of hand.link_names as (positions [L, 3], quaternions wxyz [L, 4])."""
-    poses = [c.entity_pose for c in sh.link_order]
-    return (np.array([p.p for p in poses], np.float64), np.array([p.q for p in poses], np.float64))
+    pq = np.array([np.concatenate([pose.p, pose.q]) for pose in (c.entity_pose for c in sh.link_order)], np.float64)
+    return pq[:, :3], pq[:, 3:]
 
 
 def link_com_local(sh: "SapienHand") -> np.ndarray:
@@ -78,6 +78,8 @@ class HandMPMCoupling:
 
         self._t_sl = colliders.shape_in_link[:, :3, 3].copy()
         self._q_sl = matrix_to_quat(colliders.shape_in_link[:, :3, :3])
+        self._member = np.zeros((colliders.n_shapes, self.L))  # shape s belongs to link shape_link[s]
+        self._member[np.arange(colliders.n_shapes), colliders.shape_link] = 1.0
         self.state = CouplingState.zeros(self.B, self.L)
         self.clamped = 0  # links whose force or torque hit a clamp since construction (diagnostics)
         self.effect.set_friction(config.friction)
@@ -114,19 +116,14 @@ class HandMPMCoupling:
         eff.set_motion(ps1, qs1, self.h, start_position=ps0, start_quaternion=qs0)
         self.solver.step(self.substeps)
         J, Lang = eff.reaction_impulse()  # [B, S, 3] N s, N m s about each shape's origin
-        eff.reset_reaction()
         li = self.colliders.shape_link
         ps_mid = 0.5 * (ps0 + ps1)
         c_mid = 0.5 * (self.com_world(p0, q0) + self.com_world(p1, q1))  # [B, L, 3]
         ang = Lang + np.cross(ps_mid - c_mid[:, li], J)  # about the link COM
-        force = np.zeros((self.B, self.L, 3))
-        torque = np.zeros((self.B, self.L, 3))
-        mag = np.zeros((self.B, self.L))
-        np.add.at(force, (slice(None), li), J)
-        np.add.at(torque, (slice(None), li), ang)
-        np.add.at(mag, (slice(None), li), np.linalg.norm(J, axis=-1))
-        force /= self.h
-        torque /= self.h
+        # per-link sums over the link's shapes as one matmul with the [S, L] membership matrix
+        force = np.einsum("bsk,sl->blk", J, self._member) / self.h
+        torque = np.einsum("bsk,sl->blk", ang, self._member) / self.h
+        mag = np.linalg.norm(J, axis=-1) @ self._member
         cfg = self.config
         force, nf = _clamp_norm(force, cfg.max_force)
         torque, nt = _clamp_norm(torque, cfg.max_torque)
