@@ -68,6 +68,10 @@ def test_local_backend_end_to_end_files_describe_themselves(tmp_path):
         assert ep.meta.params["scene"]["plasticine.yield_stress"] == 5e3
         assert [p["name"] for p in ep.meta.params["primitives"]] != [] and len(ep.meta.params["primitives"]) == 2
         assert ep.meta.code_version.startswith("crosshand")
+    # the summary's contact tally is the files' own: episodes with any contact frame, per hand/task
+    for hand in ("toy", "toy2"):
+        touched = sum(bool(read_episode(p).contact.any()) for p in files if parse_episode_path(p)[0] == hand)
+        assert summary.contact[f"{hand}/plasticine"] == [touched, 3]
         # recorded actions are what the env was driven with: the wrist target of the last step is reached
         assert np.allclose(ep.wrist_pose[1:], ep.action_wrist, atol=1e-6)
     written = json.loads((tmp_path / "d" / SUMMARY_FILE).read_text())

@@ -19,6 +19,12 @@ class Summary:
     backend: str = ""
     removed_temp: list[str] = field(default_factory=list)  # stale temp files of killed writers, deleted
     failures: list[dict[str, Any]] = field(default_factory=list)  # hand, task, index, seed, error
+    # "<hand>/<task>": [episodes with any contact, episodes written]. Random interaction data is only
+    # as good as the share of episodes that interact: a start pose or primitive range that misses
+    # the object shows up here, not as an error
+    contact: dict[str, list[int]] = field(default_factory=dict)
+
+    LOW_CONTACT = 0.5  # below this share of touching episodes the summary warns
 
     def add(self, results: list[EpisodeResult]) -> None:
         for r in results:
@@ -26,6 +32,9 @@ class Summary:
             if r.ok:
                 self.written += 1
                 self.frames += r.frames
+                tally = self.contact.setdefault(f"{r.hand}/{r.task}", [0, 0])
+                tally[0] += int(r.contact_frames > 0)
+                tally[1] += 1
             else:
                 self.failures.append({"hand": r.hand, "task": r.task, "index": r.index, "seed": r.seed,
                                       "error": r.error})
@@ -55,8 +64,14 @@ class Summary:
                 ("backend", f"{self.backend} ({self.workers} worker{'s' if self.workers != 1 else ''})")]
         if self.removed_temp:
             rows.append(("stale temp files removed", str(len(self.removed_temp))))
+        if self.contact:
+            rows.append(("episodes with contact", ", ".join(f"{k} {a}/{n}" for k, (a, n) in sorted(self.contact.items()))))
         for k, v in rows:
             t.add_row(k, v)
         console.print(t)
+        for k, (a, n) in sorted(self.contact.items()):
+            if a < self.LOW_CONTACT * n:
+                console.print(f"[yellow]{k}: only {a} of {n} episodes touched the object[/yellow] (start pose "
+                              f"or primitive ranges miss it? see the env config's wrist_start and primitive bounds)")
         for f in self.failures:
             console.print(f"[red]failed[/red] {f['hand']}/{f['task']} #{f['index']} (seed {f['seed']}): {f['error']}")

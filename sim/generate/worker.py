@@ -45,6 +45,8 @@ class EpisodeResult:
     seconds: float = 0.0  # this episode's share of its batch's wall time
     path: str = ""
     error: str = ""  # "<ExceptionType>: message" for failures
+    contact_frames: int = 0  # frames in which any hand link touched the object (the simulator's
+                             # flags, also for the real profile, whose files hold no contact)
 
 
 @dataclass
@@ -280,6 +282,7 @@ def _write(cfg: GenerateConfig, unit: WorkUnit, env: Any, rec: _Rollout, slots: 
             out.append(res)
             continue
         res.ok, res.frames, res.path = True, ep.n_frames, str(path)
+        res.contact_frames = int(sum(bool(np.any(o.contact[b])) for o in rec.frames))
         out.append(res)
     return out
 
