@@ -8,6 +8,10 @@ their bounds gives the random interaction data.
 
 Parameters (names fixed, bounds per hand in the description's `primitives` map):
     FingersPinch (yaw, close)   ThumbPinch (yaw, close)   PalmPress (yaw, dz)   Push (dx, dy, n_fingers)
+Push's dx is forward only (towards the object the push env places in front of the hand, +x) and
+dy within +-3 cm (the paper-scale box is 6 cm wide): the earlier +-5 cm in both sent half of the
+random pushes away from the box and many past it, so most episodes never touched it (measured
+with the tiny push preset, 8 episodes per hand: 1-3 of 8 before, see the generate summary).
 Timing with phase s = t / (T - 1) and r = rotate_fraction:
     a(s) = min(1, s / r)                    wrist yaw progress (Push: curling of the idle fingers)
     b(s) = clip((s - r) / (1 - r), 0, 1)    finger closing / pressing / pushing progress
@@ -157,6 +161,7 @@ PINCH_THUMB_FRACTION = 0.6
 THUMB_PINCH_FRACTION = 0.85
 PUSH_CURL_FRACTION = 0.9
 THUMB_TUCK_FRACTION = 0.7  # thumb folded out of the way while pushing
+PUSH_LATERAL = 0.03  # [m] Push dy range (see the module doc)
 
 
 def derive_primitive_specs(fingers: dict[str, Finger], lower: dict[str, float], upper: dict[str, float],
@@ -195,6 +200,6 @@ def derive_primitive_specs(fingers: dict[str, Finger], lower: dict[str, float], 
     if others:
         tuck = {j: towards_upper(j, THUMB_TUCK_FRACTION) for t in thumbs for j in t.joints if j not in t.spread_joints}
         specs["Push"] = PrimitiveSpec(
-            bounds={"dx": [-push_range, push_range], "dy": [-push_range, push_range], "n_fingers": [1, len(others)]},
+            bounds={"dx": [0.0, push_range], "dy": [-PUSH_LATERAL, PUSH_LATERAL], "n_fingers": [1, len(others)]},
             start=tuck, groups={n: flex(f, PUSH_CURL_FRACTION) for n, f in others})
     return specs

@@ -109,3 +109,24 @@ def test_box_surface_points_cover_the_box(env):
     assert np.all(np.isclose(np.abs(local), half, atol=1e-6).any(axis=1))  # every point on a face
     assert len(pts) >= 6 * 7 * 7 - 12 * 7 + 8  # 7 x 7 grid per 6 cm face, shared edges once
     np.testing.assert_allclose(env.box_pose()[0], env.box_state().pose[0])
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.5])
+def test_reset_aims_the_hands_front_at_the_box_face(yaw):
+    """The front-most hand particle sits wrist_start x behind the box's -x face at the box's yaw
+    (not behind its bounding circle), the front part (the fingers) centred on the box in y and
+    low enough to hit it, and the hand starts in the Push primitive's start pose."""
+    from sim.envs.push import FRONT_DEPTH
+
+    env = make([f"box.yaw_range=[{yaw}, {yaw}]"])
+    obs = env.reset(0)
+    H = obs.hand_particles[0].astype(np.float64)
+    c = env.box_state().pose[0, :3]
+    hx, hy, hz = np.asarray(env.config.box.size) / 2
+    face = c[0] - (hx * abs(np.cos(yaw)) + hy * abs(np.sin(yaw)))
+    np.testing.assert_allclose(H[:, 0].max(), face - env.config.wrist_start[0], atol=2e-4)
+    front = H[H[:, 0] >= H[:, 0].max() - FRONT_DEPTH]
+    assert abs((front[:, 1].min() + front[:, 1].max()) / 2 - c[1]) < 2e-4
+    assert front[:, 2].min() < 2 * hz - 0.01  # the fingers reach the box, not over it
+    np.testing.assert_allclose(obs.qpos[0], env.hand.primitives()["Push"].q0, atol=2e-3)
+    env.close()

@@ -32,7 +32,7 @@ primitives:
   PalmPress:
     bounds: {yaw: [-0.7854, 0.7854], dz: [-0.03, 0.0]}
   Push:
-    bounds: {dx: [-0.05, 0.05], dy: [-0.05, 0.05], n_fingers: [1.0, 4.0]}
+    bounds: {dx: [0.0, 0.05], dy: [-0.03, 0.03], n_fingers: [1.0, 4.0]}
     start: {thumb_q1: 0.0, thumb_q2: 1.6816}
     groups:
       index: {index_q1: 1.6453}

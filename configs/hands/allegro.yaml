@@ -33,7 +33,7 @@ primitives:
   PalmPress:
     bounds: {yaw: [-0.7854, 0.7854], dz: [-0.03, 0.0]}
   Push:
-    bounds: {dx: [-0.05, 0.05], dy: [-0.05, 0.05], n_fingers: [1.0, 3.0]}
+    bounds: {dx: [0.0, 0.05], dy: [-0.03, 0.03], n_fingers: [1.0, 3.0]}
     start: {joint_12.0: 0.6865, joint_13.0: -0.0415, joint_14.0: 1.4226, joint_15.0: 0.9217}
     groups:
       index: {joint_1.0: 1.449, joint_2.0: 1.5381, joint_3.0: 1.4562}

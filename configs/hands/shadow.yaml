@@ -42,7 +42,7 @@ primitives:
   PalmPress:
     bounds: {yaw: [-0.7854, 0.7854], dz: [-0.03, 0.0]}
   Push:
-    bounds: {dx: [-0.05, 0.05], dy: [-0.05, 0.05], n_fingers: [1.0, 4.0]}
+    bounds: {dx: [0.0, 0.05], dy: [-0.03, 0.03], n_fingers: [1.0, 4.0]}
     start: {THJ5: 0.1297, THJ4: 0.0, THJ3: -0.2094, THJ2: 0.6981, THJ1: 1.4055}
     groups:
       index: {FFJ3: 1.4137, FFJ2: 1.4137, FFJ1: 1.4137}

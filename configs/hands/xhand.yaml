@@ -47,7 +47,7 @@ primitives:
   PalmPress:
     bounds: {yaw: [-0.7854, 0.7854], dz: [-0.03, 0.0]}
   Push:
-    bounds: {dx: [-0.05, 0.05], dy: [-0.05, 0.05], n_fingers: [1.0, 4.0]}
+    bounds: {dx: [0.0, 0.05], dy: [-0.03, 0.03], n_fingers: [1.0, 4.0]}
     start: {right_hand_thumb_bend_joint: 0.0, right_hand_thumb_rota_joint1: 1.2011, right_hand_thumb_rota_joint2: 1.4874}
     groups:
       index: {right_hand_index_joint1: 1.728, right_hand_index_joint2: 1.728}

@@ -81,7 +81,7 @@ class HandEnv(Env):
         self._time = 0.0
         self._obs: Optional[Observation] = None
         self._dof = dof
-        self._rest_particles_cache: dict[tuple, np.ndarray] = {}
+        self._start_particles_cache: dict[tuple, np.ndarray] = {}
 
     # ---- subclass hooks ----------------------------------------------------------------------
     def _reset_objects(self, rngs: list[np.random.Generator]) -> None:
@@ -111,23 +111,23 @@ class HandEnv(Env):
         """Called after the articulations were teleported (reset, set_state)."""
 
     # ---- helpers for placing the hand --------------------------------------------------------
-    def rest_particles(self, quaternion: Sequence[float]) -> np.ndarray:
-        """[Ne, 3] rest-pose hand particles for a wrist at the origin with this orientation: what
-        placing the hand relative to an object needs (cached per orientation)."""
+    def start_q(self) -> np.ndarray:
+        """Joint positions [dof] reset() puts the hand in: its rest pose (tasks whose primitives
+        start elsewhere override this, so the first action does not jump)."""
+        return self.hand.rest_q
+
+    def start_particles(self, quaternion: Sequence[float]) -> np.ndarray:
+        """[Ne, 3] hand particles in the start pose (start_q) for a wrist at the origin with this
+        orientation: what placing the hand relative to an object needs (cached per orientation)."""
         key = tuple(np.round(np.asarray(quaternion, float), 12))
-        if key not in self._rest_particles_cache:
+        if key not in self._start_particles_cache:
             import torch
 
             w = np.concatenate([[0.0, 0.0, 0.0], quat_normalize(np.asarray(quaternion, float))])
-            X = self.kin.particles(torch.as_tensor(self.hand.rest_q[None], dtype=self.kin.dtype),
+            X = self.kin.particles(torch.as_tensor(self.start_q()[None], dtype=self.kin.dtype),
                                    torch.as_tensor(w[None], dtype=self.kin.dtype))[0].numpy()
-            self._rest_particles_cache[key] = X.astype(np.float64)
-        return self._rest_particles_cache[key]
-
-    def rest_extent(self, quaternion: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
-        """Bounding box (lo [3], hi [3]) of rest_particles(quaternion)."""
-        X = self.rest_particles(quaternion)
-        return X.min(0), X.max(0)
+            self._start_particles_cache[key] = X.astype(np.float64)
+        return self._start_particles_cache[key]
 
     # ---- protocol ----------------------------------------------------------------------------
     def reset(self, seed: int | Sequence[int] | None = None) -> Observation:
@@ -136,8 +136,8 @@ class HandEnv(Env):
         self._reset_objects(rngs)
         for b, sh in enumerate(self.hands):
             w = self._start_wrist(b, rngs[b])
-            sh.set_qpos(self.hand.rest_q, wrist=w)
-            self._target_q[b] = self.hand.rest_q
+            sh.set_qpos(self.start_q(), wrist=w)
+            self._target_q[b] = self.start_q()
             self._target_w[b] = w
         self._contact[:] = False
         self._step, self._time = 0, 0.0

@@ -106,7 +106,7 @@ class PlasticineEnv(HandEnv):
         self._x_cache = self._active_cache = None
 
     def _start_wrist(self, b: int, rng: np.random.Generator) -> np.ndarray:
-        """The rest-pose hand's particle box centred over the dough (x, y: dough.center + wrist_start
+        """The start-pose hand's particle box centred over the dough (x, y: dough.center + wrist_start
         xy); height: the lowest hand particle above the dough's footprint sits wrist_start z above
         the dough's top, so a press of depth d reaches d - z into it. Why not the lowest particle of
         the whole hand: a part outside the footprint (Ability's thumb base hangs 1.8 cm below its
@@ -115,7 +115,7 @@ class PlasticineEnv(HandEnv):
         lowest particle of the hand is used."""
         cfg = self.config
         q = np.asarray(cfg.wrist_start[3:], float)
-        X = self.rest_particles(q)
+        X = self.start_particles(q)
         lo, hi = X.min(0), X.max(0)
         jit = rng.uniform(-1, 1, 2) * cfg.wrist_start_jitter if cfg.wrist_start_jitter > 0 else np.zeros(2)
         target_xy = np.array([cfg.dough.center[0] + cfg.wrist_start[0] + jit[0],

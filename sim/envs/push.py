@@ -30,6 +30,9 @@ def box_surface_points(size: np.ndarray, n: int, seed: int) -> np.ndarray:
     return np.asarray(cand)[idx].astype(np.float32)
 
 
+FRONT_DEPTH = 0.03  # [m] the hand's front part, aimed at the box by the reset (see _start_wrist)
+
+
 class PushEnv(HandEnv):
     task = "push"
 
@@ -53,6 +56,12 @@ class PushEnv(HandEnv):
         self._link_of = [{id(c): i for i, c in enumerate(sh.link_order)} for sh in self.hands]
         self._contact_now = np.zeros((self.B, len(self.link_names)), bool)
 
+    def start_q(self) -> np.ndarray:
+        """The Push primitive's start pose (e.g. a tucked thumb) where the hand has one: the reset
+        aims that hand at the box (the human's rest thumb hangs 6 cm below its fingers)."""
+        push = self.hand.primitives().get("Push")
+        return self.hand.rest_q if push is None else push.q0
+
     # ---- objects -----------------------------------------------------------------------------
     def _reset_objects(self, rngs: list[np.random.Generator]) -> None:
         import sapien
@@ -68,19 +77,30 @@ class PushEnv(HandEnv):
         self._contact_now[:] = False
 
     def _start_wrist(self, b: int, rng: np.random.Generator) -> np.ndarray:
-        """The rest-pose hand behind the box along -x: its front (largest x) wrist_start x behind
-        the box's bounding circle, centred on the box in y (+ wrist_start y), its lowest particle
-        wrist_start z above the table."""
+        """The start-pose hand behind the box along -x, aimed by its front part (the particles within
+        FRONT_DEPTH of its front-most point: the fingers of a hand pointing +x): the front-most
+        point wrist_start x behind the box's -x face at the box's yaw, the front part centred on
+        the box in y (+ wrist_start y) and its lowest particle wrist_start z above the table,
+        the whole hand never closer than TABLE_CLEARANCE to it. Why not the whole hand's bounding
+        box: a hand whose lowest part is not its front (Shadow's forearm, the human wrist, an
+        outstretched thumb) held its fingers over the box or beside it, and random pushes went
+        past (measured with the bounding box: 0 of 8 Shadow and 1 of 8 Ability pushes touched)."""
+        from sim.envs.plasticine import TABLE_CLEARANCE
+
         cfg = self.config
         q = np.asarray(cfg.wrist_start[3:], float)
-        lo, hi = self.rest_extent(q)
+        X = self.start_particles(q)
+        front = X[X[:, 0] >= X[:, 0].max() - FRONT_DEPTH]
         jit = rng.uniform(-1, 1, 2) * cfg.wrist_start_jitter if cfg.wrist_start_jitter > 0 else np.zeros(2)
-        c = np.asarray(self.boxes[b].entity.pose.p, float)
-        r = 0.5 * float(np.hypot(cfg.box.size[0], cfg.box.size[1]))
-        target = np.array([c[0] - r - cfg.wrist_start[0] + jit[0], c[1] + cfg.wrist_start[1] + jit[1],
-                           cfg.wrist_start[2]])
-        here = np.array([hi[0], (lo[1] + hi[1]) / 2, lo[2]])
-        return np.concatenate([target - here, q / np.linalg.norm(q)])
+        pose = self.boxes[b].entity.pose
+        c, qb = np.asarray(pose.p, float), np.asarray(pose.q, float)
+        yaw = 2.0 * np.arctan2(qb[3], qb[0])  # the box only turns about z
+        half = np.asarray(cfg.box.size, float) / 2
+        face = c[0] - (half[0] * abs(np.cos(yaw)) + half[1] * abs(np.sin(yaw)))  # support along -x
+        shift = np.array([face - cfg.wrist_start[0] + jit[0] - X[:, 0].max(),
+                          c[1] + cfg.wrist_start[1] + jit[1] - (front[:, 1].min() + front[:, 1].max()) / 2,
+                          max(cfg.wrist_start[2] - front[:, 2].min(), TABLE_CLEARANCE - X[:, 2].min())])
+        return np.concatenate([shift, q / np.linalg.norm(q)])
 
     def _physics_step(self, last: bool) -> None:
         for scene in self.scenes:
