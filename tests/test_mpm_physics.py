@@ -36,7 +36,10 @@ def test_free_fall_follows_g_t2_over_2_until_contact(lab):
     np.testing.assert_allclose(dz, -G * dt * dt * n * (n + 1) / 2, atol=2e-6)
     # ... which is g t^2 / 2 up to the first-order term g t dt / 2
     assert np.abs(dz + G * t * t / 2).max() <= G * t * dt / 2 + 2e-6
-    np.testing.assert_allclose(out.v[0, act, 2], -G * t, rtol=1e-5)
+    # float32: each of the 250 grid -> particle transfers rounds v (ulp(0.49) = 6e-8) by a
+    # position-dependent amount; up to 250 x 3e-8 = 7.5e-6 (1.5e-5 relative). CUDA's fused
+    # multiply-adds measured 1.02e-5 relative on an H100 (the CPU stays under 1e-5)
+    np.testing.assert_allclose(out.v[0, act, 2], -G * t, rtol=2e-5)
     np.testing.assert_allclose(out.x[0, act, :2], st.x[0, act, :2], atol=1e-6)
     np.testing.assert_allclose(out.F[0, act], np.broadcast_to(np.eye(3), out.F[0, act].shape), atol=1e-5)
 
