@@ -7,13 +7,7 @@ from crosshand.errors import AssetError, ConfigError
 from sim.sdf import mesh_bake
 from sim.sdf.mesh_bake import bake_mesh_sdf, repair_signs, sign_inconsistent
 
-HALF = np.array([0.05, 0.03, 0.02])
-R = 0.03
-
-
-def box_sdf(p):
-    q = np.abs(p) - HALF
-    return np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(1), 0)
+from sdf_shapes import HALF, R, box_sdf
 
 
 def nodes(b):

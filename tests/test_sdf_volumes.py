@@ -7,17 +7,7 @@ import pytest
 
 from sim.sdf.mesh_bake import BakedSDF
 
-HALF = np.array([0.05, 0.03, 0.02])
-R = 0.03
-
-
-def box_sdf(p):
-    q = np.abs(p) - HALF
-    return np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(1), 0)
-
-
-def sphere_sdf(p):
-    return np.linalg.norm(p, axis=1) - R
+from sdf_shapes import HALF, R, box_sdf, sphere_sdf
 
 
 def analytic_bake(sdf, half_box: np.ndarray, spacing: float, key: str) -> BakedSDF:
