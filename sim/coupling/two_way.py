@@ -136,16 +136,37 @@ class HandMPMCoupling:
         return self.state
 
     def physics_step(self, hands: Sequence["SapienHand"], scenes: Sequence) -> CouplingState:
-        """Steps 1-5 for all scenes (SAPIEN and MPM advance by one physics step h)."""
+        """Steps 1-5 for all scenes (SAPIEN and MPM advance by one physics step h). A non-finite
+        reaction or link pose (a dead link) raises SimulationError naming the scene and link, with
+        `scenes` set to the affected scenes, before it reaches SAPIEN or the material."""
         if self.config.two_way:
+            self._refuse_nonfinite(np.concatenate([self.state.force, self.state.torque], axis=-1),
+                                   "the MPM reaction on it is not finite (the material blew up; see "
+                                   "the solver's stability settings)")
             for b, sh in enumerate(hands):
                 sh.apply_link_force_torque(self.state.force[b], self.state.torque[b])
         start = [link_poses_pq(sh) for sh in hands]
         for scene in scenes:
             scene.step()
         end = [link_poses_pq(sh) for sh in hands]
+        self._refuse_nonfinite(np.stack([np.concatenate(pq, axis=-1) for pq in end]),
+                               "its pose is not finite after the SAPIEN step (the articulation blew up: "
+                               "forces too large for physics_dt, see sim/coupling/README.md, stability)")
         stack = lambda poses, k: np.stack([x[k] for x in poses])  # noqa: E731
         return self.mpm_step((stack(start, 0), stack(start, 1)), (stack(end, 0), stack(end, 1)))
+
+    def _refuse_nonfinite(self, per_link: np.ndarray, why: str) -> None:
+        """per_link [B, L, k]: raise SimulationError for the scenes holding a NaN / inf."""
+        bad = ~np.isfinite(per_link).all(axis=-1)  # [B, L]
+        if bad.any():
+            from crosshand.errors import SimulationError
+
+            scenes = [int(b) for b in np.flatnonzero(bad.any(axis=1))]
+            link = self.colliders.link_names[int(np.flatnonzero(bad[scenes[0]])[0])]
+            err = SimulationError(f"scene {scenes[0]}: hand link {link!r} is dead: {why} "
+                                  f"(scenes affected: {scenes})")
+            err.scenes = scenes  # type: ignore[attr-defined]  (the generator reruns the others)
+            raise err
 
     # ---- state -------------------------------------------------------------------------------
     def get_state(self) -> CouplingState:

@@ -139,7 +139,8 @@ class PlasticineEnv(HandEnv):
         try:
             self.coupling.physics_step(self.hands, self.scenes)
         except SimulationError as e:
-            e.scenes = self.bad_scenes()  # type: ignore[attr-defined]  (the generator reruns the others)
+            if not getattr(e, "scenes", None):  # the coupling names dead-link scenes itself
+                e.scenes = self.bad_scenes()  # type: ignore[attr-defined]  (the generator reruns the others)
             raise
         self._x_cache = None
 
