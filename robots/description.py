@@ -99,11 +99,15 @@ class PrimitiveSpec:
         others close fully so only n_fingers touch).
     rotate_fraction: share of the trajectory spent turning the wrist to `yaw` before the
         fingers/palm act (the rest of the steps).
+    start_pitch: [rad] tilt of the wrist about its own y axis in the primitive's start pose
+        (positive: fingers down), which the task env places the hand in. Push uses it where a tall
+        part behind the fingers (Shadow's forearm) would otherwise hold them over the box.
     """
     bounds: dict[str, list[float]] = field(default_factory=dict)
     start: dict[str, float] = field(default_factory=dict)
     groups: dict[str, dict[str, float]] = field(default_factory=dict)
     rotate_fraction: float = 0.3
+    start_pitch: float = 0.0
 
 
 PRIMITIVE_PARAMS = {
@@ -190,6 +194,8 @@ class HandDescription:
                     raise bad(f"primitives.{pname}: {j!r} is not an actuated joint")
             if not 0.0 <= spec.rotate_fraction < 1.0:
                 raise bad(f"primitives.{pname}.rotate_fraction must be in [0, 1), got {spec.rotate_fraction}")
+            if not abs(spec.start_pitch) <= 1.2:
+                raise bad(f"primitives.{pname}.start_pitch must be an angle within +-1.2 rad, got {spec.start_pitch}")
             if pname == "Push":
                 lo, hi = spec.bounds["n_fingers"]
                 if lo < 0 or hi > len(spec.groups):

@@ -130,3 +130,24 @@ def test_reset_aims_the_hands_front_at_the_box_face(yaw):
     assert front[:, 2].min() < 2 * hz - 0.01  # the fingers reach the box, not over it
     np.testing.assert_allclose(obs.qpos[0], env.hand.primitives()["Push"].q0, atol=2e-3)
     env.close()
+
+
+def test_push_start_pitch_tilts_the_reset_wrist_and_keeps_the_aim(env):
+    """A Push spec's start_pitch (Shadow's, for its forearm) tilts the reset wrist about its own y
+    axis, fingers down, and the front part is still aimed wrist_start x before the box face."""
+    from crosshand.frames import quat_multiply
+
+    spec = env.hand.primitives()["Push"].spec
+    old = spec.start_pitch
+    try:
+        spec.start_pitch = 0.3
+        obs = env.reset(0)
+    finally:
+        spec.start_pitch = old
+    q = np.asarray(env.config.wrist_start[3:], float)
+    want = quat_multiply(q / np.linalg.norm(q), np.array([np.cos(0.15), 0.0, np.sin(0.15), 0.0]))
+    got = obs.wrist_pose[0, 3:].astype(np.float64)
+    assert min(np.abs(got - want).max(), np.abs(got + want).max()) < 1e-5, (got, want)
+    H = obs.hand_particles[0].astype(np.float64)
+    face = env.box_state().pose[0, 0] - env.config.box.size[0] / 2
+    np.testing.assert_allclose(H[:, 0].max(), face - env.config.wrist_start[0], atol=2e-4)

@@ -31,6 +31,8 @@ def test_decode_fills_defaults_and_overrides():
     ({"primitives": {"PalmPress": {"bounds": {"yaw": [1, 0], "dz": [0, 0]}}}}, "low <= high"),
     ({"fingers": {"index": {"joints": ["q"], "tip_link": "t"}}}, "fingers.index"),
     ({"particles": {"geometry": "surface"}}, "particles.geometry"),
+    ({"primitives": {"PalmPress": {"bounds": {"yaw": [0, 1], "dz": [-0.01, 0]}, "start_pitch": 2.0}}},
+     "PalmPress.start_pitch"),
 ])
 def test_bad_descriptions_name_the_key(extra, words):
     with pytest.raises(ConfigError, match=words):

@@ -44,6 +44,7 @@ primitives:
   Push:
     bounds: {dx: [0.0, 0.05], dy: [-0.03, 0.03], n_fingers: [1.0, 4.0]}
     start: {THJ5: 0.1297, THJ4: 0.0, THJ3: -0.2094, THJ2: 0.6981, THJ1: 1.4055}
+    start_pitch: 0.2   # fingers tilted down: the 15 cm forearm held them 5.8-7.2 cm up, over a 6 cm box
     groups:
       index: {FFJ3: 1.4137, FFJ2: 1.4137, FFJ1: 1.4137}
       middle: {MFJ3: 1.4137, MFJ2: 1.4137, MFJ1: 1.4137}

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from crosshand.errors import SchemaError
-from crosshand.frames import pose_to_matrix, quat_to_matrix
+from crosshand.frames import pose_to_matrix, quat_multiply, quat_to_matrix
 from sim.envs.base import EnvState, RigidBodyState
 from sim.envs.config import PushConfig
 from sim.envs.hand_env import HandEnv
@@ -62,6 +62,15 @@ class PushEnv(HandEnv):
         push = self.hand.primitives().get("Push")
         return self.hand.rest_q if push is None else push.q0
 
+    def start_quaternion(self) -> np.ndarray:
+        """Reset wrist orientation (wxyz): wrist_start's, tilted about the wrist's own y axis by the
+        Push primitive's start_pitch (fingers down)."""
+        q = np.asarray(self.config.wrist_start[3:], float)
+        q = q / np.linalg.norm(q)
+        push = self.hand.primitives().get("Push")
+        pitch = 0.0 if push is None else float(push.spec.start_pitch)
+        return quat_multiply(q, np.array([np.cos(pitch / 2), 0.0, np.sin(pitch / 2), 0.0]))
+
     # ---- objects -----------------------------------------------------------------------------
     def _reset_objects(self, rngs: list[np.random.Generator]) -> None:
         import sapien
@@ -88,7 +97,7 @@ class PushEnv(HandEnv):
         from sim.envs.plasticine import TABLE_CLEARANCE
 
         cfg = self.config
-        q = np.asarray(cfg.wrist_start[3:], float)
+        q = self.start_quaternion()
         X = self.start_particles(q)
         front = X[X[:, 0] >= X[:, 0].max() - FRONT_DEPTH]
         jit = rng.uniform(-1, 1, 2) * cfg.wrist_start_jitter if cfg.wrist_start_jitter > 0 else np.zeros(2)
@@ -100,7 +109,7 @@ class PushEnv(HandEnv):
         shift = np.array([face - cfg.wrist_start[0] + jit[0] - X[:, 0].max(),
                           c[1] + cfg.wrist_start[1] + jit[1] - (front[:, 1].min() + front[:, 1].max()) / 2,
                           max(cfg.wrist_start[2] - front[:, 2].min(), TABLE_CLEARANCE - X[:, 2].min())])
-        return np.concatenate([shift, q / np.linalg.norm(q)])
+        return np.concatenate([shift, q])
 
     def _physics_step(self, last: bool) -> None:
         for scene in self.scenes:
