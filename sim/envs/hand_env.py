@@ -17,6 +17,7 @@ from crosshand.frames import matrix_to_pose, pose_to_matrix, quat_normalize, qua
 from sim.envs.base import Action, ActionSequence, Env, EnvSpec, EnvState, Observation
 from sim.envs.config import EnvConfig
 
+TABLE_CLEARANCE = 0.002  # [m] the reset hand's lowest particle stays at least this far above the table
 TASK_PRIMITIVES = {"plasticine": ("FingersPinch", "PalmPress", "ThumbPinch"), "push": ("Push",)}
 
 

@@ -19,11 +19,10 @@ import numpy as np
 from crosshand.errors import ConfigError, SchemaError
 from sim.envs.base import CouplingState, EnvState
 from sim.envs.config import PlasticineConfig
-from sim.envs.hand_env import HandEnv
+from sim.envs.hand_env import TABLE_CLEARANCE, HandEnv
 
 MATERIAL = "plasticine"
 COLLIDERS = "hand"
-TABLE_CLEARANCE = 0.002  # [m] the reset hand's lowest particle stays at least this far above the table
 
 
 def domain_grid(cfg: PlasticineConfig) -> tuple[tuple[float, float, float], tuple[int, int, int]]:

@@ -16,7 +16,7 @@ from crosshand.errors import SchemaError
 from crosshand.frames import pose_to_matrix, quat_multiply, quat_to_matrix
 from sim.envs.base import EnvState, RigidBodyState
 from sim.envs.config import PushConfig
-from sim.envs.hand_env import HandEnv
+from sim.envs.hand_env import TABLE_CLEARANCE, HandEnv
 
 
 def box_surface_points(size: np.ndarray, n: int, seed: int) -> np.ndarray:
@@ -94,8 +94,6 @@ class PushEnv(HandEnv):
         box: a hand whose lowest part is not its front (Shadow's forearm, the human wrist, an
         outstretched thumb) held its fingers over the box or beside it, and random pushes went
         past (measured with the bounding box: 0 of 8 Shadow and 1 of 8 Ability pushes touched)."""
-        from sim.envs.plasticine import TABLE_CLEARANCE
-
         cfg = self.config
         q = self.start_quaternion()
         X = self.start_particles(q)
