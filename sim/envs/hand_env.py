@@ -13,7 +13,7 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from crosshand.errors import ConfigError, SchemaError
-from crosshand.frames import matrix_to_pose, pose_to_matrix, quat_normalize, quat_slerp
+from crosshand.frames import matrix_to_pose, pose_to_matrix, quat_multiply, quat_normalize, quat_slerp
 from sim.envs.base import Action, ActionSequence, Env, EnvSpec, EnvState, Observation
 from sim.envs.config import EnvConfig
 
@@ -116,6 +116,42 @@ class HandEnv(Env):
         """Joint positions [dof] reset() puts the hand in: its rest pose (tasks whose primitives
         start elsewhere override this, so the first action does not jump)."""
         return self.hand.rest_q
+
+    def start_quaternion(self) -> np.ndarray:
+        """Reset wrist orientation (wxyz): wrist_start's, tilted about the wrist's own y axis by
+        the start_pitch of this task's primitives (fingers down for positive; they must agree, the
+        reset happens before a primitive is chosen). Shadow's forearm needs it: level, it holds the
+        palm 2.6 cm over a 2.8 cm dough and its fingers over a 6 cm box."""
+        q = np.asarray(self.config.wrist_start[3:], float)
+        q = q / np.linalg.norm(q)
+        prims = self.hand.primitives()
+        pitches = {n: float(prims[n].spec.start_pitch) for n in self.primitive_names()}
+        if len(set(pitches.values())) > 1:
+            raise ConfigError(f"hand {self.hand.uid}: the {self.task} primitives disagree on start_pitch "
+                              f"{pitches}; the reset pose serves them all, give them one value")
+        pitch = next(iter(pitches.values()), 0.0)
+        return quat_multiply(q, np.array([np.cos(pitch / 2), 0.0, np.sin(pitch / 2), 0.0]))
+
+    def working_mask(self) -> np.ndarray:
+        """[Ne] bool: the hand particles of the palm and the fingers (the parent link of each finger's
+        first joint and every link below it). Placement centres these over the object, not the
+        whole hand: Shadow's 25 cm forearm put the bounding box's centre, and so the forearm,
+        over the dough. A hand without finger semantics: every particle."""
+        urdf, fingers = self.hand.urdf, self.hand.description.fingers
+        palms = {urdf.joints[f.joints[0]].parent for f in fingers.values() if f.joints}
+        if not palms:
+            return np.ones(len(self.spec.hand_link_ids), bool)
+
+        def below_a_palm(link: str) -> bool:
+            while link not in palms:
+                j = urdf.parent_joint(link)
+                if j is None:
+                    return False
+                link = j.parent
+            return True
+
+        working = [below_a_palm(n) for n in self.link_names]
+        return np.asarray(working)[self.spec.hand_link_ids]
 
     def start_particles(self, quaternion: Sequence[float]) -> np.ndarray:
         """[Ne, 3] hand particles in the start pose (start_q) for a wrist at the origin with this

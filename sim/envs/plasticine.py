@@ -105,26 +105,27 @@ class PlasticineEnv(HandEnv):
         self._x_cache = self._active_cache = None
 
     def _start_wrist(self, b: int, rng: np.random.Generator) -> np.ndarray:
-        """The start-pose hand's particle box centred over the dough (x, y: dough.center + wrist_start
-        xy); height: the lowest hand particle above the dough's footprint sits wrist_start z above
+        """The box of the start-pose hand's palm and fingers (working_mask: Shadow's forearm is not
+        centred) over the dough (x, y: dough.center + wrist_start xy); height: the lowest hand particle above the dough's footprint sits wrist_start z above
         the dough's top, so a press of depth d reaches d - z into it. Why not the lowest particle of
         the whole hand: a part outside the footprint (Ability's thumb base hangs 1.8 cm below its
         palm) would hold the palm so high that most presses never touch. The hand is never put
         closer than TABLE_CLEARANCE to the table; without any particle over the footprint the
         lowest particle of the hand is used."""
         cfg = self.config
-        q = np.asarray(cfg.wrist_start[3:], float)
+        q = self.start_quaternion()
         X = self.start_particles(q)
-        lo, hi = X.min(0), X.max(0)
+        lo = X.min(0)
+        W = X[self.working_mask()]
         jit = rng.uniform(-1, 1, 2) * cfg.wrist_start_jitter if cfg.wrist_start_jitter > 0 else np.zeros(2)
         target_xy = np.array([cfg.dough.center[0] + cfg.wrist_start[0] + jit[0],
                               cfg.dough.center[1] + cfg.wrist_start[1] + jit[1]])
-        shift_xy = target_xy - (lo[:2] + hi[:2]) / 2
+        shift_xy = target_xy - (W[:, :2].min(0) + W[:, :2].max(0)) / 2
         xy = X[:, :2] + shift_xy
         over = np.all((xy >= self._dough_xy[b, 0]) & (xy <= self._dough_xy[b, 1]), axis=1)
         low = X[over, 2].min() if over.any() else lo[2]
         shift_z = max(self._dough_top[b] + cfg.wrist_start[2] - low, TABLE_CLEARANCE - lo[2])
-        return np.concatenate([shift_xy, [shift_z], q / np.linalg.norm(q)])
+        return np.concatenate([shift_xy, [shift_z], q])
 
     def _after_hand_teleport(self) -> None:
         from sim.coupling.two_way import link_poses_pq

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from crosshand.errors import SchemaError
-from crosshand.frames import pose_to_matrix, quat_multiply, quat_to_matrix
+from crosshand.frames import pose_to_matrix, quat_to_matrix
 from sim.envs.base import EnvState, RigidBodyState
 from sim.envs.config import PushConfig
 from sim.envs.hand_env import TABLE_CLEARANCE, HandEnv
@@ -61,15 +61,6 @@ class PushEnv(HandEnv):
         aims that hand at the box (the human's rest thumb hangs 6 cm below its fingers)."""
         push = self.hand.primitives().get("Push")
         return self.hand.rest_q if push is None else push.q0
-
-    def start_quaternion(self) -> np.ndarray:
-        """Reset wrist orientation (wxyz): wrist_start's, tilted about the wrist's own y axis by the
-        Push primitive's start_pitch (fingers down)."""
-        q = np.asarray(self.config.wrist_start[3:], float)
-        q = q / np.linalg.norm(q)
-        push = self.hand.primitives().get("Push")
-        pitch = 0.0 if push is None else float(push.spec.start_pitch)
-        return quat_multiply(q, np.array([np.cos(pitch / 2), 0.0, np.sin(pitch / 2), 0.0]))
 
     # ---- objects -----------------------------------------------------------------------------
     def _reset_objects(self, rngs: list[np.random.Generator]) -> None:
