@@ -83,6 +83,7 @@ class HandEnv(Env):
         self._obs: Optional[Observation] = None
         self._dof = dof
         self._start_particles_cache: dict[tuple, np.ndarray] = {}
+        self.start_quaternion()  # primitives disagreeing on start_pitch: refused here, not at the first reset
 
     # ---- subclass hooks ----------------------------------------------------------------------
     def _reset_objects(self, rngs: list[np.random.Generator]) -> None:

@@ -105,9 +105,10 @@ class PlasticineEnv(HandEnv):
         self._x_cache = self._active_cache = None
 
     def _start_wrist(self, b: int, rng: np.random.Generator) -> np.ndarray:
-        """The box of the start-pose hand's palm and fingers (working_mask: Shadow's forearm is not
-        centred) over the dough (x, y: dough.center + wrist_start xy); height: the lowest hand particle above the dough's footprint sits wrist_start z above
-        the dough's top, so a press of depth d reaches d - z into it. Why not the lowest particle of
+        """The box of the start-pose hand's palm and fingers (working_mask: not Shadow's forearm)
+        centred over the dough (x, y: dough.center + wrist_start xy); height: the lowest hand
+        particle above the dough's footprint sits wrist_start z above the dough's top, so a press
+        of depth d reaches d - z into it. Why not the lowest particle of
         the whole hand: a part outside the footprint (Ability's thumb base hangs 1.8 cm below its
         palm) would hold the palm so high that most presses never touch. The hand is never put
         closer than TABLE_CLEARANCE to the table; without any particle over the footprint the
