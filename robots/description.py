@@ -100,8 +100,9 @@ class PrimitiveSpec:
     rotate_fraction: share of the trajectory spent turning the wrist to `yaw` before the
         fingers/palm act (the rest of the steps).
     start_pitch: [rad] tilt of the wrist about its own y axis in the primitive's start pose
-        (positive: fingers down), which the task env places the hand in. Push uses it where a tall
-        part behind the fingers (Shadow's forearm) would otherwise hold them over the box.
+        (positive: fingers down), which the task env resets the hand to (a task's primitives share
+        one value). Shadow uses it: level, its forearm holds the palm over the dough and the
+        fingers over the box.
     """
     bounds: dict[str, list[float]] = field(default_factory=dict)
     start: dict[str, float] = field(default_factory=dict)
