@@ -45,6 +45,12 @@ def link_poses_pq(sh: "SapienHand") -> tuple[np.ndarray, np.ndarray]:
     return pq[:, :3], pq[:, 3:]
 
 
+def stacked_link_poses(hands: Sequence["SapienHand"]) -> tuple[np.ndarray, np.ndarray]:
+    """link_poses_pq of every scene's hand: ([B, L, 3], [B, L, 4])."""
+    poses = [link_poses_pq(sh) for sh in hands]
+    return np.stack([p for p, _ in poses]), np.stack([q for _, q in poses])
+
+
 def link_com_local(sh: "SapienHand") -> np.ndarray:
     """[L, 3] centre of mass of each link in its link frame (what PhysX uses)."""
     return np.array([c.cmass_local_pose.p for c in sh.link_order], np.float64)
@@ -145,15 +151,14 @@ class HandMPMCoupling:
                                    "the solver's stability settings)")
             for b, sh in enumerate(hands):
                 sh.apply_link_force_torque(self.state.force[b], self.state.torque[b])
-        start = [link_poses_pq(sh) for sh in hands]
+        start = stacked_link_poses(hands)
         for scene in scenes:
             scene.step()
-        end = [link_poses_pq(sh) for sh in hands]
-        self._refuse_nonfinite(np.stack([np.concatenate(pq, axis=-1) for pq in end]),
+        end = stacked_link_poses(hands)
+        self._refuse_nonfinite(np.concatenate(end, axis=-1),
                                "its pose is not finite after the SAPIEN step (the articulation blew up: "
                                "forces too large for physics_dt, see sim/coupling/README.md, stability)")
-        stack = lambda poses, k: np.stack([x[k] for x in poses])  # noqa: E731
-        return self.mpm_step((stack(start, 0), stack(start, 1)), (stack(end, 0), stack(end, 1)))
+        return self.mpm_step(start, end)
 
     def _refuse_nonfinite(self, per_link: np.ndarray, why: str) -> None:
         """per_link [B, L, k]: raise SimulationError for the scenes holding a NaN / inf."""

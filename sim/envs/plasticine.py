@@ -129,10 +129,9 @@ class PlasticineEnv(HandEnv):
         return np.concatenate([shift_xy, [shift_z], q])
 
     def _after_hand_teleport(self) -> None:
-        from sim.coupling.two_way import link_poses_pq
+        from sim.coupling.two_way import stacked_link_poses
 
-        poses = [link_poses_pq(sh) for sh in self.hands]
-        self.coupling.place(np.stack([p for p, _ in poses]), np.stack([q for _, q in poses]))
+        self.coupling.place(*stacked_link_poses(self.hands))
 
     def _physics_step(self, last: bool) -> None:
         from crosshand.errors import SimulationError
