@@ -1,19 +1,34 @@
 """crosshand: cross-embodiment particle world models for dexterous manipulation.
 
+Every package installs under one import root: the folders `robots/ sim/ learn/ plan/ real/
+diagnose/` at the top of the repository become `crosshand.robots`, `crosshand.sim`, ... (so no
+generic top-level name such as `sim` or `robots` lands in site-packages), and `crosshand/` holds
+the base layer (`crosshand.core`) and the CLI on top.
+
 Exact versions for CI live in constraints.txt; the ranges here are what the code supports.
 """
 from setuptools import find_packages, setup
 
-TOP_LEVEL = ("crosshand", "sim", "learn", "plan", "robots", "real", "diagnose")
+SUBPACKAGE_DIRS = ("robots", "sim", "learn", "plan", "real", "diagnose")
+
+packages = find_packages(include=["crosshand", "crosshand.*"])
+package_dir = {"crosshand": "crosshand"}
+for folder in SUBPACKAGE_DIRS:
+    root = f"crosshand.{folder}"
+    package_dir[root] = folder
+    packages += [root] + [f"{root}.{p}" for p in find_packages(where=folder)]
 
 setup(
     name="crosshand",
     version="0.1.0",
     description="Cross-embodiment world models for dexterous manipulation (MLS-MPM + SAPIEN data, "
-    "graph-network dynamics, CEM planning, model diagnosis)",
+    "graph-network dynamics)",
     python_requires=">=3.10",
-    packages=find_packages(include=[p for name in TOP_LEVEL for p in (name, name + ".*")]),
-    include_package_data=True,
+    packages=packages,
+    package_dir=package_dir,
+    # The hand URDFs and meshes ship with the package (licences and provenance beside them).
+    package_data={"crosshand.robots": ["assets/**/*", "README.md"],
+                  "crosshand.sim": ["**/README.md"]},
     install_requires=[
         "numpy>=1.24,<2",  # taichi 1.7 and sapien 3.0 wheels are built against numpy 1.x
         "torch>=2.3,<3",
@@ -28,21 +43,14 @@ setup(
         "draccus>=0.10,<0.12",
         "rich>=13,<16",
         "matplotlib>=3.7,<4",
-        "imageio>=2.31,<3",
+        "pillow>=9",
         "scipy>=1.11,<2",
-        "pykdtree>=1.3,<2",
         "pyyaml>=6,<7",
         "lxml>=4.9,<7",
         "ray>=2.9,<3",
-        "plotly>=5,<8",
-        "cma>=3.3,<5",
-        "geomloss>=0.2.6,<0.4",
     ],
     extras_require={
         "dev": ["pytest>=8,<10", "pytest-timeout>=2.2,<3"],
-        # Hardware SDKs are imported only inside their driver modules (real/drivers/*).
-        "hardware": ["xarm-python-sdk>=1.13", "pyserial>=3.5", "pyrealsense2>=2.54"],
-        "perception": ["open3d>=0.18"],
     },
     entry_points={
         "console_scripts": ["crosshand=crosshand.cli:main"],

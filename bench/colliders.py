@@ -32,11 +32,11 @@ def _fingers(S: int, centre: np.ndarray, top: float, dx: float) -> tuple[np.ndar
 def build(kind: str, B: int, R: int, n: int, S: int, guard: bool = True):
     import trimesh
 
-    from sim.effects import Boundary, Gravity
-    from sim.effects.colliders import Colliders, ShapeSpec
-    from sim.materials import VonMises
-    from sim.mpm import GridConfig, Solver, SolverConfig
-    from sim.mpm.particles import ParticleSet, assemble_state, sample_box
+    from crosshand.sim.effects import Boundary, Gravity
+    from crosshand.sim.effects.colliders import Colliders, ShapeSpec
+    from crosshand.sim.materials import VonMises
+    from crosshand.sim.mpm import GridConfig, Solver, SolverConfig
+    from crosshand.sim.mpm.particles import ParticleSet, assemble_state, sample_box
 
     dx = 1.0 / R
     side = (n / 8) ** (1 / 3) * dx
@@ -62,7 +62,7 @@ def build(kind: str, B: int, R: int, n: int, S: int, guard: bool = True):
 
 
 def run(arch: str, S: int, substeps: int, repeats: int, guard: bool = True, bake: bool = True) -> None:
-    from sim import backend
+    from crosshand.sim import backend
 
     backend.init(arch)
     import taichi as ti
@@ -92,11 +92,11 @@ def run(arch: str, S: int, substeps: int, repeats: int, guard: bool = True, bake
 
 
 def _bake_times() -> None:
-    from crosshand.errors import AssetError
-    from sim.sdf.mesh_bake import bake_mesh_file
+    from crosshand.core.errors import AssetError
+    from crosshand.sim.sdf.mesh_bake import bake_mesh_file
 
     try:
-        from crosshand.assets import asset_root
+        from crosshand.robots.asset_paths import asset_root
 
         root = asset_root()
     except AssetError:

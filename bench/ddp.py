@@ -48,7 +48,7 @@ def device_description(cuda: bool) -> str:
 
 
 def write_data(root: Path, episodes: int, box: tuple[int, int, int]) -> Path:
-    from learn.data.synthetic import PushingSpec, write_pushing_dataset
+    from crosshand.learn.data.synthetic import PushingSpec, write_pushing_dataset
 
     write_pushing_dataset(root / "sim", episodes, "ball", "sim", seed=0, spec=PushingSpec(box_n=box))
     return root / "sim"
@@ -87,9 +87,9 @@ def bench_train(a, data: Path, work: Path, cuda: bool) -> list[dict]:
 
 def _trial(trial: dict, sweep: dict) -> dict:
     """One short training run (the bench's unit of sweep work); runs inside a Ray worker."""
-    from crosshand.config import load_config
-    from learn.train.config import TrainConfig
-    from learn.train.trainer import train
+    from crosshand.core.config import load_config
+    from crosshand.learn.train.config import TrainConfig
+    from crosshand.learn.train.trainer import train
 
     cfg = load_config(TrainConfig, sweep["config"], sweep["overrides"] + [f"run_dir={sweep['runs']}/{trial['id']}",
                                                                           f"seed={trial['seed']}"])
@@ -99,7 +99,7 @@ def _trial(trial: dict, sweep: dict) -> dict:
 
 
 def _warm_worker() -> int:
-    import learn.train.trainer  # noqa: F401  (torch and the learn stack)
+    import crosshand.learn.train.trainer  # noqa: F401  (torch and the learn stack)
 
     time.sleep(2.0)
     return os.getpid()
@@ -108,7 +108,7 @@ def _warm_worker() -> int:
 def bench_sweep(a, data: Path, work: Path, cuda: bool) -> list[dict]:
     import ray
 
-    from learn.sweep.runner import run_trials
+    from crosshand.learn.sweep.runner import run_trials
 
     device = "auto" if cuda else "cpu"
     rows = []

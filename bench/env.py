@@ -29,15 +29,15 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def _sync():
-    from sim import backend
+    from crosshand.sim import backend
 
     backend.require().sync()
 
 
 def bench_plasticine(args, device: str) -> None:
-    from sim.envs import load_env_config, make_env
-    from sim.mpm import SolverConfig
-    from sim.mpm.solver import Solver
+    from crosshand.sim.envs import load_env_config, make_env
+    from crosshand.sim.mpm import SolverConfig
+    from crosshand.sim.mpm.solver import Solver
 
     cfg = load_env_config(args.preset, [f"batch={args.batch}", f"hand={args.hand}"] + args.overrides)
     t0 = time.perf_counter()
@@ -119,7 +119,7 @@ def bench_plasticine(args, device: str) -> None:
 
 
 def bench_push(args, device: str) -> None:
-    from sim.envs import load_env_config, make_env
+    from crosshand.sim.envs import load_env_config, make_env
 
     cfg = load_env_config(args.push_preset, [f"batch={args.batch}", f"hand={args.hand}"])
     env = make_env(cfg)
@@ -152,7 +152,7 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-push", action="store_true")
     ap.add_argument("overrides", nargs="*", help="dotted overrides of the plasticine preset, e.g. mpm.dx=0.008")
     args = ap.parse_args(argv)
-    from sim import backend
+    from crosshand.sim import backend
 
     backend.init(args.arch)
     device = backend.device_name()

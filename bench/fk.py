@@ -1,4 +1,4 @@
-"""Batched FK + hand particles per second: robots.kinematics against calling pytorch-kinematics'
+"""Batched FK + hand particles per second: crosshand.robots.kinematics against calling pytorch-kinematics'
 public API plus a naive per-link transform loop, measured in the same run on the same inputs.
 
     python bench/fk.py                           # CPU, 1 / 1k / 100k configurations, Shadow (no forearm)
@@ -80,7 +80,7 @@ def main(argv=None) -> int:
     import numpy as np
     import torch
 
-    from robots.registry import get_hand
+    from crosshand.robots.registry import get_hand
 
     hand = get_hand(args.hand)
     kin = hand.kinematics(args.device, args.dtype)

@@ -9,7 +9,7 @@ One line per case, ending in `ratio=<solver/reference> rate=<particle-substeps/s
 Each side is timed in alternation (best of `--repeats` rounds) because these machines are noisy.
 
     --layouts "default;packed:packed_grid=1;bd64:block_dim=64"   one line per solver layout
-                                             (sim.mpm.solver.Layout fields), all against the same
+                                             (crosshand.sim.mpm.solver.Layout fields), all against the same
                                              reference run
     --stages                                 also time each stage kernel of the solver (ms/call)
 """
@@ -101,10 +101,10 @@ def time_stages(solver, ti, calls: int = 20) -> str:
 
 def run_case(name: str, B: int, R: int, n_target: int, substeps: int, repeats: int, ti, device: str,
              layouts: list[tuple[str, dict]] | None = None, stages: bool = False) -> list[str]:
-    from sim.effects import Boundary, Gravity
-    from sim.materials import VonMises
-    from sim.mpm import GridConfig, MPMState, Solver, SolverConfig
-    from sim.mpm import solver as solver_mod
+    from crosshand.sim.effects import Boundary, Gravity
+    from crosshand.sim.materials import VonMises
+    from crosshand.sim.mpm import GridConfig, MPMState, Solver, SolverConfig
+    from crosshand.sim.mpm import solver as solver_mod
     from mpm_reference import build_reference
 
     dx = 1.0 / R
@@ -165,7 +165,7 @@ def main(argv=None) -> int:
     ap.add_argument("--layouts", default=None, help="';'-separated name:key=val,... solver layouts to compare")
     ap.add_argument("--stages", action="store_true", help="also time each stage kernel of the solver")
     args = ap.parse_args(argv)
-    from sim import backend
+    from crosshand.sim import backend
 
     backend.init(args.arch)
     ti = backend.require()

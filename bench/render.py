@@ -16,7 +16,7 @@ import numpy as np
 
 
 def main(argv: list[str] | None = None) -> int:
-    from sim.render import CameraConfig, floor_grid, render_sequence, scalar_colors, write_gif
+    from crosshand.sim.render import CameraConfig, floor_grid, render_sequence, scalar_colors, write_gif
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=int, default=100_000)

@@ -35,7 +35,7 @@ def make_scenes(B: int, box=(8, 8, 6), n_hand: int = 216, spacing: float = 0.01,
     import numpy as np
     import torch
 
-    from learn.model import ParticleBatch
+    from crosshand.learn.model import ParticleBatch
 
     rng = np.random.default_rng(seed)
     g = np.stack(np.meshgrid(*(np.arange(n) * spacing for n in box), indexing="ij"), -1).reshape(-1, 3)
@@ -94,7 +94,7 @@ def main(argv=None) -> int:
 
     import torch
 
-    from learn.model import ParticleWorldModel, WorldModelConfig
+    from crosshand.learn.model import ParticleWorldModel, WorldModelConfig
 
     if a.threads:
         torch.set_num_threads(a.threads)
@@ -148,7 +148,7 @@ def main(argv=None) -> int:
         with amp():
             return [model.step(s) for s, _ in singles]
 
-    from learn.model.fused import build_slots, fused_supported
+    from crosshand.learn.model.fused import build_slots, fused_supported
 
     with torch.no_grad():
         fused = fused_supported(model, b)

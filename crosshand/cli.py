@@ -10,7 +10,7 @@ import pkgutil
 import sys
 
 import crosshand.commands as commands_pkg
-from crosshand.errors import CrosshandError
+from crosshand.core.errors import CrosshandError
 
 
 def available_verbs() -> list[str]:

@@ -31,8 +31,8 @@ from typing import Any
 
 import torch
 
-from crosshand.errors import SchemaError
-from learn.model.particle_model import ParticleWorldModel, WorldModelConfig, feature_spec
+from crosshand.core.errors import SchemaError
+from crosshand.learn.model.particle_model import ParticleWorldModel, WorldModelConfig, feature_spec
 
 FORMAT = "crosshand.world_model"
 FORMAT_VERSION = 1

@@ -17,10 +17,10 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from learn.data.episodes import Episode
-from learn.data.windows import SampleOptions, WindowSet, collate
-from learn.losses import chamfer, emd_exact, pad_by_batch
-from learn.model.particle_model import ParticleWorldModel
+from crosshand.learn.data.episodes import Episode
+from crosshand.learn.data.windows import SampleOptions, WindowSet, collate
+from crosshand.learn.losses import chamfer, emd_exact, pad_by_batch
+from crosshand.learn.model.particle_model import ParticleWorldModel
 
 METRICS = ("mse", "chamfer", "emd")
 

@@ -1,1 +1,1 @@
-"""Real robots: perception, drivers (vendor SDKs as optional extras), safety, deployment. Writes the sim.io schema."""
+"""Real robots: perception, drivers (vendor SDKs as optional extras), safety, deployment. Writes the crosshand.core.io schema."""

@@ -17,10 +17,10 @@ from typing import Optional
 
 import numpy as np
 
-from crosshand.assets import cache_dir
+from crosshand.core.paths import cache_dir
 
-from robots.geometry import mesh_file_vertices_faces
-from robots.urdf import Geometry, UrdfLink
+from crosshand.robots.geometry import mesh_file_vertices_faces
+from crosshand.robots.urdf import Geometry, UrdfLink
 
 CONVEX_CACHE_VERSION = 1
 # Tuned for ~3000-triangle hand meshes on a CPU: a coarser search than CoACD's defaults

@@ -3,7 +3,7 @@
 A hand is a URDF (+ meshes) and a `HandDescription`. Robot hands have one YAML file each in
 `configs/hands/<uid>.yaml`; generated hands (human, procedural/<seed>) build the same dataclass in
 code and write their URDF into the cache. Both are decoded/validated the same way
-(`crosshand.config.decode_config`, unknown keys are errors).
+(`crosshand.core.config.decode_config`, unknown keys are errors).
 
 Conventions (stated once, see robots/README.md):
 - Joint values in rad (revolute) or m (prismatic). `joints` lists the actuated joints in the order
@@ -15,7 +15,7 @@ Conventions (stated once, see robots/README.md):
   `Finger.spread_joints` are abduction joints that do not close the finger.
 
 The URDF-dependent checks (joint names exist, dof matches, limits) happen when the hand is loaded
-(`robots.hand.Hand`); `HandDescription.validate` checks what can be checked without the URDF.
+(`crosshand.robots.hand.Hand`); `HandDescription.validate` checks what can be checked without the URDF.
 """
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Optional
 
-from crosshand.errors import ConfigError
+from crosshand.core.errors import ConfigError
 
 PRIMITIVE_NAMES = ("FingersPinch", "PalmPress", "ThumbPinch", "Push")
 PARTICLE_GEOMETRIES = ("collision", "visual")

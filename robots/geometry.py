@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from crosshand.errors import AssetError
+from crosshand.core.errors import AssetError
 
-from robots.urdf import Geometry, UrdfLink
+from crosshand.robots.urdf import Geometry, UrdfLink
 
 
 @functools.lru_cache(maxsize=256)

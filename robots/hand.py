@@ -1,7 +1,7 @@
 """A loaded hand: its description checked against its URDF, plus lazily built derived data
 (kinematics per device, surface particles, primitives).
 
-    hand = robots.registry.get_hand("ability")
+    hand = crosshand.robots.registry.get_hand("ability")
     hand.dof, hand.joint_names, hand.lower, hand.upper     # actuated joints, effective limits
     kin = hand.kinematics("cpu")                           # batched FK -> link poses, particles
     hand.particles()                                       # HandParticles (link frames)
@@ -18,12 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from crosshand.assets import asset_path
-from crosshand.errors import AssetError, ConfigError
-from crosshand.frames import pose_to_matrix
+from crosshand.robots.asset_paths import asset_path
+from crosshand.core.errors import AssetError, ConfigError
+from crosshand.core.frames import pose_to_matrix
 
-from robots.description import HandDescription
-from robots.urdf import UrdfRobot, load_urdf
+from crosshand.robots.description import HandDescription
+from crosshand.robots.urdf import UrdfRobot, load_urdf
 
 
 @dataclass(frozen=True)
@@ -124,21 +124,21 @@ class Hand:
     @functools.lru_cache(maxsize=8)
     def kinematics(self, device: str = "cpu", dtype: str = "float32"):
         """HandKinematics (pytorch-kinematics chain + particles) on a device; cached."""
-        from robots.kinematics import HandKinematics
+        from crosshand.robots.kinematics import HandKinematics
 
         return HandKinematics(self, device=device, dtype=dtype)
 
     @functools.lru_cache(maxsize=2)
     def particles(self):
         """HandParticles sampled once per description (cached on disk by content hash)."""
-        from robots.particles import sample_hand_particles
+        from crosshand.robots.particles import sample_hand_particles
 
         return sample_hand_particles(self)
 
     @functools.lru_cache(maxsize=1)
     def primitives(self):
-        """name -> Primitive (robots.primitives), from the description's maps."""
-        from robots.primitives import build_primitives
+        """name -> Primitive (crosshand.robots.primitives), from the description's maps."""
+        from crosshand.robots.primitives import build_primitives
 
         return build_primitives(self)
 

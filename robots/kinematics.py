@@ -22,8 +22,8 @@ import numpy as np
 if TYPE_CHECKING:
     import torch
 
-    from robots.hand import Hand
-    from robots.urdf import UrdfRobot
+    from crosshand.robots.hand import Hand
+    from crosshand.robots.urdf import UrdfRobot
 
 
 def quat_wxyz_to_matrix(q: "torch.Tensor") -> "torch.Tensor":

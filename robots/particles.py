@@ -2,7 +2,7 @@
 
 Recipe per hand (deterministic per seed):
 1. Each link's geometry (collision by default, `particles.geometry: visual` for visual meshes)
-   becomes triangle meshes in the link frame (robots.geometry).
+   becomes triangle meshes in the link frame (crosshand.robots.geometry).
 2. The total count Ne is split over links by surface area with a floor of `min_per_link`
    (largest-remainder rounding, so the counts sum to Ne exactly).
 3. Per link: oversample the surface uniformly (trimesh, seeded per (seed, link name)), drop
@@ -22,13 +22,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from crosshand.assets import cache_dir
-from crosshand.errors import ConfigError
+from crosshand.core.paths import cache_dir
+from crosshand.core.errors import ConfigError
 
-from robots.geometry import geometry_content_key, geometry_mesh, inside_piece, link_geometries
+from crosshand.robots.geometry import geometry_content_key, geometry_mesh, inside_piece, link_geometries
 
 if TYPE_CHECKING:
-    from robots.hand import Hand
+    from crosshand.robots.hand import Hand
 
 SAMPLER_VERSION = 1
 OVERSAMPLE = 16  # candidate surface samples per kept particle before FPS

@@ -13,11 +13,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from robots.description import PrimitiveSpec
-from robots.primitives import derive_primitive_specs
+from crosshand.robots.description import PrimitiveSpec
+from crosshand.robots.primitives import derive_primitive_specs
 
 if TYPE_CHECKING:
-    from robots.hand import Hand
+    from crosshand.robots.hand import Hand
 
 
 def _minimise_distance(hand: "Hand", joints: list[str], q0: np.ndarray, link_a: str, link_b: str,

@@ -30,13 +30,13 @@ from typing import TYPE_CHECKING, Optional
 
 import numpy as np
 
-from crosshand.errors import ConfigError
-from crosshand.registry import unknown_key_message
+from crosshand.core.errors import ConfigError
+from crosshand.core.registry import unknown_key_message
 
-from robots.description import PRIMITIVE_PARAMS, Finger, PrimitiveSpec
+from crosshand.robots.description import PRIMITIVE_PARAMS, Finger, PrimitiveSpec
 
 if TYPE_CHECKING:
-    from robots.hand import Hand
+    from crosshand.robots.hand import Hand
 
 
 @dataclass
@@ -108,7 +108,7 @@ class Primitive:
             raise ValueError("a trajectory needs at least 2 steps")
         W0 = np.eye(4) if start_wrist is None else np.asarray(start_wrist, dtype=np.float64)
         if W0.shape == (7,):
-            from crosshand.frames import pose_to_matrix
+            from crosshand.core.frames import pose_to_matrix
 
             W0 = pose_to_matrix(W0[:3], W0[3:])
         s = np.linspace(0.0, 1.0, steps)

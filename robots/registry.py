@@ -3,7 +3,7 @@
 Robot hands are YAML files `configs/hands/<uid>.yaml` (adding one needs no code). Generated hands
 plug in as generator functions registered under a key:
 
-    from robots.registry import register_generator
+    from crosshand.robots.registry import register_generator
 
     @register_generator("procedural")
     def procedural(arg: str | None) -> HandDescription:   # arg: "7" for uid "procedural/7"
@@ -11,7 +11,7 @@ plug in as generator functions registered under a key:
 
 `get_hand("procedural/7")` calls the generator registered under "procedural" with arg "7";
 `get_hand("human")` calls the "human" generator with arg None. The built-in generators live in
-robots.human and robots.procedural and are imported on first use; out-of-tree generators register
+crosshand.robots.human and crosshand.robots.procedural and are imported on first use; out-of-tree generators register
 through the entry-point group `crosshand.hands`. A YAML path (ending in .yaml) also works as a uid.
 """
 from __future__ import annotations
@@ -22,21 +22,21 @@ import importlib.util
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Optional
 
-from crosshand.assets import REPO_ROOT
-from crosshand.config import decode_config, read_yaml
-from crosshand.errors import ConfigError, RegistryError
-from crosshand.registry import Registry, unknown_key_message
+from crosshand.core.paths import REPO_ROOT
+from crosshand.core.config import decode_config, read_yaml
+from crosshand.core.errors import ConfigError, RegistryError
+from crosshand.core.registry import Registry, unknown_key_message
 
-from robots.description import HandDescription
+from crosshand.robots.description import HandDescription
 
 if TYPE_CHECKING:
-    from robots.hand import Hand
+    from crosshand.robots.hand import Hand
 
 HandGenerator = Callable[[Optional[str]], HandDescription]
 
 HAND_GENERATORS: Registry[HandGenerator] = Registry("hand generator", entry_point_group="crosshand.hands")
 # Generator key -> the module whose import registers it (imported lazily: generators may be heavy).
-BUILTIN_GENERATOR_MODULES = {"human": "robots.human", "procedural": "robots.procedural"}
+BUILTIN_GENERATOR_MODULES = {"human": "crosshand.robots.human", "procedural": "crosshand.robots.procedural"}
 # How list_hands shows generator keys that take an argument.
 GENERATOR_UID_PATTERNS = {"procedural": "procedural/<seed>"}
 
@@ -95,7 +95,7 @@ def get_description(uid: str) -> HandDescription:
 @functools.lru_cache(maxsize=64)
 def get_hand(uid: str) -> "Hand":
     """The loaded hand (URDF parsed and checked against the description); cached per uid."""
-    from robots.hand import Hand
+    from crosshand.robots.hand import Hand
 
     return Hand(get_description(uid))
 

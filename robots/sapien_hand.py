@@ -36,16 +36,16 @@ from typing import TYPE_CHECKING, Optional
 
 import numpy as np
 
-from crosshand.errors import AssetError
-from crosshand.frames import matrix_to_pose, pose_to_matrix
+from crosshand.core.errors import AssetError
+from crosshand.core.frames import matrix_to_pose, pose_to_matrix
 
-from robots.convex import CollisionShape, link_collision_shapes
-from robots.geometry import geometry_mesh, link_geometries
+from crosshand.robots.convex import CollisionShape, link_collision_shapes
+from crosshand.robots.geometry import geometry_mesh, link_geometries
 
 if TYPE_CHECKING:
     import sapien
 
-    from robots.hand import Hand
+    from crosshand.robots.hand import Hand
 
 WRIST_JOINTS = ("wrist_x", "wrist_y", "wrist_z", "wrist_yaw", "wrist_pitch", "wrist_roll")
 _WRIST_AXES = ((1, 0, 0), (0, 1, 0), (0, 0, 1), (0, 0, 1), (0, 1, 0), (1, 0, 0))

@@ -13,7 +13,7 @@ from typing import Optional
 
 import numpy as np
 
-from crosshand.errors import AssetError
+from crosshand.core.errors import AssetError
 
 SUPPORTED_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
 GEOMETRY_KINDS = ("box", "sphere", "cylinder", "capsule", "mesh")

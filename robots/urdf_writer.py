@@ -20,7 +20,7 @@ from typing import Sequence
 
 import numpy as np
 
-from crosshand.errors import AssetError
+from crosshand.core.errors import AssetError
 
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
 

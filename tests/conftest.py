@@ -27,7 +27,7 @@ def pytest_collection_modifyitems(config, items):
 @pytest.fixture(scope="session")
 def ti_backend():
     """Initialise taichi (the only place tests do). Returns the arch string."""
-    from sim import backend
+    from crosshand.sim import backend
 
     return backend.init(os.environ.get("CROSSHAND_TEST_ARCH", "cpu"))
 

@@ -1,5 +1,5 @@
 # Trains in seconds on a CPU: smoke tests and CLI checks on toy data.
-# Toy data: .venv/bin/python -m learn.data.synthetic --out runs/data/toy_push --episodes 30
+# Toy data: .venv/bin/python -m crosshand.learn.data.synthetic --out runs/data/toy_push --episodes 30
 data:
   sources:
     - {path: runs/data/toy_push/sim, domain: sim, weight: 1.0}

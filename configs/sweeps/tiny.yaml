@@ -1,5 +1,5 @@
 # Smoke sweep on toy data (seconds per trial on a CPU):
-#   .venv/bin/python -m learn.data.synthetic --out runs/data/toy --episodes 12 --embodiments ball bar fork
+#   .venv/bin/python -m crosshand.learn.data.synthetic --out runs/data/toy --episodes 12 --embodiments ball bar fork
 kind: embodiment_scaling
 base_config: configs/learn/tiny.yaml
 base_overrides: [optim.epochs=2, optim.steps_per_epoch=3]

@@ -23,9 +23,9 @@ def main(argv: list[str]) -> int:
     p.add_argument("overrides", nargs="*", help="dotted key=value overrides of the scene config")
     args = p.parse_args(argv)
 
-    from sim import backend
-    from sim.effects import Effect
-    from sim.mpm.scene import load_scene_config, run_scene
+    from crosshand.sim import backend
+    from crosshand.sim.effects import Effect
+    from crosshand.sim.scene import load_scene_config, run_scene
 
     scene = "plasticine_press" if "colliders" in Effect.get_known_choices() else "plasticine_drop"
     cfg = load_scene_config(CONFIGS / f"{scene}.yaml", args.overrides)

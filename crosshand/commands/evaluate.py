@@ -18,10 +18,10 @@ def main(argv: list[str]) -> int:
     p.add_argument("--out", help="directory for eval.json and eval.md")
     args = p.parse_args(argv)
 
-    from crosshand.errors import ConfigError
-    from learn.checkpoint import load_world_model
-    from learn.data.episodes import expand_paths, load_episode
-    from learn.evaluate import evaluate_episodes, format_markdown
+    from crosshand.core.errors import ConfigError
+    from crosshand.learn.checkpoint import load_world_model
+    from crosshand.learn.data.episodes import expand_paths, load_episode
+    from crosshand.learn.evaluate import evaluate_episodes, format_markdown
 
     files = [f for pattern in args.data for f in expand_paths(pattern)]
     if not files:

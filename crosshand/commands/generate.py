@@ -26,8 +26,8 @@ def main(argv: list[str]) -> int:
         if flag is not None:
             overrides.append(f"{key}={flag}")
 
-    from crosshand.config import config_to_yaml, load_config
-    from sim.generate.config import GenerateConfig
+    from crosshand.core.config import config_to_yaml, load_config
+    from crosshand.sim.generate.config import GenerateConfig
 
     cfg = load_config(GenerateConfig, args.config, overrides)
     if args.print_config:
@@ -37,7 +37,7 @@ def main(argv: list[str]) -> int:
 
     console = Console(stderr=True)
     if args.plan:
-        from sim.generate.runner import plan
+        from crosshand.sim.generate.runner import plan
 
         cfg.validate()
         units, done, removed = plan(cfg)
@@ -45,7 +45,7 @@ def main(argv: list[str]) -> int:
         print(f"{done} complete, {owed} owed in {len(units)} work units of up to {cfg.batch} episodes"
               + (f"; removed {len(removed)} stale temp files" if removed else ""))
         return 0
-    from sim.generate.runner import run
+    from crosshand.sim.generate.runner import run
 
     summary = run(cfg, console=console)
     summary.render(Console())

@@ -28,7 +28,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _list() -> int:
-    from robots.registry import get_description, list_hands
+    from crosshand.robots.registry import get_description, list_hands
 
     rows = []
     for uid in list_hands():
@@ -73,7 +73,7 @@ def render_hand(uid: str, out: str, dpi: int = 110) -> str:
     import numpy as np
     import torch
 
-    from robots.registry import get_hand
+    from crosshand.robots.registry import get_hand
 
     hand = get_hand(uid)
     kin = hand.kinematics("cpu", "float32")
@@ -104,8 +104,8 @@ def render_hand(uid: str, out: str, dpi: int = 110) -> str:
 
 
 def _suggest(uid: str) -> int:
-    from robots.primitive_fit import suggest_primitive_specs
-    from robots.registry import get_hand
+    from crosshand.robots.primitive_fit import suggest_primitive_specs
+    from crosshand.robots.registry import get_hand
 
     specs = suggest_primitive_specs(get_hand(uid))
     print("primitives:")

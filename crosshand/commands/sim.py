@@ -1,6 +1,6 @@
 """`crosshand sim run --config configs/sim/<scene>.yaml [key=value ...] --out <dir>`
 
-Runs an MLS-MPM scene (sim.mpm.scene.SceneConfig) and writes into --out: config.yaml (the resolved
+Runs an MLS-MPM scene (crosshand.sim.scene.SceneConfig) and writes into --out: config.yaml (the resolved
 config), states/frame_XXXX.npz (exact MPMState), ply/frame_XXXX_scene_YY.ply, frames/*.png and
 animation.gif. Overrides are dotted keys, e.g. `dt=2e-4 materials.plasticine.yield_stress=3e3`.
 `crosshand sim params --config <yaml>` lists the run-time parameters and effects of a scene.
@@ -31,7 +31,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str]) -> int:
     args = _parser().parse_args(argv)
-    from sim.mpm.scene import load_scene_config
+    from crosshand.sim.scene import load_scene_config
 
     cfg = load_scene_config(args.config, args.overrides)
     if args.cmd == "params":
@@ -45,8 +45,8 @@ def main(argv: list[str]) -> int:
                 print(f"  {name}.{p} = {getattr(e, p)} [{e.UNITS.get(p, '')}]")
         return 0
 
-    from sim import backend
-    from sim.mpm.scene import run_scene
+    from crosshand.sim import backend
+    from crosshand.sim.scene import run_scene
 
     arch = backend.init(args.arch)
     out = Path(args.out) if args.out else Path("runs") / "sim" / Path(args.config).stem

@@ -20,10 +20,10 @@ def main(argv: list[str]) -> int:
     p.add_argument("--aggregate-only", action="store_true", help="only rebuild tables and plots from results/")
     args, overrides = p.parse_known_args(argv)
 
-    from crosshand.config import save_config
-    from learn.sweep.aggregate import aggregate
-    from learn.sweep.runner import result_path, run_trials
-    from learn.sweep.trials import (absolutize_paths, check_trial_devices, enumerate_trials, load_sweep_config,
+    from crosshand.core.config import save_config
+    from crosshand.learn.sweep.aggregate import aggregate
+    from crosshand.learn.sweep.runner import result_path, run_trials
+    from crosshand.learn.sweep.trials import (absolutize_paths, check_trial_devices, enumerate_trials, load_sweep_config,
                                     run_trial, sweep_dict)
 
     cfg = load_sweep_config(args.config, overrides)

@@ -48,15 +48,15 @@ def main(argv: list[str]) -> int:
                         help="data-parallel processes on this host (runs torchrun; one per GPU on CUDA)")
     args, overrides = parser.parse_known_args(argv)
 
-    from crosshand.config import config_to_yaml, load_config
-    from crosshand.errors import ConfigError
-    from learn.train.config import TrainConfig
+    from crosshand.core.config import config_to_yaml, load_config
+    from crosshand.core.errors import ConfigError
+    from crosshand.learn.train.config import TrainConfig
 
     cfg = load_config(TrainConfig, args.config, overrides)
     if args.print_config:
         print(config_to_yaml(cfg), end="")
         return 0
-    from learn.train.distributed import init_from_env, launched_by_torchrun, set_nccl_env, shutdown
+    from crosshand.learn.train.distributed import init_from_env, launched_by_torchrun, set_nccl_env, shutdown
 
     if args.nproc < 0:
         raise ConfigError(f"--nproc must be >= 1, got {args.nproc}")
@@ -65,7 +65,7 @@ def main(argv: list[str]) -> int:
         cmd = torchrun_command(args.nproc, _without_nproc(argv))
         sys.stdout.flush()
         os.execv(sys.executable, cmd)  # this process becomes torchrun: a kill reaches the launcher itself
-    from learn.train.trainer import train
+    from crosshand.learn.train.trainer import train
 
     ctx = init_from_env(cfg.device)
     try:
@@ -80,7 +80,7 @@ def main(argv: list[str]) -> int:
                       **{k: result.summary.get("parallel", {}).get(k) for k in
                          ("world_size", "effective_batch_size", "effective_lr")}}))
     if result.eval:
-        from learn.evaluate import format_markdown
+        from crosshand.learn.evaluate import format_markdown
 
         print(format_markdown(result.eval))
     return 0

@@ -1,7 +1,7 @@
 """Episodes, training windows, the sim/real mixture and normalisation statistics."""
-from learn.data.episodes import Episode, expand_paths, load_episode
-from learn.data.mixture import DataConfig, Mixture, MixtureSampler, SourceConfig, source_probabilities
-from learn.data.windows import Sample, SampleOptions, WindowSet, collate
+from crosshand.learn.data.episodes import Episode, expand_paths, load_episode
+from crosshand.learn.data.mixture import DataConfig, Mixture, MixtureSampler, SourceConfig, source_probabilities
+from crosshand.learn.data.windows import Sample, SampleOptions, WindowSet, collate
 
 __all__ = ["Episode", "expand_paths", "load_episode", "DataConfig", "Mixture", "MixtureSampler", "SourceConfig",
            "source_probabilities", "Sample", "SampleOptions", "WindowSet", "collate"]

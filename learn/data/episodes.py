@@ -1,4 +1,4 @@
-"""Episodes in memory: the part of an h5 episode file (sim.io schema) the world model needs."""
+"""Episodes in memory: the part of an h5 episode file (crosshand.core.io schema) the world model needs."""
 from __future__ import annotations
 
 import os
@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from crosshand.errors import SchemaError
+from crosshand.core.errors import SchemaError
 
 
 @dataclass
@@ -52,8 +52,8 @@ class Episode:
 
 def expand_paths(pattern: str) -> list[str]:
     """A file, a directory (all *.h5 inside, recursively) or a glob -> sorted list of episode files
-    (sim.io.list_episodes: temporary files of unfinished writes are never listed); [] if none."""
-    from sim.io import list_episodes
+    (crosshand.core.io.list_episodes: temporary files of unfinished writes are never listed); [] if none."""
+    from crosshand.core.io import list_episodes
 
     try:
         return [str(f) for f in list_episodes(pattern)]
@@ -62,14 +62,14 @@ def expand_paths(pattern: str) -> list[str]:
 
 
 def load_episode(path: str | os.PathLike) -> Episode:
-    """Read one episode file written by sim.io (or real): particles, actions and the describing attrs."""
-    from sim.io import read_episode
+    """Read one episode file written by crosshand.core.io (or real): particles, actions and the describing attrs."""
+    from crosshand.core.io import read_episode
 
     return episode_from_sim_io(read_episode(path), str(path))
 
 
 def episode_from_sim_io(ep: Any, name: str) -> Episode:
-    """Adapter from sim.io's episode object to the world model's Episode."""
+    """Adapter from crosshand.core.io's episode object to the world model's Episode."""
     hand = np.asarray(ep.hand_particles, dtype=np.float32)
     obj = np.asarray(ep.object_particles, dtype=np.float32)
     disp = getattr(ep, "hand_displacement", None)

@@ -30,9 +30,9 @@ from typing import Sequence
 
 import numpy as np
 
-from crosshand.errors import ConfigError
-from learn.data.episodes import Episode, expand_paths, load_episode
-from learn.data.windows import SampleOptions, WindowSet
+from crosshand.core.errors import ConfigError
+from crosshand.learn.data.episodes import Episode, expand_paths, load_episode
+from crosshand.learn.data.windows import SampleOptions, WindowSet
 
 DOMAINS = ("sim", "real")
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from crosshand.errors import ConfigError
+from crosshand.core.errors import ConfigError
 
 
 def compute_stats(mixture, n_windows: int = 2000) -> dict:

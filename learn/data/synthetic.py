@@ -18,7 +18,7 @@ import zlib
 
 import numpy as np
 
-from learn.data.episodes import Episode
+from crosshand.learn.data.episodes import Episode
 
 CONTACT_MARGIN = 0.004  # m
 
@@ -116,15 +116,15 @@ def pushing_episodes(n: int, seed: int = 0, embodiment: str = "ball", domain: st
 
 
 def to_sim_io(ep: Episode, seed: int = -1):
-    """The toy episode as a schema-valid sim.io Episode: the hand is one rigid link whose "joints"
+    """The toy episode as a schema-valid crosshand.core.io Episode: the hand is one rigid link whose "joints"
     are the wrist's x, y, z (so qpos = wrist position, identity orientation)."""
-    from sim.io import Episode as IoEpisode, EpisodeMeta
+    from crosshand.core.io import Episode as IoEpisode, EpisodeMeta
 
     xyz = ep.attrs["wrist_xyz"]  # [T, 3]
     T = xyz.shape[0]
     pose = np.concatenate([xyz, np.tile([1.0, 0.0, 0.0, 0.0], (T, 1))], 1).astype(np.float32)
     meta = EpisodeMeta(dt=ep.dt, domain=ep.domain, embodiment=ep.embodiment, task=ep.task, link_names=["palm"],
-                       joint_names=["x", "y", "z"], seed=seed, config="generator: learn.data.synthetic.pushing_episode\n",
+                       joint_names=["x", "y", "z"], seed=seed, config="generator: crosshand.learn.data.synthetic.pushing_episode\n",
                        params={"contact_margin_m": CONTACT_MARGIN}, has_correspondence=ep.has_correspondence)
     return IoEpisode(meta=meta, hand_particles=ep.hand, hand_link_ids=np.zeros(ep.hand.shape[1], dtype=np.int32),
                      hand_qpos=xyz.astype(np.float32), wrist_pose=pose, object_particles=ep.obj,
@@ -134,9 +134,9 @@ def to_sim_io(ep: Episode, seed: int = -1):
 
 def write_pushing_dataset(root, n: int, embodiment: str = "ball", domain: str = "sim", seed: int = 0,
                           spec: PushingSpec = PushingSpec(), start_index: int = 0) -> list:
-    """Write n toy pushing episodes with sim.io under root/<embodiment>/push/ (use separate roots for
+    """Write n toy pushing episodes with crosshand.core.io under root/<embodiment>/push/ (use separate roots for
     sim and real); returns the paths."""
-    from sim.io import episode_path, write_episode
+    from crosshand.core.io import episode_path, write_episode
 
     rng = np.random.default_rng([seed, zlib.crc32(f"{embodiment}/{domain}".encode())])
     paths = []
@@ -148,10 +148,10 @@ def write_pushing_dataset(root, n: int, embodiment: str = "ball", domain: str = 
 
 
 def main(argv: list[str] | None = None) -> int:
-    """python -m learn.data.synthetic --out DIR [--episodes N] [--embodiments ball bar] [--real N]"""
+    """python -m crosshand.learn.data.synthetic --out DIR [--episodes N] [--embodiments ball bar] [--real N]"""
     import argparse
 
-    p = argparse.ArgumentParser(description="write toy pushing episodes (sim.io schema) for smoke runs")
+    p = argparse.ArgumentParser(description="write toy pushing episodes (crosshand.core.io schema) for smoke runs")
     p.add_argument("--out", required=True)
     p.add_argument("--episodes", type=int, default=30)
     p.add_argument("--embodiments", nargs="+", default=["ball"])

@@ -13,8 +13,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from learn.data.episodes import Episode
-from learn.model.clusters import clusters_numpy
+from crosshand.learn.data.episodes import Episode
+from crosshand.learn.model.clusters import clusters_numpy
 
 
 @dataclass
@@ -94,7 +94,7 @@ def collate(samples: Sequence[Sample]):
     """Samples -> ParticleBatch (CPU tensors); points concatenated scene by scene."""
     import torch
 
-    from learn.model.batch import ParticleBatch
+    from crosshand.learn.model.batch import ParticleBatch
 
     if not samples:
         raise ValueError("collate needs at least one sample")

@@ -85,7 +85,7 @@ def clusters_padded(P: torch.Tensor, valid: torch.Tensor, n: int) -> torch.Tenso
 
 def clusters_torch(pos: torch.Tensor, batch: torch.Tensor, num_graphs: int, n: int) -> torch.Tensor:
     """Cluster label of every point, local to its graph: pos [N, 3], batch [N] sorted -> [N] long."""
-    from learn.model.padded import padded_layout
+    from crosshand.learn.model.padded import padded_layout
 
     lay = padded_layout(batch, num_graphs)
     labels = clusters_padded(lay.pad(pos), lay.valid, n)  # [B, n_max]

@@ -24,11 +24,11 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from learn.model import triton_kernels as tk
-from learn.model.batch import ParticleBatch
-from learn.model.clusters import clusters_padded
-from learn.model.graph_net import Hierarchy
-from learn.model.padded import PaddedLayout, graph_counts, padded_layout
+from crosshand.learn.model import triton_kernels as tk
+from crosshand.learn.model.batch import ParticleBatch
+from crosshand.learn.model.clusters import clusters_padded
+from crosshand.learn.model.graph_net import Hierarchy
+from crosshand.learn.model.padded import PaddedLayout, graph_counts, padded_layout
 
 
 @dataclass
@@ -89,7 +89,7 @@ def static_hierarchy(obj_pos: torch.Tensor, gid: torch.Tensor, n_per_graph: int,
                      radius: float) -> Hierarchy:
     """Hierarchy with B * n_per_graph clusters (+1 sink) from global labels gid [No] = b * n + local.
 
-    Equivalent to learn.model.clusters.global_cluster_ids + all_pairs_within (which drop empty
+    Equivalent to crosshand.learn.model.clusters.global_cluster_ids + all_pairs_within (which drop empty
     clusters): relations touching an empty cluster go to the sink node C - 1 instead.
     """
     dev, dt = obj_pos.device, obj_pos.dtype
@@ -122,7 +122,7 @@ def _flat_senders(nbr: torch.Tensor, lay: PaddedLayout, offset: int) -> torch.Te
 
 def build_slots(model, b: ParticleBatch, sizes: tuple | None = None) -> SlotGraph:
     """SlotGraph of a batch; sizes (from ``_sizes``) given: no host synchronisation at all."""
-    from learn.model.neighbors import knn_radius_padded
+    from crosshand.learn.model.neighbors import knn_radius_padded
 
     cfg, net = model.cfg, model.net
     B = b.num_graphs

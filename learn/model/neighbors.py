@@ -113,7 +113,7 @@ def knn_radius_padded(q: torch.Tensor, nq: torch.Tensor, r: torch.Tensor, nr: to
     distances [B, n_q, n_r] (coordinate by coordinate, no matmul expansion: it loses precision for
     close points) and a top-k.
     """
-    from learn.model import triton_kernels as tk
+    from crosshand.learn.model import triton_kernels as tk
 
     B, n_q, _ = q.shape
     n_r = r.shape[1]
@@ -143,7 +143,7 @@ def knn_radius_padded(q: torch.Tensor, nq: torch.Tensor, r: torch.Tensor, nr: to
 
 
 def _radius_dense(query, query_batch, ref, ref_batch, radius, max_neighbors, same_set, num_graphs):
-    from learn.model.padded import batch_sizes, padded_layout
+    from crosshand.learn.model.padded import batch_sizes, padded_layout
 
     (nq_max, q_dense, _), (nr_max, r_dense, _) = batch_sizes(query_batch, ref_batch, num_graphs=num_graphs)
     lq = padded_layout(query_batch, num_graphs, nq_max, q_dense)

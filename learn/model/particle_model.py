@@ -26,10 +26,10 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 
-from learn.model.batch import ParticleBatch
-from learn.model.clusters import clusters_torch, global_cluster_ids
-from learn.model.graph_net import Graph, GraphNetConfig, Hierarchy, PropagationNetwork
-from learn.model.neighbors import all_pairs_within, radius_edges
+from crosshand.learn.model.batch import ParticleBatch
+from crosshand.learn.model.clusters import clusters_torch, global_cluster_ids
+from crosshand.learn.model.graph_net import Graph, GraphNetConfig, Hierarchy, PropagationNetwork
+from crosshand.learn.model.neighbors import all_pairs_within, radius_edges
 
 FEATURE_SPEC_VERSION = 1
 
@@ -178,7 +178,7 @@ class ParticleWorldModel(nn.Module):
         ``model.cuda_graphs = True`` replays the fused step from a CUDA graph per input signature
         (launch overhead gone; worth it for repeated steps of the same shapes, e.g. rollouts).
         """
-        from learn.model.fused import fused_forward, fused_supported, graphed_forward
+        from crosshand.learn.model.fused import fused_forward, fused_supported, graphed_forward
 
         if fused_supported(self, b):
             if self.cuda_graphs and b.obj_pos.is_cuda:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from learn.evaluate import mean_ci95
+from crosshand.learn.evaluate import mean_ci95
 
 
 def load_results(out_dir: str | Path) -> list[dict]:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from crosshand.errors import ConfigError
+from crosshand.core.errors import ConfigError
 
 KINDS = ("embodiment_scaling", "cotrain_ratio")
 BACKENDS = ("ray", "local")

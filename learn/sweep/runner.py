@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from learn.sweep.trials import write_json_atomic
+from crosshand.learn.sweep.trials import write_json_atomic
 
 TrialFn = Callable[[dict, dict], dict]
 

@@ -20,8 +20,8 @@ import os
 from pathlib import Path
 from typing import Any
 
-from crosshand.config import config_to_dict, deep_merge, load_config, parse_overrides, read_yaml
-from learn.sweep.config import SweepConfig
+from crosshand.core.config import config_to_dict, deep_merge, load_config, parse_overrides, read_yaml
+from crosshand.learn.sweep.config import SweepConfig
 
 
 def _ratio_label(r: float) -> str:
@@ -80,12 +80,12 @@ def check_trial_devices(cfg: SweepConfig, trials: list[dict[str, Any]]) -> None:
     """GPU trials must train on CUDA: Ray gives each its GPU, a device=cpu config would leave it idle."""
     if cfg.resources.gpus <= 0 or not trials:
         return
-    from crosshand.config import decode_config
-    from learn.train.config import TrainConfig
+    from crosshand.core.config import decode_config
+    from crosshand.learn.train.config import TrainConfig
 
     device = decode_config(TrainConfig, trial_train_config(cfg, trials[0]), "sweep trial").device
     if device == "cpu" or device.startswith("cuda:"):
-        from crosshand.errors import ConfigError
+        from crosshand.core.errors import ConfigError
 
         raise ConfigError(f"sweep resources.gpus={cfg.resources.gpus:g} but the trials' training config says "
                           f"device={device}: add device=auto (or cuda) to base_overrides; inside a trial Ray "
@@ -94,14 +94,14 @@ def check_trial_devices(cfg: SweepConfig, trials: list[dict[str, Any]]) -> None:
 
 def run_trial(trial: dict[str, Any], sweep: dict[str, Any]) -> dict[str, Any]:
     """Train and evaluate one trial; returns its result (the runner writes it). Resumes a killed trial."""
-    from crosshand.config import decode_config
-    from learn.checkpoint import load_world_model
-    from learn.data.episodes import expand_paths, load_episode
-    from learn.data.mixture import split_episodes
-    from learn.evaluate import evaluate_episodes
-    from learn.sweep.config import SweepConfig
-    from learn.train.config import TrainConfig
-    from learn.train.trainer import resolve_device, train
+    from crosshand.core.config import decode_config
+    from crosshand.learn.checkpoint import load_world_model
+    from crosshand.learn.data.episodes import expand_paths, load_episode
+    from crosshand.learn.data.mixture import split_episodes
+    from crosshand.learn.evaluate import evaluate_episodes
+    from crosshand.learn.sweep.config import SweepConfig
+    from crosshand.learn.train.config import TrainConfig
+    from crosshand.learn.train.trainer import resolve_device, train
 
     cfg = decode_config(SweepConfig, sweep, "sweep")
     tc = decode_config(TrainConfig, trial_train_config(cfg, trial), f"trial {trial['id']}")

@@ -3,9 +3,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from crosshand.errors import ConfigError
-from learn.data.mixture import DataConfig
-from learn.model.particle_model import WorldModelConfig
+from crosshand.core.errors import ConfigError
+from crosshand.learn.data.mixture import DataConfig
+from crosshand.learn.model.particle_model import WorldModelConfig
 
 NO_CORR_LOSSES = ("chamfer", "sinkhorn")
 

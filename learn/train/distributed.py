@@ -33,7 +33,7 @@ from typing import Callable
 
 import torch
 
-from crosshand.errors import ConfigError
+from crosshand.core.errors import ConfigError
 
 
 def set_nccl_env() -> None:

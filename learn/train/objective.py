@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import torch
 
-from learn.losses import chamfer, pad_by_batch, sinkhorn_emd
-from learn.model.batch import ParticleBatch
+from crosshand.learn.losses import chamfer, pad_by_batch, sinkhorn_emd
+from crosshand.learn.model.batch import ParticleBatch
 
 
 def _scatter_mean(v: torch.Tensor, idx: torch.Tensor, n: int) -> torch.Tensor:

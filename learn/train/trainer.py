@@ -35,18 +35,18 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import torch
 
-from crosshand.config import config_to_dict, save_config
-from crosshand.errors import ConfigError
-from learn.checkpoint import read_checkpoint, save_checkpoint, strip_wrapper_prefix, unwrap
-from learn.data.mixture import Mixture
-from learn.data.stats import compute_stats
-from learn.data.windows import collate
-from learn.model.particle_model import ParticleWorldModel, WorldModelConfig
-from learn.train.config import TrainConfig
-from learn.train.distributed import (DistContext, all_reduce_sum, broadcast_from_main, ddp_wrapper,
+from crosshand.core.config import config_to_dict, save_config
+from crosshand.core.errors import ConfigError
+from crosshand.learn.checkpoint import read_checkpoint, save_checkpoint, strip_wrapper_prefix, unwrap
+from crosshand.learn.data.mixture import Mixture
+from crosshand.learn.data.stats import compute_stats
+from crosshand.learn.data.windows import collate
+from crosshand.learn.model.particle_model import ParticleWorldModel, WorldModelConfig
+from crosshand.learn.train.config import TrainConfig
+from crosshand.learn.train.distributed import (DistContext, all_reduce_sum, broadcast_from_main, ddp_wrapper,
                                      effective_hyperparameters, min_max, unused_parameters)
-from learn.train.objective import scene_losses
-from learn.train.plots import plot_loss_curves, read_metrics
+from crosshand.learn.train.objective import scene_losses
+from crosshand.learn.train.plots import plot_loss_curves, read_metrics
 
 
 def resolve_device(name: str) -> torch.device:
@@ -101,7 +101,7 @@ def _context(rank: int, world_size: int, device: torch.device | None, cfg: Train
 
     if not dist.is_initialized():
         raise RuntimeError(f"train(rank={rank}, world_size={world_size}) needs an initialised process group "
-                           f"(learn.train.distributed.init_from_env under torchrun)")
+                           f"(crosshand.learn.train.distributed.init_from_env under torchrun)")
     return DistContext(rank=rank, world_size=world_size, local_rank=device.index or 0,
                        backend=dist.get_backend(), device=device)
 
@@ -197,7 +197,7 @@ def train(cfg: TrainConfig, rank: int = 0, world_size: int = 1, episodes_by_sour
     stopped_early = False
     progress = None
     if main and cfg.progress:
-        from crosshand.progress import progress_bar
+        from crosshand.core.progress import progress_bar
 
         progress = progress_bar()
         progress.start()
@@ -272,8 +272,8 @@ def train(cfg: TrainConfig, rank: int = 0, world_size: int = 1, episodes_by_sour
     if main:
         plot_loss_curves(metrics_path, run_dir / "loss_curves.png")
         if cfg.final_eval and mixture.val_episodes() and best_path.is_file():
-            from learn.checkpoint import load_world_model
-            from learn.evaluate import evaluate_episodes, format_markdown
+            from crosshand.learn.checkpoint import load_world_model
+            from crosshand.learn.evaluate import evaluate_episodes, format_markdown
 
             eps = mixture.val_episodes()
             if cfg.eval.max_episodes:
@@ -318,7 +318,7 @@ def validate(model: ParticleWorldModel, mixture: Mixture, rows, device: torch.de
     the same numbers one process computes on the whole validation set. A metric with no finite
     value (MSE of measured data without correspondences) is None.
     """
-    from learn.data.mixture import DOMAINS
+    from crosshand.learn.data.mixture import DOMAINS
 
     model.eval()
     D, M = len(DOMAINS), len(_VAL_METRICS)

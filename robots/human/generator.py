@@ -8,11 +8,11 @@ from __future__ import annotations
 
 from typing import Any, Optional
 
-from crosshand.config import decode_config, parse_overrides
-from crosshand.errors import ConfigError
-from robots.description import HandDescription, PDConfig, PDOverride
-from robots.human.hand import HumanHandParams, human_hand_spec
-from robots.registry import register_generator
+from crosshand.core.config import decode_config, parse_overrides
+from crosshand.core.errors import ConfigError
+from crosshand.robots.description import HandDescription, PDConfig, PDOverride
+from crosshand.robots.human.hand import HumanHandParams, human_hand_spec
+from crosshand.robots.registry import register_generator
 
 GENERATOR = "human"
 VERSION = 1          # bump when the output for the same parameters changes (cache key)
@@ -43,9 +43,9 @@ def params_dict(p: HumanHandParams) -> dict[str, Any]:
 
 
 def human_description(params: HumanHandParams | None = None, uid: str = "human") -> HandDescription:
-    from robots.procedural.build import build_hand
-    from robots.procedural.describe import describe_generated
-    from robots.procedural.export import export_cached
+    from crosshand.robots.procedural.build import build_hand
+    from crosshand.robots.procedural.describe import describe_generated
+    from crosshand.robots.procedural.export import export_cached
 
     p = params or HumanHandParams()
     spec = human_hand_spec(p)

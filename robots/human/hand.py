@@ -23,11 +23,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from crosshand.errors import ConfigError
-from robots.human import anthropometry as A
-from robots.procedural.spec import (ABD_AXIS, FLEX_AXIS, FingerSpec, HandSpec, JointSpec, PalmSpec,
+from crosshand.core.errors import ConfigError
+from crosshand.robots.human import anthropometry as A
+from crosshand.robots.procedural.spec import (ABD_AXIS, FLEX_AXIS, FingerSpec, HandSpec, JointSpec, PalmSpec,
                                     SegmentSpec)
-from robots.urdf_writer import matrix_to_rpy
+from crosshand.robots.urdf_writer import matrix_to_rpy
 
 FINGERS = ("index", "middle", "ring", "little")
 FINGER_Y = {"index": 1.5, "middle": 0.5, "ring": -0.5, "little": -1.5}   # x HB/4, radial positive

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robots.procedural.spec import HandSpec
-from robots.urdf_writer import Collision, Inertial, Joint, Link, MeshGeometry, Mimic, UrdfModel
+from crosshand.robots.procedural.spec import HandSpec
+from crosshand.robots.urdf_writer import Collision, Inertial, Joint, Link, MeshGeometry, Mimic, UrdfModel
 
 PALM_LINK = "palm"
 
@@ -71,7 +71,7 @@ def _link(name: str, mp, mesh=None) -> Link:
 
 def build_hand(spec: HandSpec) -> BuiltHand:
     """Turn a validated spec into a URDF model with its meshes (trimesh objects, link frames)."""
-    from robots.procedural.geometry import (capsule_mesh, mass_properties, point_mass_properties,
+    from crosshand.robots.procedural.geometry import (capsule_mesh, mass_properties, point_mass_properties,
                                             rounded_hull_mesh)
 
     spec.validate()

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from robots.urdf_writer import UrdfModel, rpy_to_matrix
+from crosshand.robots.urdf_writer import UrdfModel, rpy_to_matrix
 
 
 def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -54,7 +54,7 @@ def mesh_overlaps(meshes: dict[str, object], poses: dict[str, np.ndarray], allow
     edge-edge crossings without any vertex inside, which the dense capsule tessellation makes rare.
     Returns (link_a, link_b, number of vertices inside).
     """
-    from robots.procedural.geometry import convex_contains
+    from crosshand.robots.procedural.geometry import convex_contains
 
     names = sorted(meshes)
     world = {}

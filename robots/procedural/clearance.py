@@ -14,8 +14,8 @@ import math
 
 import numpy as np
 
-from robots.procedural.spec import FingerSpec, HandSpec
-from robots.urdf_writer import rpy_to_matrix
+from crosshand.robots.procedural.spec import FingerSpec, HandSpec
+from crosshand.robots.urdf_writer import rpy_to_matrix
 
 SAMPLES = 40
 

@@ -9,9 +9,9 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from robots.description import Finger, HandDescription, PDConfig, WristMount
-from robots.procedural.build import PALM_LINK, finger_semantics
-from robots.procedural.spec import HandSpec
+from crosshand.robots.description import Finger, HandDescription, PDConfig, WristMount
+from crosshand.robots.procedural.build import PALM_LINK, finger_semantics
+from crosshand.robots.procedural.spec import HandSpec
 
 # Generated hand frames have +x volar (palm normal), +z distal. The project's wrist convention
 # (robots/description.py): with the identity wrist pose the palm faces -z and the fingers point +x,

@@ -15,9 +15,9 @@ import shutil
 from pathlib import Path
 from typing import Any, Callable
 
-from crosshand.assets import cache_dir
-from crosshand.errors import AssetError
-from robots.urdf_writer import UrdfModel, write_urdf
+from crosshand.core.paths import cache_dir
+from crosshand.core.errors import AssetError
+from crosshand.robots.urdf_writer import UrdfModel, write_urdf
 
 
 def generated_hands_dir() -> Path:

@@ -17,9 +17,9 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from crosshand.errors import ConfigError
-from robots.procedural.spec import FingerSpec, HandSpec, JointSpec, PalmSpec, SegmentSpec
-from robots.urdf_writer import matrix_to_rpy
+from crosshand.core.errors import ConfigError
+from crosshand.robots.procedural.spec import FingerSpec, HandSpec, JointSpec, PalmSpec, SegmentSpec
+from crosshand.robots.urdf_writer import matrix_to_rpy
 
 DEG = math.pi / 180.0
 MAX_ATTEMPTS = 64
@@ -181,7 +181,7 @@ def _draw(rng: np.random.Generator, cfg: ProceduralHandConfig, seed: int) -> Han
 
 def procedural_hand_spec(seed: int, config: ProceduralHandConfig | None = None) -> HandSpec:
     """The hand of `seed` (a non-negative integer): same seed and config -> same spec."""
-    from robots.procedural.clearance import clearance_problems
+    from crosshand.robots.procedural.clearance import clearance_problems
 
     cfg = config or ProceduralHandConfig()
     cfg.validate()

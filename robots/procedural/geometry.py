@@ -12,7 +12,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from crosshand.errors import AssetError
+from crosshand.core.errors import AssetError
 
 SPHERE_SUBDIVISIONS = 2          # icosphere level per cap: 162 vertices, ~1.5 mm chord error at r=1 cm
 

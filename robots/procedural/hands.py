@@ -8,11 +8,11 @@ from __future__ import annotations
 
 from typing import Any, Optional
 
-from crosshand.config import decode_config, parse_overrides
-from crosshand.errors import ConfigError
-from robots.description import HandDescription, PDConfig
-from robots.procedural.generator import ProceduralHandConfig, procedural_hand_spec
-from robots.registry import register_generator
+from crosshand.core.config import decode_config, parse_overrides
+from crosshand.core.errors import ConfigError
+from crosshand.robots.description import HandDescription, PDConfig
+from crosshand.robots.procedural.generator import ProceduralHandConfig, procedural_hand_spec
+from crosshand.robots.registry import register_generator
 
 GENERATOR = "procedural"
 VERSION = 1          # bump when the output for the same seed and config changes (cache key)
@@ -37,9 +37,9 @@ def parse_uid_arg(arg: Optional[str]) -> tuple[int, ProceduralHandConfig]:
 
 def procedural_description(seed: int, config: ProceduralHandConfig | None = None,
                            uid: str | None = None) -> HandDescription:
-    from robots.procedural.build import build_hand
-    from robots.procedural.describe import describe_generated
-    from robots.procedural.export import export_cached
+    from crosshand.robots.procedural.build import build_hand
+    from crosshand.robots.procedural.describe import describe_generated
+    from crosshand.robots.procedural.export import export_cached
 
     cfg = config or ProceduralHandConfig()
     spec = procedural_hand_spec(seed, cfg)

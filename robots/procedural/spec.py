@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from crosshand.errors import ConfigError
+from crosshand.core.errors import ConfigError
 
 FLEX_AXIS = (0.0, 1.0, 0.0)
 ABD_AXIS = (1.0, 0.0, 0.0)

@@ -5,7 +5,7 @@ import math
 from dataclasses import dataclass
 from typing import Optional
 
-from crosshand.errors import ConfigError
+from crosshand.core.errors import ConfigError
 
 
 @dataclass
@@ -16,7 +16,7 @@ class CouplingConfig:
     max_torque: float = 20.0         # clamp of the torque about a link's centre of mass [N m]
     relaxation: float = 1.0          # applied = r * new + (1 - r) * previous applied, r in (0, 1]
     contact_impulse: float = 1e-6    # a link whose reaction impulse over a physics step exceeds this [N s] is "in contact"
-    skin: Optional[float] = None     # collider contact layer [m]; None: dx / 2 (sim.effects.colliders)
+    skin: Optional[float] = None     # collider contact layer [m]; None: dx / 2 (crosshand.sim.effects.colliders)
     guard: bool = True               # particle-stage no-tunnelling projection
     sdf_spacing: Optional[float] = None  # node spacing of the baked convex-piece SDFs [m]; None: dx / 2
 

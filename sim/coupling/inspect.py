@@ -6,10 +6,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from crosshand.frames import quat_to_matrix
+from crosshand.core.frames import quat_to_matrix
 
 if TYPE_CHECKING:
-    from sim.effects.colliders import Colliders
+    from crosshand.sim.effects.colliders import Colliders
 
 
 def _sdf_analytic(kind: str, x: np.ndarray, spec) -> np.ndarray:

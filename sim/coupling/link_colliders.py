@@ -1,9 +1,9 @@
 """The MPM colliders of a hand: one collider shape per convex piece (or URDF primitive) of every
-link's collision geometry, the same pieces SAPIEN collides with (robots.convex).
+link's collision geometry, the same pieces SAPIEN collides with (crosshand.robots.convex).
 
 URDF primitives (box, sphere, cylinder, capsule) become the analytic SDF kinds; mesh geometry
 becomes its convex pieces (coacd, or one hull each with `method="hull"`), each baked into a mesh
-SDF (sim.sdf). A convex piece is re-centred on its bounding-box centre so the collider's bounding
+SDF (crosshand.sim.sdf). A convex piece is re-centred on its bounding-box centre so the collider's bounding
 sphere, which gates the per-node SDF evaluation and enters the CFL speed bound |v| + |w| r, is tight.
 Convex pieces are watertight, so no open-mesh sign ambiguity arises (many decimated link meshes
 are open).
@@ -15,11 +15,11 @@ from typing import TYPE_CHECKING, Optional
 
 import numpy as np
 
-from crosshand.errors import AssetError
+from crosshand.core.errors import AssetError
 
 if TYPE_CHECKING:
-    from robots.hand import Hand
-    from sim.effects.colliders.shapes import ShapeSpec
+    from crosshand.robots.hand import Hand
+    from crosshand.sim.effects.colliders.shapes import ShapeSpec
 
 
 @dataclass
@@ -51,8 +51,8 @@ def _translation(t: np.ndarray) -> np.ndarray:
 def link_colliders(hand: "Hand", method: str = "coacd", mu: float = 0.5,
                    sdf_spacing: Optional[float] = None) -> LinkColliders:
     """Collider shapes of every link of `hand` (links without collision geometry get none)."""
-    from robots.convex import link_collision_shapes
-    from sim.effects.colliders.shapes import ShapeSpec
+    from crosshand.robots.convex import link_collision_shapes
+    from crosshand.sim.effects.colliders.shapes import ShapeSpec
 
     shapes, owner, local = [], [], []
     for li, name in enumerate(hand.link_names):

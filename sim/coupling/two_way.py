@@ -29,14 +29,14 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
-from crosshand.frames import quat_multiply, quat_to_matrix
-from sim.coupling.config import CouplingConfig
-from sim.coupling.link_colliders import LinkColliders
-from sim.envs.base import CouplingState
+from crosshand.core.frames import quat_multiply, quat_to_matrix
+from crosshand.sim.coupling.config import CouplingConfig
+from crosshand.sim.coupling.link_colliders import LinkColliders
+from crosshand.sim.coupling.state import CouplingState
 
 if TYPE_CHECKING:
-    from robots.sapien_hand import SapienHand
-    from sim.mpm.solver import Solver
+    from crosshand.robots.sapien_hand import SapienHand
+    from crosshand.sim.mpm.solver import Solver
 
 
 def link_poses_pq(sh: "SapienHand") -> tuple[np.ndarray, np.ndarray]:
@@ -80,7 +80,7 @@ class HandMPMCoupling:
         self.L = colliders.n_links
         self.com_local = np.asarray(com_local, np.float64)  # [L, 3]
         # [S, 4, 4] -> translation [S, 3] and rotation quaternion [S, 4] of each shape in its link
-        from crosshand.frames import matrix_to_quat
+        from crosshand.core.frames import matrix_to_quat
 
         self._t_sl = colliders.shape_in_link[:, :3, 3].copy()
         self._q_sl = matrix_to_quat(colliders.shape_in_link[:, :3, :3])
@@ -164,7 +164,7 @@ class HandMPMCoupling:
         """per_link [B, L, k]: raise SimulationError for the scenes holding a NaN / inf."""
         bad = ~np.isfinite(per_link).all(axis=-1)  # [B, L]
         if bad.any():
-            from crosshand.errors import SimulationError
+            from crosshand.core.errors import SimulationError
 
             scenes = [int(b) for b in np.flatnonzero(bad.any(axis=1))]
             link = self.colliders.link_names[int(np.flatnonzero(bad[scenes[0]])[0])]
@@ -179,7 +179,7 @@ class HandMPMCoupling:
 
     def set_state(self, state: CouplingState) -> None:
         if state.force.shape != (self.B, self.L, 3):
-            from crosshand.errors import SchemaError
+            from crosshand.core.errors import SchemaError
 
             raise SchemaError(f"coupling state force has shape {state.force.shape}, expected {(self.B, self.L, 3)}")
         self.state = state.copy()

@@ -8,7 +8,7 @@ from typing import Any, ClassVar
 
 import taichi as ti
 
-from sim.effects.base import Effect
+from crosshand.sim.effects.base import Effect
 
 
 # @Effect.register_subclass("wind")      # 1. pick a registry key (YAML: `type: wind`); uncomment

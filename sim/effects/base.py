@@ -42,8 +42,8 @@ import draccus
 import numpy as np
 import taichi as ti
 
-from crosshand.errors import ConfigError
-from sim.mpm.params import ModelInfo, ParamHost
+from crosshand.core.errors import ConfigError
+from crosshand.sim.params import ModelInfo, ParamHost
 
 
 @dataclass
@@ -96,7 +96,7 @@ class Effect(ParamHost, draccus.ChoiceRegistry):
 
     # ---- run-time flag ---------------------------------------------------------------------
     def build(self, name: str, info: ModelInfo) -> None:
-        from sim import backend
+        from crosshand.sim import backend
 
         ti_ = backend.require()
         super().build(name, info)

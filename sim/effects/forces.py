@@ -7,8 +7,8 @@ from typing import Any, ClassVar
 import numpy as np
 import taichi as ti
 
-from crosshand.errors import ConfigError
-from sim.effects.base import Effect
+from crosshand.core.errors import ConfigError
+from crosshand.sim.effects.base import Effect
 
 
 @Effect.register_subclass("gravity")

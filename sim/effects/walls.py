@@ -11,9 +11,9 @@ from typing import Any, ClassVar, Optional  # no "from __future__ import annotat
 
 import taichi as ti
 
-from crosshand.errors import ConfigError
-from sim.effects.base import Effect
-from sim.mpm.params import ModelInfo
+from crosshand.core.errors import ConfigError
+from crosshand.sim.effects.base import Effect
+from crosshand.sim.params import ModelInfo
 
 FACES = ("x-", "x+", "y-", "y+", "z-", "z+")
 MODES = ("sticky", "slip", "friction")

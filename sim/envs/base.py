@@ -3,7 +3,7 @@
 An environment holds B scenes advanced together (one batched MPM solver for the plasticine task,
 B SAPIEN scenes, one per scene). Every array carries the scene axis B first.
 
-    env = make_env(config)                   # sim.envs.make_env (plasticine | push)
+    env = make_env(config)                   # crosshand.sim.envs.make_env (plasticine | push)
     obs = env.reset(seed)                    # Observation, B scenes (seed int: scene b gets seed + b)
     obs = env.step(Action(qpos=[B, dof], wrist=[B, 7]))   # one control step (spec.dt seconds)
     state = env.get_state(); ...; env.set_state(state)     # exact enough to replay
@@ -12,7 +12,7 @@ B SAPIEN scenes, one per scene). Every array carries the scene axis B first.
     seq = env.primitive_actions("PalmPress", p, n_steps)   # ActionSequence [T, B, ...]
 
 Observations are in the particle representation of the paper:
-  hand_particles    [B, Ne, 3]  FK of the MEASURED joint state and wrist pose (robots.kinematics),
+  hand_particles    [B, Ne, 3]  FK of the MEASURED joint state and wrist pose (crosshand.robots.kinematics),
                                 link of particle i: spec.hand_link_ids[i] (into spec.link_names)
   object_particles  [B, No, 3]  plasticine: a fixed subset of MPM particles chosen once per reset by
                                 farthest point sampling (the same material points every frame);
@@ -38,12 +38,13 @@ from typing import TYPE_CHECKING, Any, Optional, Sequence
 
 import numpy as np
 
-from crosshand.errors import ConfigError, SchemaError
+from crosshand.core.errors import ConfigError, SchemaError
+from crosshand.sim.coupling.state import CouplingState
 
 if TYPE_CHECKING:
-    from robots.hand import Hand
-    from robots.sapien_hand import ArticulationState
-    from sim.mpm.state import MPMState
+    from crosshand.robots.hand import Hand
+    from crosshand.robots.sapien_hand import ArticulationState
+    from crosshand.sim.mpm.state import MPMState
 
 ENV_STATE_VERSION = 1
 
@@ -164,24 +165,6 @@ class RigidBodyState:
 
 
 @dataclass
-class CouplingState:
-    """The lagged part of the two-way coupling: the MPM reaction of the last physics step, which the
-    next SAPIEN step applies to the links (sim.coupling), and the contact flags it implies."""
-
-    force: np.ndarray    # [B, L, 3] N, at each link's centre of mass
-    torque: np.ndarray   # [B, L, 3] N m, about each link's centre of mass
-    contact: np.ndarray  # [B, L] bool
-
-    @staticmethod
-    def zeros(batch: int, n_links: int) -> "CouplingState":
-        return CouplingState(np.zeros((batch, n_links, 3)), np.zeros((batch, n_links, 3)),
-                             np.zeros((batch, n_links), bool))
-
-    def copy(self) -> "CouplingState":
-        return CouplingState(self.force.copy(), self.torque.copy(), self.contact.copy())
-
-
-@dataclass
 class EnvState:
     """Everything that changes in an env, typed. set_state(get_state()) then the same actions gives
     the same observations (to float32 / PhysX solver tolerance)."""
@@ -238,8 +221,8 @@ class EnvState:
 
     @staticmethod
     def load(path: str | os.PathLike) -> "EnvState":
-        from robots.sapien_hand import ArticulationState
-        from sim.mpm.state import MPMState
+        from crosshand.robots.sapien_hand import ArticulationState
+        from crosshand.sim.mpm.state import MPMState
 
         p = Path(path)
         try:
@@ -276,8 +259,8 @@ class EnvState:
 
 
 class Env(abc.ABC):
-    """B scenes of one task with one hand. Subclasses: sim.envs.plasticine.PlasticineEnv,
-    sim.envs.push.PushEnv (both built on sim.envs.hand_env.HandEnv)."""
+    """B scenes of one task with one hand. Subclasses: crosshand.sim.envs.plasticine.PlasticineEnv,
+    crosshand.sim.envs.push.PushEnv (both built on crosshand.sim.envs.hand_env.HandEnv)."""
 
     spec: EnvSpec
     hand: "Hand"

@@ -1,4 +1,4 @@
-"""Env configs: dataclasses decoded by crosshand.config (YAML `type: plasticine | push`; unknown keys
+"""Env configs: dataclasses decoded by crosshand.core.config (YAML `type: plasticine | push`; unknown keys
 are errors). Presets live in configs/envs/.
 
 Time: a control step `dt` (one action, one observed frame) is `dt / physics_dt` SAPIEN steps; in the
@@ -13,11 +13,11 @@ from typing import Any, Optional, Sequence
 
 import draccus
 
-from crosshand.errors import ConfigError
-from robots.sapien_hand import SapienHandConfig
-from sim.coupling.config import CouplingConfig
-from sim.effects import Effect
-from sim.materials import Material, VonMises
+from crosshand.core.errors import ConfigError
+from crosshand.robots.sapien_hand import SapienHandConfig
+from crosshand.sim.coupling.config import CouplingConfig
+from crosshand.sim.effects import Effect
+from crosshand.sim.materials import Material, VonMises
 
 SHAPES = ("cube", "cylinder", "blob", "random")
 
@@ -136,10 +136,10 @@ class PlasticineConfig(EnvConfig):
 
     dough: DoughConfig = field(default_factory=DoughConfig)
     mpm: MPMSetup = field(default_factory=MPMSetup)
-    material: Material = field(default_factory=_material_default)   # a sim.materials Material (type: von_mises, ...)
+    material: Material = field(default_factory=_material_default)   # a crosshand.sim.materials Material (type: von_mises, ...)
     gravity: float = 9.81                   # [m/s^2] on the material (the hand: articulation.gravity)
     floor_friction: float = 0.5             # Coulomb coefficient of the MPM table [-]
-    effects: dict[str, Effect] = field(default_factory=dict)  # extra sim.effects (damping, adhesion, ...) by name
+    effects: dict[str, Effect] = field(default_factory=dict)  # extra crosshand.sim.effects (damping, adhesion, ...) by name
     coupling: CouplingConfig = field(default_factory=CouplingConfig)
 
     def validate(self) -> None:
@@ -194,7 +194,7 @@ class PushConfig(EnvConfig):
 
 def load_env_config(path: Any = None, overrides: Sequence[str] = ()) -> EnvConfig:
     """A preset (`type: plasticine | push` at the top) + dotted overrides, validated."""
-    from crosshand.config import decode_config, deep_merge, parse_overrides, read_yaml
+    from crosshand.core.config import decode_config, deep_merge, parse_overrides, read_yaml
 
     data = read_yaml(path) if path else {}
     data = deep_merge(data, parse_overrides(overrides))

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from sim.envs.config import DoughConfig
+from crosshand.sim.envs.config import DoughConfig
 
 N_BLOB_LOBES = 4
 

@@ -12,10 +12,10 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from crosshand.errors import ConfigError, SchemaError
-from crosshand.frames import matrix_to_pose, pose_to_matrix, quat_multiply, quat_normalize, quat_slerp
-from sim.envs.base import Action, ActionSequence, Env, EnvSpec, EnvState, Observation
-from sim.envs.config import EnvConfig
+from crosshand.core.errors import ConfigError, SchemaError
+from crosshand.core.frames import matrix_to_pose, pose_to_matrix, quat_multiply, quat_normalize, quat_slerp
+from crosshand.sim.envs.base import Action, ActionSequence, Env, EnvSpec, EnvState, Observation
+from crosshand.sim.envs.config import EnvConfig
 
 TABLE_CLEARANCE = 0.002  # [m] the reset hand's lowest particle stays at least this far above the table
 TASK_PRIMITIVES = {"plasticine": ("FingersPinch", "PalmPress", "ThumbPinch"), "push": ("Push",)}
@@ -23,11 +23,11 @@ TASK_PRIMITIVES = {"plasticine": ("FingersPinch", "PalmPress", "ThumbPinch"), "p
 
 def load_hand(uid: str, n_particles: Optional[int] = None):
     """The registry's hand, or a copy of its description with another particle count."""
-    from robots.registry import get_description, get_hand
+    from crosshand.robots.registry import get_description, get_hand
 
     if n_particles is None:
         return get_hand(uid)
-    from robots.hand import Hand
+    from crosshand.robots.hand import Hand
 
     desc = get_description(uid)
     desc = dataclasses.replace(desc, particles=dataclasses.replace(desc.particles, count=int(n_particles)))
@@ -51,7 +51,7 @@ class HandEnv(Env):
     def __init__(self, config: EnvConfig):
         import sapien
 
-        from robots.sapien_hand import SapienHand, create_headless_scene
+        from crosshand.robots.sapien_hand import SapienHand, create_headless_scene
 
         config.validate()
         self.config = config
@@ -282,7 +282,7 @@ class HandEnv(Env):
         return [n for n in TASK_PRIMITIVES[self.task] if n in prims]
 
     def _primitive(self, name: str):
-        from crosshand.registry import unknown_key_message
+        from crosshand.core.registry import unknown_key_message
 
         if name not in self.primitive_names():
             raise ConfigError(unknown_key_message(f"{self.task} primitive of hand {self.hand.uid}", name,

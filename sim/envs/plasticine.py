@@ -1,5 +1,5 @@
 """Plasticine reshaping: a SAPIEN hand over a piece of MPM plasticine (von Mises by default) on a
-table, coupled two-way every MPM substep (sim.coupling).
+table, coupled two-way every MPM substep (crosshand.sim.coupling).
 
 The table is the MPM floor (a Coulomb-friction boundary at z = 0: `floor_friction`) plus a SAPIEN
 ground plane for the hand. The MPM domain is `mpm.workspace` over the dough's centre; its walls
@@ -16,10 +16,11 @@ from typing import Any
 
 import numpy as np
 
-from crosshand.errors import ConfigError, SchemaError
-from sim.envs.base import CouplingState, EnvState
-from sim.envs.config import PlasticineConfig
-from sim.envs.hand_env import TABLE_CLEARANCE, HandEnv
+from crosshand.core.errors import ConfigError, SchemaError
+from crosshand.sim.coupling.state import CouplingState
+from crosshand.sim.envs.base import EnvState
+from crosshand.sim.envs.config import PlasticineConfig
+from crosshand.sim.envs.hand_env import TABLE_CLEARANCE, HandEnv
 
 MATERIAL = "plasticine"
 COLLIDERS = "hand"
@@ -41,13 +42,13 @@ class PlasticineEnv(HandEnv):
     task = "plasticine"
 
     def __init__(self, config: PlasticineConfig):
-        from sim.coupling.link_colliders import link_colliders
-        from sim.coupling.two_way import HandMPMCoupling, link_com_local
-        from sim.effects import Boundary, Gravity
-        from sim.effects.colliders import Colliders
-        from sim.envs.dough import dough_capacity
-        from sim.mpm import GridConfig, SolverConfig, StabilityConfig
-        from sim.mpm.solver import Solver
+        from crosshand.sim.coupling.link_colliders import link_colliders
+        from crosshand.sim.coupling.two_way import HandMPMCoupling, link_com_local
+        from crosshand.sim.effects import Boundary, Gravity
+        from crosshand.sim.effects.colliders import Colliders
+        from crosshand.sim.envs.dough import dough_capacity
+        from crosshand.sim.mpm import GridConfig, SolverConfig, StabilityConfig
+        from crosshand.sim.mpm.solver import Solver
 
         super().__init__(config)
         self.config: PlasticineConfig = config
@@ -79,8 +80,8 @@ class PlasticineEnv(HandEnv):
     def _reset_objects(self, rngs: list[np.random.Generator]) -> None:
         import fpsample
 
-        from sim.envs.dough import sample_dough
-        from sim.mpm.particles import ParticleSet, assemble_state
+        from crosshand.sim.envs.dough import sample_dough
+        from crosshand.sim.mpm.particles import ParticleSet, assemble_state
 
         sets = []
         for b, rng in enumerate(rngs):
@@ -129,12 +130,12 @@ class PlasticineEnv(HandEnv):
         return np.concatenate([shift_xy, [shift_z], q])
 
     def _after_hand_teleport(self) -> None:
-        from sim.coupling.two_way import stacked_link_poses
+        from crosshand.sim.coupling.two_way import stacked_link_poses
 
         self.coupling.place(*stacked_link_poses(self.hands))
 
     def _physics_step(self, last: bool) -> None:
-        from crosshand.errors import SimulationError
+        from crosshand.core.errors import SimulationError
 
         try:
             self.coupling.physics_step(self.hands, self.scenes)

@@ -12,11 +12,11 @@ from typing import Any
 
 import numpy as np
 
-from crosshand.errors import SchemaError
-from crosshand.frames import pose_to_matrix, quat_to_matrix
-from sim.envs.base import EnvState, RigidBodyState
-from sim.envs.config import PushConfig
-from sim.envs.hand_env import TABLE_CLEARANCE, HandEnv
+from crosshand.core.errors import SchemaError
+from crosshand.core.frames import pose_to_matrix, quat_to_matrix
+from crosshand.sim.envs.base import EnvState, RigidBodyState
+from crosshand.sim.envs.config import PushConfig
+from crosshand.sim.envs.hand_env import TABLE_CLEARANCE, HandEnv
 
 
 def box_surface_points(size: np.ndarray, n: int, seed: int) -> np.ndarray:

@@ -20,8 +20,8 @@ import re
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
-from crosshand.errors import ConfigError
-from sim.observe.observer import ObserverConfig
+from crosshand.core.errors import ConfigError
+from crosshand.sim.observe.observer import ObserverConfig
 
 PROFILES = ("sim", "real")
 BACKENDS = ("ray", "local")
@@ -127,7 +127,7 @@ class GenerateConfig:
     batch: int = 4  # scenes per env
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
     envs: dict[str, dict[str, Any]] = field(default_factory=dict)  # task -> env config (optional `preset:` file)
-    env_factory: str = "sim.generate.envs:crosshand_env"  # module:function(task, hand, batch, section) -> Env
+    env_factory: str = "crosshand.sim.generate.envs:crosshand_env"  # module:function(task, hand, batch, section) -> Env
     domain: DomainConfig = field(default_factory=DomainConfig)
     backend: str = "ray"
     workers: int = 0  # processes; 0 = all CPU cores (ray) / 1 (local)
@@ -162,7 +162,7 @@ class GenerateConfig:
             raise ConfigError(f"compression {self.compression!r}: choose one of {list(COMPRESSIONS)}")
         if ":" not in self.env_factory:
             raise ConfigError(f"env_factory {self.env_factory!r} must be 'module:function'")
-        from sim.envs import TASKS
+        from crosshand.sim.envs import TASKS
 
         unknown = sorted(set(self.envs) - set(self.tasks) - set(TASKS))  # a preset may cover tasks a run leaves out
         if unknown:

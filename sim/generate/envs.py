@@ -1,9 +1,9 @@
-"""How the generator builds and talks to environments (the sim.envs protocol, sim/envs/base.py).
+"""How the generator builds and talks to environments (the crosshand.sim.envs protocol, sim/envs/base.py).
 
 An env factory is `module:function(task, hand, batch, section, arch) -> Env` (or
 `path/to/file.py:function`); `section` is the
 task's `envs.<task>` mapping of the generate config (an optional `preset:` YAML file, then keys that
-override it). The default factory builds the project's own envs (sim.envs.make_env). A factory
+override it). The default factory builds the project's own envs (crosshand.sim.envs.make_env). A factory
 module may define `check_section(task, hand, batch, section)` to validate a section up front (the
 driver calls it before any work starts, so a typo fails at once, naming the key).
 
@@ -21,14 +21,14 @@ from typing import Any, Callable
 
 import numpy as np
 
-from crosshand.config import decode_config, deep_merge, read_yaml
-from crosshand.errors import ConfigError
+from crosshand.core.config import decode_config, deep_merge, read_yaml
+from crosshand.core.errors import ConfigError
 
 THREADS_ENV = "CROSSHAND_GENERATE_THREADS"  # set by the Ray backend: CPU threads per worker process
 
 
 def _resolve_preset(path: str) -> Path:
-    from crosshand.assets import REPO_ROOT
+    from crosshand.core.paths import REPO_ROOT
 
     p = Path(path).expanduser()
     if p.is_file() or p.is_absolute():
@@ -56,15 +56,15 @@ def env_config_data(task: str, hand: str, batch: int, section: dict[str, Any]) -
 
 def check_section(task: str, hand: str, batch: int, section: dict[str, Any]) -> Any:
     """Decode (and validate) the env config of a task without building the env."""
-    from sim.envs.config import EnvConfig
+    from crosshand.sim.envs.config import EnvConfig
 
     return decode_config(EnvConfig, env_config_data(task, hand, batch, section), source=f"envs.{task}")
 
 
 def crosshand_env(task: str, hand: str, batch: int, section: dict[str, Any], arch: str = "cpu") -> Any:
     """The default factory: the project's plasticine / push env for one hand."""
-    from sim import backend
-    from sim.envs import make_env
+    from crosshand.sim import backend
+    from crosshand.sim.envs import make_env
 
     threads = int(os.environ.get(THREADS_ENV, "0") or 0)
     backend.init(arch, **({"cpu_max_num_threads": threads} if threads > 0 and arch == "cpu" else {}))

@@ -12,10 +12,10 @@ Per episode, from its seed:
                                             this much (latency; off value 0): the cloud stamped at
                                             frame k shows the world at t_k - offset, interpolated
                                             between simulated frames and held at the first/last
-  * the object seen through the calibrated depth rig (sim.observe): partial views, occlusion by
+  * the object seen through the calibrated depth rig (crosshand.sim.observe): partial views, occlusion by
     the hand (its link meshes posed by FK of the measured joints), noise, outliers, resampled to a
     fixed count every frame (has_correspondence = False, extra/object_visible marks repeats).
-Every drawn value goes to the label file (sim.io labels), never into the data file. The data file
+Every drawn value goes to the label file (crosshand.core.io labels), never into the data file. The data file
 says what a real capture would know: the calibration (extra/camera_*), the sensor's nominal noise
 model, the hand's measured joints; contact is not measured (all false, params.contact = unknown).
 """
@@ -26,10 +26,10 @@ from typing import Any, Optional
 
 import numpy as np
 
-from crosshand.errors import ConfigError
-from sim.generate import prior as prior_mod
-from sim.generate.config import GenerateConfig
-from sim.observe import DepthNoise, DepthObserver, FrameObservation, extrinsic_offset
+from crosshand.core.errors import ConfigError
+from crosshand.sim.generate import prior as prior_mod
+from crosshand.sim.generate.config import GenerateConfig
+from crosshand.sim.observe import DepthNoise, DepthObserver, FrameObservation, extrinsic_offset
 
 NOISE_KEYS = tuple(f"observe.noise.{f.name}" for f in fields(DepthNoise))
 OFFSET_KEYS = ("observe.camera_offset.translation", "observe.camera_offset.rotation")
@@ -61,7 +61,7 @@ def interpolate_frames(frames: np.ndarray, i0: np.ndarray, i1: np.ndarray, w: np
 
 def interpolate_poses(poses: np.ndarray, i0: np.ndarray, i1: np.ndarray, w: np.ndarray) -> np.ndarray:
     """[T, 7] xyz + wxyz poses at the shifted times (position lerp, rotation slerp)."""
-    from crosshand.frames import quat_slerp
+    from crosshand.core.frames import quat_slerp
 
     poses = np.asarray(poses, np.float64)
     out = interpolate_frames(poses, i0, i1, w)
@@ -100,7 +100,7 @@ class MeasuredProfile:
         self.observer = DepthObserver(self.domain.observe)
         self.hand_mesh = None
         if self.domain.observe.hand_occlusion == "mesh":
-            from sim.observe.hand_mesh import HandMesh
+            from crosshand.sim.observe.hand_mesh import HandMesh
 
             self.hand_mesh = HandMesh(hand)
 

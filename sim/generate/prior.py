@@ -11,8 +11,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from sim.generate.config import PriorSpec
-from sim.generate.seeds import STREAM_PRIOR
+from crosshand.sim.generate.config import PriorSpec
+from crosshand.sim.generate.seeds import STREAM_PRIOR
 
 DOWN = (0.0, 0.0, -1.0)
 

@@ -1,7 +1,7 @@
 """Run a generation: plan the owed episodes, farm work units out (in-process or Ray), report.
 
 Resuming is the normal path: the plan lists every episode of every (hand, task) and drops those
-whose file is complete (sim.io.completed_episodes: atomic writes mean an existing file is a whole
+whose file is complete (crosshand.core.io.completed_episodes: atomic writes mean an existing file is a whole
 episode; stale temporary files of killed writers are deleted). For the real profile an episode
 also needs its label file. A re-run after a kill at any moment therefore completes the dataset
 with no duplicate, partial or corrupt episode.
@@ -15,13 +15,13 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Callable, Optional
 
-from crosshand.config import config_to_yaml, decode_config, save_config
-from crosshand.errors import ConfigError
-from sim.generate.config import GenerateConfig, file_name
-from sim.generate.envs import THREADS_ENV
-from sim.generate.seeds import episode_seed
-from sim.generate.summary import Summary
-from sim.generate.worker import EpisodeResult, WorkUnit, labels_dir, run_unit
+from crosshand.core.config import config_to_yaml, decode_config, save_config
+from crosshand.core.errors import ConfigError
+from crosshand.sim.generate.config import GenerateConfig, file_name
+from crosshand.sim.generate.envs import THREADS_ENV
+from crosshand.sim.generate.seeds import episode_seed
+from crosshand.sim.generate.summary import Summary
+from crosshand.sim.generate.worker import EpisodeResult, WorkUnit, labels_dir, run_unit
 
 CONFIG_FILE = "generate_config.yaml"
 SUMMARY_FILE = "generate_summary.json"
@@ -30,7 +30,7 @@ SUMMARY_FILE = "generate_summary.json"
 def plan(cfg: GenerateConfig) -> tuple[list[WorkUnit], int, list[Path]]:
     """(work units of owed episodes, number already complete, stale temp files removed).
     With verify_existing, files failing the structural check are owed again (and logged)."""
-    from sim.io import completed_episodes, episode_path, labels_path
+    from crosshand.core.io import completed_episodes, episode_path, labels_path
 
     done = completed_episodes(cfg.out, verify=cfg.verify_existing)
     removed = list(done.removed_temp)
@@ -56,7 +56,7 @@ def plan(cfg: GenerateConfig) -> tuple[list[WorkUnit], int, list[Path]]:
 
 def check_envs(cfg: GenerateConfig) -> None:
     """Validate every env section before any work starts (typos fail at once, naming the key)."""
-    from sim.generate.envs import load_factory
+    from crosshand.sim.generate.envs import load_factory
 
     _, check = load_factory(cfg.env_factory)
     if check is None:
@@ -95,7 +95,7 @@ def _decoded(cfg_yaml: str) -> GenerateConfig:
 
 def _bound_threads(threads: int) -> None:
     """One worker process per core: keep each one's taichi / torch / BLAS thread pools at `threads`
-    (read when those libraries start: taichi by sim.generate.envs.crosshand_env, torch at import)."""
+    (read when those libraries start: taichi by crosshand.sim.generate.envs.crosshand_env, torch at import)."""
     if threads <= 0:
         return
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", THREADS_ENV):
@@ -140,13 +140,13 @@ def run(cfg: GenerateConfig, console: Any = None) -> Summary:
     """Generate every owed episode of `cfg`; returns (and writes) the summary."""
     from rich.console import Console
 
-    from crosshand.progress import progress_bar
+    from crosshand.core.progress import progress_bar
 
     cfg.validate()
     _labels_outside(cfg)
     check_envs(cfg)
     if cfg.domain.profile == "real":
-        from sim.generate.measured import check_observe_keys
+        from crosshand.sim.generate.measured import check_observe_keys
 
         check_observe_keys(list(cfg.domain.prior))
     console = console or Console(stderr=True)
@@ -179,7 +179,7 @@ def run(cfg: GenerateConfig, console: Any = None) -> Summary:
 
 
 def write_summary(summary: Summary, path: Path) -> None:
-    from crosshand.atomic import write_bytes_atomic
+    from crosshand.core.atomic import write_bytes_atomic
 
     write_bytes_atomic(path, (json.dumps(asdict(summary), indent=1, default=str) + "\n").encode())
 

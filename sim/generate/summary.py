@@ -4,7 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from sim.generate.worker import EpisodeResult
+from crosshand.sim.generate.worker import EpisodeResult
 
 
 @dataclass

@@ -20,10 +20,10 @@ from typing import Any, Optional
 
 import numpy as np
 
-from crosshand.errors import ConfigError, CrosshandError
-from sim.generate.config import GenerateConfig, file_name
-from sim.generate.envs import dense_object_points, load_factory, scene_params, set_scene_params
-from sim.generate.seeds import STREAM_ACTIONS, STREAM_OBSERVE, episode_rng
+from crosshand.core.errors import ConfigError, CrosshandError
+from crosshand.sim.generate.config import GenerateConfig, file_name
+from crosshand.sim.generate.envs import dense_object_points, load_factory, scene_params, set_scene_params
+from crosshand.sim.generate.seeds import STREAM_ACTIONS, STREAM_OBSERVE, episode_rng
 
 
 @dataclass
@@ -91,7 +91,7 @@ def _profile(cfg: GenerateConfig, env: Any, cfg_key: str) -> Any:
         return None
     key = (cfg_key, env.spec.embodiment)
     if key not in _PROFILES:
-        from sim.generate.measured import MeasuredProfile
+        from crosshand.sim.generate.measured import MeasuredProfile
 
         _PROFILES[key] = MeasuredProfile(cfg, env.hand)
     return _PROFILES[key]
@@ -140,7 +140,7 @@ def _primitive_actions(env: Any, chosen: list[str], params: list[dict], steps: i
 def _rollout(env: Any, cfg: GenerateConfig, seeds: list[int], profile: Any, live: int) -> _Rollout:
     """Reset with one seed per scene and run the episode's primitives; scenes >= live are padding
     (simulated, as the batch must be, but not observed by the cameras)."""
-    from sim.envs.base import Action
+    from crosshand.sim.envs.base import Action
 
     B = len(seeds)
     rec = _Rollout(primitives=[[] for _ in range(B)])
@@ -194,7 +194,7 @@ def _config_text(cfg: GenerateConfig, hide: list[str] = ()) -> str:
     """The resolved config as YAML, without the dotted keys in `hide` (a header names them)."""
     import yaml
 
-    from crosshand.config import config_to_dict
+    from crosshand.core.config import config_to_dict
 
     d = config_to_dict(cfg)
     gone = []
@@ -211,7 +211,7 @@ def _config_text(cfg: GenerateConfig, hide: list[str] = ()) -> str:
 
 def _episode(env: Any, cfg: GenerateConfig, rec: _Rollout, b: int, seed: int, profile: Any) -> tuple[Any, Optional[dict]]:
     """The Episode of scene b (and its labels for the real profile)."""
-    from sim.io import Episode, EpisodeMeta
+    from crosshand.core.io import Episode, EpisodeMeta
 
     spec = env.spec
     F = rec.frames
@@ -225,7 +225,7 @@ def _episode(env: Any, cfg: GenerateConfig, rec: _Rollout, b: int, seed: int, pr
         has_corr, domain = bool(spec.has_correspondence), "sim"
         config_text = _config_text(cfg)
     else:
-        from sim.generate.measured import fill_hidden_frames
+        from crosshand.sim.generate.measured import fill_hidden_frames
 
         seen = rec.observed[b]
         objects = np.stack([f.points for f in seen])
@@ -260,7 +260,7 @@ def labels_dir(cfg: GenerateConfig) -> str:
 
 def _write(cfg: GenerateConfig, unit: WorkUnit, env: Any, rec: _Rollout, slots: list[int], t0: float,
            profile: Any) -> list[EpisodeResult]:
-    from sim.io import episode_path, write_episode, write_labels
+    from crosshand.core.io import episode_path, write_episode, write_labels
 
     out = []
     share = (time.perf_counter() - t0) / max(1, len(slots))

@@ -10,7 +10,7 @@ from typing import ClassVar
 import numpy as np
 import taichi as ti
 
-from sim.materials.base import Material, lame, p_wave_speed
+from crosshand.sim.materials.base import Material, lame, p_wave_speed
 
 
 # @Material.register_subclass("neo_hookean")      # 1. a registry key (YAML: `type: neo_hookean`); uncomment

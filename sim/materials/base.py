@@ -24,8 +24,8 @@ import draccus
 import numpy as np
 import taichi as ti
 
-from crosshand.errors import ConfigError
-from sim.mpm.params import ParamHost
+from crosshand.core.errors import ConfigError
+from crosshand.sim.params import ParamHost
 
 
 @dataclass

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.mpm.params import ModelInfo
+from crosshand.sim.params import ModelInfo
 
 _KERNELS: dict[int, Any] = {}
 
@@ -35,7 +35,7 @@ def built_copy(material: Any, name: str = "m", dt: float = 1e-4) -> Any:
 def evaluate_update(material: Any, F: np.ndarray, C: np.ndarray | None = None,
                     Jp: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Run `material.update(F_trial, C, Jp, b=0)` on n inputs; material must be built (built_copy)."""
-    from sim import backend
+    from crosshand.sim import backend
 
     ti = backend.require()
     F = np.ascontiguousarray(F, np.float32).reshape(-1, 3, 3)

@@ -18,8 +18,8 @@ from typing import ClassVar
 import numpy as np
 import taichi as ti
 
-from sim.materials.base import Material, lame, p_wave_speed
-from sim.materials.hencky import HenckyPlastic
+from crosshand.sim.materials.base import Material, lame, p_wave_speed
+from crosshand.sim.materials.hencky import HenckyPlastic
 
 
 @Material.register_subclass("drucker_prager")

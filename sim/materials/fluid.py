@@ -13,7 +13,7 @@ from typing import ClassVar
 import numpy as np
 import taichi as ti
 
-from sim.materials.base import Material
+from crosshand.sim.materials.base import Material
 
 
 @Material.register_subclass("fluid")

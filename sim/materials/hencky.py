@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import taichi as ti
 
-from sim.materials.base import Material, compose, hencky_stress, svd_log_strain
+from crosshand.sim.materials.base import Material, compose, hencky_stress, svd_log_strain
 
 
 @dataclass

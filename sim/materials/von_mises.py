@@ -32,8 +32,8 @@ from typing import ClassVar
 import numpy as np
 import taichi as ti
 
-from sim.materials.base import Material, lame, p_wave_speed
-from sim.materials.hencky import HenckyPlastic
+from crosshand.sim.materials.base import Material, lame, p_wave_speed
+from crosshand.sim.materials.hencky import HenckyPlastic
 
 SQRT_2_3 = float(np.sqrt(2.0 / 3.0))
 

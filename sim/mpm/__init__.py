@@ -1,6 +1,6 @@
 """Batched 3D MLS-MPM (Taichi). See README.md for the substep recipe, layout and batching.
 
-    from sim.mpm import Solver, SolverConfig, MPMState
+    from crosshand.sim.mpm import Solver, SolverConfig, MPMState
 """
 from __future__ import annotations
 
@@ -11,19 +11,19 @@ __all__ = ["Solver", "SolverConfig", "GridConfig", "StabilityConfig", "MPMState"
 
 def __getattr__(name: str) -> Any:  # lazy: the solver pulls in taichi
     if name == "Solver":
-        from sim.mpm.solver import Solver
+        from crosshand.sim.mpm.solver import Solver
 
         return Solver
     if name in ("SolverConfig", "GridConfig", "StabilityConfig"):
-        from sim.mpm import config
+        from crosshand.sim.mpm import config
 
         return getattr(config, name)
     if name == "MPMState":
-        from sim.mpm.state import MPMState
+        from crosshand.sim.mpm.state import MPMState
 
         return MPMState
     if name == "ModelInfo":
-        from sim.mpm.params import ModelInfo
+        from crosshand.sim.params import ModelInfo
 
         return ModelInfo
-    raise AttributeError(f"module 'sim.mpm' has no attribute {name!r}")
+    raise AttributeError(f"module 'crosshand.sim.mpm' has no attribute {name!r}")

@@ -3,9 +3,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from crosshand.errors import ConfigError
-from sim.effects import Boundary, Effect, Gravity
-from sim.materials import Material, VonMises
+from crosshand.core.errors import ConfigError
+from crosshand.sim.effects import Boundary, Effect, Gravity
+from crosshand.sim.materials import Material, VonMises
 
 
 @dataclass

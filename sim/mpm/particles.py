@@ -11,8 +11,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from crosshand.errors import ConfigError
-from sim.mpm.state import MPMState
+from crosshand.core.errors import ConfigError
+from crosshand.sim.mpm.state import MPMState
 
 
 @dataclass

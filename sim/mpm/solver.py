@@ -21,13 +21,13 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from crosshand.errors import ConfigError, SchemaError
-from sim.effects.base import Effect
-from sim.materials.base import Material
-from sim.mpm import kernels, stability
-from sim.mpm.config import SolverConfig
-from sim.mpm.params import ModelInfo
-from sim.mpm.state import MPMState
+from crosshand.core.errors import ConfigError, SchemaError
+from crosshand.sim.effects.base import Effect
+from crosshand.sim.materials.base import Material
+from crosshand.sim.mpm import kernels, stability
+from crosshand.sim.mpm.config import SolverConfig
+from crosshand.sim.params import ModelInfo
+from crosshand.sim.mpm.state import MPMState
 
 
 @dataclass(frozen=True)
@@ -65,7 +65,7 @@ LAYOUT = Layout()
 
 
 def _arch_is_cuda() -> bool:
-    from sim import backend
+    from crosshand.sim import backend
 
     ti = backend.require()
     return ti.lang.impl.current_cfg().arch == ti.cuda
@@ -108,7 +108,7 @@ class _Engine:
     live solver holds reuses it: parameters are re-bound, nothing is recompiled."""
 
     def __init__(self, config: SolverConfig, info: ModelInfo, n_particles: int, layout: Layout):
-        from sim import backend
+        from crosshand.sim import backend
 
         ti = backend.require()
         self.layout = layout

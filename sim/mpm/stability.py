@@ -14,7 +14,7 @@ from typing import Mapping
 
 import numpy as np
 
-from crosshand.errors import SimulationError, StabilityError
+from crosshand.core.errors import SimulationError, StabilityError
 
 QUANTITIES = ("non-finite position x", "non-finite velocity v", "non-finite deformation gradient F",
               "particle outside the domain")

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from crosshand.errors import SchemaError
+from crosshand.core.errors import SchemaError
 
 STATE_VERSION = 1
 

@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.effects import Adhesion, Boundary, Damping, Gravity
-from sim.materials import FixedCorotated, VonMises
-from sim.mpm.config import GridConfig, SolverConfig, StabilityConfig
-from sim.mpm.particles import ParticleSet, assemble_state, sample_box
-from sim.mpm.state import MPMState
+from crosshand.sim.effects import Adhesion, Boundary, Damping, Gravity
+from crosshand.sim.materials import FixedCorotated, VonMises
+from crosshand.sim.mpm.config import GridConfig, SolverConfig, StabilityConfig
+from crosshand.sim.mpm.particles import ParticleSet, assemble_state, sample_box
+from crosshand.sim.mpm.state import MPMState
 
 LAB_N = 1024          # particle capacity of lab scenes
 LAB_DX = 0.01         # [m]

@@ -7,7 +7,7 @@ Conventions (OpenCV / RealSense, stated once):
   [u, u+1) x [v, v+1), its centre is (u + 0.5, v + 0.5). Projection: u = fx x / z + cx.
 - Extrinsics T_world_cam [4, 4]: x_world = T_world_cam @ x_cam (camera to world), as stored in
   episode files under extra/camera_extrinsics. A pose is given either as a look-at (eye, target,
-  world up) or as position + quaternion wxyz of the camera frame in the world (crosshand.frames).
+  world up) or as position + quaternion wxyz of the camera frame in the world (crosshand.core.frames).
 """
 from __future__ import annotations
 
@@ -17,8 +17,8 @@ from typing import Optional
 
 import numpy as np
 
-from crosshand.errors import ConfigError
-from crosshand.frames import pose_to_matrix
+from crosshand.core.errors import ConfigError
+from crosshand.core.frames import pose_to_matrix
 
 
 @dataclass

@@ -10,12 +10,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from robots.hand import Hand
+    from crosshand.robots.hand import Hand
 
 
 class HandMesh:
     def __init__(self, hand: "Hand", geometry: str = "collision"):
-        from robots.geometry import geometry_mesh, link_geometries
+        from crosshand.robots.geometry import geometry_mesh, link_geometries
 
         self.hand = hand
         verts, faces, link_of_vertex = [], [], []
@@ -40,7 +40,7 @@ class HandMesh:
         return self.vertices_from_poses(T), self.faces
 
     def link_poses(self, qpos: np.ndarray, wrist_pose: np.ndarray) -> np.ndarray:
-        """[B, dof], [B, 7] -> [B, L, 4, 4] world link poses (robots.kinematics, CPU)."""
+        """[B, dof], [B, 7] -> [B, L, 4, 4] world link poses (crosshand.robots.kinematics, CPU)."""
         import torch
 
         kin = self.hand.kinematics("cpu", "float64")

@@ -10,7 +10,7 @@ import functools
 
 import numpy as np
 
-from sim.observe.camera import PinholeCamera
+from crosshand.sim.observe.camera import PinholeCamera
 
 
 @functools.lru_cache(maxsize=1)
@@ -23,7 +23,7 @@ def _warp():
     else:
         wp.config.quiet = True
     wp.init()
-    from sim.observe import _warp_rays
+    from crosshand.sim.observe import _warp_rays
 
     return wp, _warp_rays
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from crosshand.errors import ConfigError
+from crosshand.core.errors import ConfigError
 
 
 @dataclass

@@ -3,10 +3,10 @@
 Per frame and camera (the TRUE camera: nominal extrinsics moved by the episode's calibration
 error, if any):
   1. depth of the object's surface per pixel: the union of balls of radius `surface_radius` around
-     the object particles (sim.observe.spheres): a point behind another part is never seen;
+     the object particles (crosshand.sim.observe.spheres): a point behind another part is never seen;
   2. hand occlusion: the pixel is dropped where the hand is nearer along the same ray (its link
-     meshes by ray casting, sim.observe.mesh_rays; or its particles as balls);
-  3. sensor errors (sim.observe.noise): depth noise sigma(z) = a + b z^2, bias, outliers, dropout;
+     meshes by ray casting, crosshand.sim.observe.mesh_rays; or its particles as balls);
+  3. sensor errors (crosshand.sim.observe.noise): depth noise sigma(z) = a + b z^2, bias, outliers, dropout;
   4. back-projection with the NOMINAL calibration into the world frame (so an extrinsic error
      shows up as a rigid misplacement of that camera's points, as on a real rig), cropped to the
      workspace box.
@@ -24,11 +24,11 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from crosshand.errors import ConfigError
-from crosshand.frames import axis_angle_to_quat, quat_to_matrix
-from sim.observe.camera import CameraPose, DepthCameraConfig, Intrinsics, PinholeCamera
-from sim.observe.noise import DepthNoise
-from sim.observe.spheres import render_spheres
+from crosshand.core.errors import ConfigError
+from crosshand.core.frames import axis_angle_to_quat, quat_to_matrix
+from crosshand.sim.observe.camera import CameraPose, DepthCameraConfig, Intrinsics, PinholeCamera
+from crosshand.sim.observe.noise import DepthNoise
+from crosshand.sim.observe.spheres import render_spheres
 
 OCCLUSION_MODES = ("mesh", "particles", "none")
 
@@ -138,7 +138,7 @@ class DepthObserver:
         hits = render_spheres(cam, obj, cfg.surface_radius)
         pix, depth = hits.pix, hits.depth
         if cfg.hand_occlusion == "mesh" and hand_mesh is not None and len(pix):
-            from sim.observe.mesh_rays import mesh_depth
+            from crosshand.sim.observe.mesh_rays import mesh_depth
 
             z_hand = mesh_depth(cam, pix, hand_mesh[0], hand_mesh[1], device=cfg.warp_device)
             front = depth < z_hand

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.observe.camera import PinholeCamera
+from crosshand.sim.observe.camera import PinholeCamera
 
 
 @dataclass

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from crosshand.errors import CrosshandError
+from crosshand.core.errors import CrosshandError
 
 
 class RenderInputError(CrosshandError, ValueError):

@@ -15,10 +15,10 @@ from typing import Sequence
 
 import numpy as np
 
-from sim.render.camera import CameraConfig
-from sim.render.colors import RenderInputError, id_colors, scalar_colors
-from sim.render.images import render_sequence
-from sim.render.splat import StyleConfig, floor_grid
+from crosshand.sim.render.camera import CameraConfig
+from crosshand.sim.render.colors import RenderInputError, id_colors, scalar_colors
+from crosshand.sim.render.images import render_sequence
+from crosshand.sim.render.splat import StyleConfig, floor_grid
 
 HAND_PALETTE = np.array([[0.45, 0.45, 0.50], [0.60, 0.60, 0.66], [0.35, 0.36, 0.42], [0.72, 0.72, 0.76]],
                         dtype=np.float32)  # greys, so the object's colour map stands out
@@ -51,7 +51,7 @@ def render_episode(episode, gif_path: str | os.PathLike | None = None, png_dir: 
     camera: its azimuth/elevation/size are kept, target and distance are fitted to the episode
     unless `camera` is given. fps defaults to real time (1/dt), at most 30. Returns the frames.
     """
-    from sim.io import Episode, read_episode
+    from crosshand.core.io import Episode, read_episode
 
     ep = episode if isinstance(episode, Episode) else read_episode(episode, frames=frames)
     if isinstance(episode, Episode) and frames is not None:

@@ -8,8 +8,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from crosshand.atomic import write_bytes_atomic
-from sim.render.colors import RenderInputError
+from crosshand.core.atomic import write_bytes_atomic
+from crosshand.sim.render.colors import RenderInputError
 
 
 def _check_image(image: np.ndarray, what: str = "image") -> np.ndarray:
@@ -104,7 +104,7 @@ _JOBS: list[tuple] = []
 
 
 def _render_job(t: int) -> np.ndarray:
-    from sim.render.splat import render_frame
+    from crosshand.sim.render.splat import render_frame
 
     points, colors, camera, style, radii, colorbar, title, png_path = _JOBS[t]
     frame = render_frame(points, colors, camera, style=style, radii=radii, colorbar=colorbar, title=title)
@@ -125,7 +125,7 @@ def render_sequence(point_sets: Sequence[np.ndarray], colors: Sequence[Any], cam
     workers > 1 renders (and writes) frames in that many forked processes; where fork is not
     available it renders serially. Returns the frames [H, W, 3] uint8.
     """
-    from sim.render.splat import StyleConfig, _check_points
+    from crosshand.sim.render.splat import StyleConfig, _check_points
 
     style = style or StyleConfig()
     if len(point_sets) != len(colors):

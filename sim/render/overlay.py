@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.render.colors import ColorBar
+from crosshand.sim.render.colors import ColorBar
 
 
 def _fmt(x: float) -> str:

@@ -20,8 +20,8 @@ from typing import Mapping
 
 import numpy as np
 
-from crosshand.atomic import write_bytes_atomic
-from sim.render.colors import RenderInputError
+from crosshand.core.atomic import write_bytes_atomic
+from crosshand.sim.render.colors import RenderInputError
 
 # numpy dtype -> PLY type name (little-endian numpy code used on disk)
 _TO_PLY = {"int8": "char", "uint8": "uchar", "int16": "short", "uint16": "ushort", "int32": "int",
@@ -77,7 +77,7 @@ def write_ply(path: str | os.PathLike, points: np.ndarray,
     record = np.empty(n, dtype=[(nm, dt) for nm, dt, _ in fields])
     for nm, _, col in fields:
         record[nm] = col
-    header = ["ply", "format binary_little_endian 1.0", "comment written by crosshand sim.render.ply", *comments,
+    header = ["ply", "format binary_little_endian 1.0", "comment written by crosshand crosshand.sim.render.ply", *comments,
               f"element vertex {n}"]
     header += [f"property {_TO_PLY[np.dtype(dt).name]} {nm}" for nm, dt, _ in fields]
     header.append("end_header")

@@ -16,8 +16,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from sim.render.camera import CameraConfig
-from sim.render.colors import ColorBar, RenderInputError, resolve_colors
+from crosshand.sim.render.camera import CameraConfig
+from crosshand.sim.render.colors import ColorBar, RenderInputError, resolve_colors
 
 
 @dataclass
@@ -66,7 +66,7 @@ def render_frame(points_list: Sequence[np.ndarray], colors_list: Sequence[Any], 
     """Draw several point sets (hand, object, floor hint, ...) into one image.
 
     points_list: arrays [N_i, 3] in world coordinates (m). colors_list: one colour spec per set
-    (see sim.render.colors). radii: disc radius per set in pixels (default style.point_radius_px).
+    (see crosshand.sim.render.colors). radii: disc radius per set in pixels (default style.point_radius_px).
     Returns the image [H, W, 3] uint8.
     """
     style = style or StyleConfig()
@@ -150,7 +150,7 @@ def render_frame(points_list: Sequence[np.ndarray], colors_list: Sequence[Any], 
         image[covered] = np.concatenate(colors)[point] * shade[:, None]
     out = (np.clip(image, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8).reshape(H, W, 3)
     if colorbar is not None or title:
-        from sim.render.overlay import draw_overlays
+        from crosshand.sim.render.overlay import draw_overlays
 
         out = draw_overlays(out, colorbar=colorbar, title=title)
     return out

@@ -4,7 +4,7 @@
 - `mesh_bake`: bake a triangle mesh into a signed-distance grid with warp (numpy in, numpy out),
   cached on disk by content hash.
 - `volumes`: many baked grids in one Taichi field, sampled by trilinear interpolation.
-- `rigid`: quaternion / pose helpers as `@ti.func`s (wxyz, as in `crosshand.frames`).
+- `rigid`: quaternion / pose helpers as `@ti.func`s (wxyz, as in `crosshand.core.frames`).
 
 Convention everywhere: phi < 0 inside, phi > 0 outside, |grad phi| = 1 (the outward normal).
 Importing this package imports nothing heavy; taichi/warp come in with the submodules.

@@ -3,7 +3,7 @@
 The grid lives in the mesh's own (local) frame: node (i, j, k) sits at origin + spacing * (i, j, k);
 the box is the mesh's bounding box padded by `pad` on every side, so every point on the box
 boundary is at least `pad` from the surface (what makes the outside-the-box fallback of
-`sim.sdf.volumes` conservative). Values are float32 metres, negative inside.
+`crosshand.sim.sdf.volumes` conservative). Values are float32 metres, negative inside.
 
 Distance: the closest point on the mesh (`wp.mesh_query_point_sign_winding_number`, BVH). Sign: the
 generalized winding number (inside where > 0.5). The angle-weighted pseudo-normal sign
@@ -12,7 +12,7 @@ is not used. An open (non-watertight) mesh is refused unless `allow_open=True`: 
 still gives a sensible inside for small holes, but the caller must say it accepts that. Many
 decimated hand link meshes are open; their coacd convex pieces are watertight.
 
-Cache: `crosshand.assets.cache_dir()/sdf/<key>.npz` (numpy arrays only, no pickle), where key is a
+Cache: `crosshand.core.paths.cache_dir()/sdf/<key>.npz` (numpy arrays only, no pickle), where key is a
 SHA-256 of the vertex and face bytes, spacing, pad, sign method and BAKE_VERSION.
 """
 from __future__ import annotations
@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from crosshand.errors import AssetError, ConfigError
+from crosshand.core.errors import AssetError, ConfigError
 
 BAKE_VERSION = "1"
 MAX_NODES = 256 ** 3  # 64 MiB of float32 per volume; beyond this the spacing is surely a unit slip
@@ -129,7 +129,7 @@ def bake_mesh_sdf(vertices: np.ndarray, faces: np.ndarray, spacing: float, pad: 
 
     spacing: node spacing (m); half the MPM grid's dx is a good default for colliders.
     pad: margin around the bounding box (m); default 3 * spacing. It must be at least the contact
-      layer of whatever samples the grid (see `sim.effects.colliders`), which checks it.
+      layer of whatever samples the grid (see `crosshand.sim.effects.colliders`), which checks it.
     """
     if not (np.isfinite(spacing) and spacing > 0):
         raise ConfigError(f"mesh {name!r}: SDF spacing must be a positive length in metres, got {spacing}")
@@ -185,7 +185,7 @@ def _bake_with_warp(mesh, lo: np.ndarray, spacing: float, dims: np.ndarray) -> n
         wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
     else:
         wp.config.quiet = True
-    from sim.sdf import _warp_bake
+    from crosshand.sim.sdf import _warp_bake
 
     wp.init()
     # Bakes are one-off and cached; the CPU device keeps them out of the simulation GPU's way.
@@ -275,7 +275,7 @@ def repair_signs(values: np.ndarray, spacing: float, winding, max_rounds: int = 
 
 def _cache_path(key: str, root: os.PathLike | None) -> Path:
     if root is None:
-        from crosshand.assets import cache_dir
+        from crosshand.core.paths import cache_dir
 
         root = cache_dir() / "sdf"
     root = Path(root)

@@ -20,7 +20,7 @@ from typing import Sequence
 import numpy as np
 import taichi as ti
 
-from sim.sdf.mesh_bake import BakedSDF
+from crosshand.sim.sdf.mesh_bake import BakedSDF
 
 vec3 = ti.types.vector(3, ti.f32)
 
@@ -30,7 +30,7 @@ class SDFVolumes:
     """Read-only store of baked SDF grids; `index(key)` maps a bake to its volume id."""
 
     def __init__(self, bakes: Sequence[BakedSDF]):
-        from sim import backend
+        from crosshand.sim import backend
 
         backend.require()
         unique: dict[str, BakedSDF] = {}

@@ -4,7 +4,7 @@ with Coulomb friction and accumulated reaction force and torque, for two-way cou
 Importing registers the effect `colliders` (imports taichi).
 See README.md for conventions and the coupling recipe.
 """
-from sim.effects.colliders.effect import Colliders, project_velocity
-from sim.effects.colliders.shapes import KINDS, ShapeSpec
+from crosshand.sim.effects.colliders.effect import Colliders, project_velocity
+from crosshand.sim.effects.colliders.shapes import KINDS, ShapeSpec
 
 __all__ = ["Colliders", "ShapeSpec", "KINDS", "project_velocity"]

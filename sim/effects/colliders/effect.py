@@ -28,13 +28,13 @@ from typing import Any, ClassVar, Optional
 import numpy as np
 import taichi as ti
 
-from crosshand.errors import ConfigError, StabilityError
-from sim.effects.base import Effect
-from sim.effects.colliders import motion as M
-from sim.effects.colliders.shapes import KINDS, ShapeSpec, load_mesh_arrays
-from sim.mpm.params import ModelInfo
-from sim.sdf import primitives as prim
-from sim.sdf.rigid import quat_from_rotvec, quat_mul, quat_to_mat, slerp
+from crosshand.core.errors import ConfigError, StabilityError
+from crosshand.sim.effects.base import Effect
+from crosshand.sim.effects.colliders import motion as M
+from crosshand.sim.effects.colliders.shapes import KINDS, ShapeSpec, load_mesh_arrays
+from crosshand.sim.params import ModelInfo
+from crosshand.sim.sdf import primitives as prim
+from crosshand.sim.sdf.rigid import quat_from_rotvec, quat_mul, quat_to_mat, slerp
 
 vec3 = ti.types.vector(3, ti.f32)
 KIND_IDS = {"plane": prim.PLANE, "box": prim.BOX, "sphere": prim.SPHERE, "capsule": prim.CAPSULE,
@@ -111,8 +111,8 @@ class Colliders(Effect):
 
     # ---- build ---------------------------------------------------------------------------------
     def build(self, name: str, info: ModelInfo) -> None:
-        from sim.sdf.mesh_bake import bake_mesh_sdf
-        from sim.sdf.volumes import SDFVolumes
+        from crosshand.sim.sdf.mesh_bake import bake_mesh_sdf
+        from crosshand.sim.sdf.volumes import SDFVolumes
 
         super().build(name, info)
         self._dx = float(info.dx)
@@ -144,7 +144,7 @@ class Colliders(Effect):
         self._analytic_present = [k for k in self._kinds_present if k != prim.MESH]
         self._has_mesh = prim.MESH in self._kinds_present
 
-        self.kind = ti.field(ti.i32, shape=S)                        # shape kind id (sim.sdf.primitives)
+        self.kind = ti.field(ti.i32, shape=S)                        # shape kind id (crosshand.sim.sdf.primitives)
         self.prm_shape = ti.Vector.field(4, ti.f32, shape=S)         # analytic sizes [m]
         self.vol_id = ti.field(ti.i32, shape=S)                      # mesh: volume index in self.volumes
         self.bound = ti.field(ti.f32, shape=S)                       # early-out radius about the origin [m]

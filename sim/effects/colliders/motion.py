@@ -7,7 +7,7 @@ Two modes per (scene, shape):
   window  set_motion(start, end, duration): lerp of the position and slerp (shortest arc) of the
           orientation, lam = elapsed / duration; the velocities consistent with it are constant,
           v = (p1 - p0) / duration, w = axis * angle / duration; after the window the end pose holds
-          (velocity 0). At lam = 1 the end pose is reproduced exactly (see sim.sdf.rigid).
+          (velocity 0). At lam = 1 the end pose is reproduced exactly (see crosshand.sim.sdf.rigid).
 A point fixed to the shape moves with v + w x (x - p), the rigid velocity the projection uses.
 
 The table is float64 numpy; `pack` turns it into the [B, S, K] float32 array the kernels read, once
@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from crosshand.errors import ConfigError
-from crosshand.frames import quat_multiply, quat_slerp
+from crosshand.core.errors import ConfigError
+from crosshand.core.frames import quat_multiply, quat_slerp
 
 TWIST, WINDOW = 0, 1
 # packed layout (floats per scene and shape)

@@ -21,7 +21,7 @@ from typing import Optional
 
 import numpy as np
 
-from crosshand.errors import AssetError, ConfigError
+from crosshand.core.errors import AssetError, ConfigError
 
 KINDS = ("plane", "box", "sphere", "capsule", "cylinder", "mesh")
 
@@ -76,7 +76,7 @@ class ShapeSpec:
         check_pose(np.asarray(self.position, float), np.asarray(self.quaternion, float), where)
 
     def params(self) -> np.ndarray:
-        """The vec4 the analytic SDFs read (see sim.sdf.primitives)."""
+        """The vec4 the analytic SDFs read (see crosshand.sim.sdf.primitives)."""
         if self.kind == "box":
             return np.array([*self.half_extents, 0.0])
         if self.kind == "sphere":
@@ -105,7 +105,7 @@ class ShapeSpec:
         """A mesh shape from in-memory arrays (e.g. a coacd convex piece in its link frame): the
         arrays go to `cache_dir()/meshes/<content hash>.npz`, which the spec names, so the config
         stays a plain, saveable description."""
-        from crosshand.assets import cache_dir
+        from crosshand.core.paths import cache_dir
 
         v = np.ascontiguousarray(vertices, dtype=np.float64)
         f = np.ascontiguousarray(faces, dtype=np.int64)
@@ -138,7 +138,7 @@ def load_mesh_arrays(spec: ShapeSpec, where: str) -> tuple[np.ndarray, np.ndarra
     """(vertices [N, 3] m, faces [M, 3], display name) of a mesh shape, scaled."""
     path = Path(spec.mesh).expanduser()
     if not path.is_absolute():
-        from crosshand.assets import asset_path
+        from crosshand.robots.asset_paths import asset_path
 
         path = asset_path(path)
     if not path.exists():

@@ -1,0 +1,203 @@
+"""Training loop, checkpoints, resume and evaluation on toy pushing data."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from crosshand.core.errors import SchemaError
+from crosshand.learn.checkpoint import load_world_model, read_checkpoint
+from crosshand.learn.data import DataConfig, SourceConfig
+from crosshand.learn.data.synthetic import PushingSpec, pushing_episodes, write_pushing_dataset
+from crosshand.learn.evaluate import evaluate_episodes, mean_ci95
+from crosshand.learn.model import WorldModelConfig
+from crosshand.learn.train.config import TrainConfig
+from crosshand.learn.train.trainer import train
+from crosshand.core.paths import REPO_ROOT
+
+ROOT = REPO_ROOT
+SPEC = PushingSpec(box_n=(3, 3, 2))
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+
+def _cfg(run_dir, epochs=10, steps=20, **kw) -> TrainConfig:
+    cfg = TrainConfig(data=DataConfig(sources=[SourceConfig(path="mem:ball")], val_fraction=0.25, rotate_z=False),
+                      model=WorldModelConfig(radius_object=0.015, radius_hand=0.02, max_neighbors=8, n_clusters=2,
+                                             hidden=32, pre_steps=2, cluster_steps=1, post_steps=1),
+                      run_dir=str(run_dir), progress=False, cpu_threads=1, early_stopping_patience=0, **kw)
+    cfg.optim.epochs, cfg.optim.steps_per_epoch, cfg.optim.batch_size, cfg.optim.lr = epochs, steps, 16, 3e-3
+    cfg.eval.emd = False
+    return cfg
+
+
+def test_brief_training_beats_nothing_moves_on_held_out_episodes(tmp_path):
+    eps = pushing_episodes(30, seed=0, embodiment="ball", spec=SPEC)
+    res = train(_cfg(tmp_path / "run"), episodes_by_source=[eps])
+    a = res.eval["all"]
+    assert a["one_step_mse"]["n"] >= 4  # held-out episodes
+    held_out = {r["episode"] for r in res.eval["episodes"]}
+    assert held_out.isdisjoint({e.name for e in res_train_episodes(tmp_path / "run")})
+    # a wide margin: less than half the error of predicting no motion, one step and over a rollout
+    assert a["one_step_mse"]["mean"] < 0.5 * a["baseline_one_step_mse"]["mean"]
+    assert a["rollout_mse"]["mean"] < 0.5 * a["baseline_rollout_mse"]["mean"]
+    rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in rows] == list(range(10)) and rows[-1]["val_loss"] < rows[0]["val_loss"]
+    assert (tmp_path / "run" / "loss_curves.png").stat().st_size > 1000
+
+
+def res_train_episodes(run_dir):
+    payload = read_checkpoint(Path(run_dir) / "checkpoints" / "best.pt")
+    return [type("E", (), {"name": n}) for n in payload["dataset"].get("train_episode_names", [])]
+
+
+def test_interrupted_training_resumes_to_the_same_weights(tmp_path):
+    eps = pushing_episodes(12, seed=1, embodiment="ball", spec=SPEC)
+    straight = train(_cfg(tmp_path / "a", epochs=4, steps=3, final_eval=False), episodes_by_source=[eps])
+    first = train(_cfg(tmp_path / "b", epochs=2, steps=3, final_eval=False), episodes_by_source=[eps])
+    assert first.resumed_from_epoch is None
+    resumed = train(_cfg(tmp_path / "b", epochs=4, steps=3, final_eval=False), episodes_by_source=[eps])
+    assert resumed.resumed_from_epoch == 1
+    wa = read_checkpoint(straight.last_checkpoint)["state_dict"]
+    wb = read_checkpoint(resumed.last_checkpoint)["state_dict"]
+    for k in wa:
+        torch.testing.assert_close(wa[k], wb[k], rtol=0, atol=0)
+    rows = [json.loads(x) for x in (tmp_path / "b" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in rows] == [0, 1, 2, 3]
+
+
+def _write_toy(root, n=16):
+    write_pushing_dataset(Path(root) / "sim", n, "ball", "sim", seed=0, spec=SPEC)
+
+
+def test_killed_cli_run_resumes(tmp_path):
+    _write_toy(tmp_path / "data")
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "crosshand.cli", "train", "--config", str(ROOT / "configs/learn/tiny.yaml"),
+           f"data.sources=[{{path: {tmp_path / 'data' / 'sim'}, domain: sim}}]", f"run_dir={run}",
+           "optim.epochs=40", "optim.steps_per_epoch=2", "progress=false", "final_eval=false"]
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    last = run / "checkpoints" / "last.pt"
+    deadline = time.time() + 120
+    while time.time() < deadline and p.poll() is None:
+        if last.is_file() and read_checkpoint(last)["training_state"]["epoch"] >= 1:
+            break
+        time.sleep(0.2)
+    assert p.poll() is None, "training finished before it could be killed"
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    killed_at = read_checkpoint(last)["training_state"]["epoch"]
+    assert killed_at < 39
+    out = subprocess.run(cmd[:-3] + ["optim.epochs=" + str(killed_at + 3), "progress=false", "final_eval=false"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout.strip().splitlines()[0])
+    assert summary["resumed_from_epoch"] == killed_at
+    epochs = [json.loads(x)["epoch"] for x in (run / "metrics.jsonl").read_text().splitlines()]
+    assert epochs == list(range(killed_at + 3))
+
+
+def test_checkpoint_loads_in_a_fresh_process_without_configs(tmp_path):
+    eps = pushing_episodes(8, seed=2, embodiment="ball", spec=SPEC)
+    res = train(_cfg(tmp_path / "run", epochs=1, steps=2, final_eval=False), episodes_by_source=[eps])
+    ckpt = tmp_path / "model.pt"
+    ckpt.write_bytes(res.best_checkpoint.read_bytes())
+    payload = read_checkpoint(ckpt)
+    for key in ("model_config", "feature_spec", "stats", "train_config", "dataset", "code_version", "state_dict"):
+        assert payload[key], key
+    assert payload["train_config"]["optim"]["lr"] == 3e-3
+    ep = eps[0]
+    np.save(tmp_path / "obj.npy", ep.obj[3])
+    np.save(tmp_path / "hand.npy", ep.hand[3])
+    np.save(tmp_path / "disp.npy", ep.hand_disp[3])
+    code = (
+        "import numpy as np, torch, sys\n"
+        "from crosshand.learn.checkpoint import load_world_model\n"
+        "from crosshand.learn.model import ParticleBatch\n"
+        "m = load_world_model('model.pt')\n"
+        "o, h, d = (torch.from_numpy(np.load(f)) for f in ('obj.npy', 'hand.npy', 'disp.npy'))\n"
+        "b = ParticleBatch(o, torch.zeros(len(o), dtype=torch.long), h, d, torch.zeros(len(h), dtype=torch.long), 1)\n"
+        "np.save('pred.npy', m.step(b).detach().numpy())\n"
+        "print(sorted(k for k in sys.modules if k.startswith('crosshand.core.config')))\n")
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, env=env, timeout=120)
+    assert out.returncode == 0, out.stderr
+    m = load_world_model(ckpt)
+    from crosshand.learn.model import ParticleBatch
+
+    b = ParticleBatch(torch.from_numpy(ep.obj[3]), torch.zeros(ep.obj.shape[1], dtype=torch.long), torch.from_numpy(ep.hand[3]),
+                      torch.from_numpy(ep.hand_disp[3]), torch.zeros(ep.hand.shape[1], dtype=torch.long), 1)
+    np.testing.assert_allclose(np.load(tmp_path / "pred.npy"), m.step(b).detach().numpy(), rtol=1e-6, atol=1e-9)
+    assert m.stats() == payload["stats"]
+
+
+def test_broken_checkpoints_are_refused(tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(SchemaError, match="not a readable checkpoint"):
+        load_world_model(bad)
+    torch.save({"format": "something.else"}, tmp_path / "other.pt")
+    with pytest.raises(SchemaError, match="not a crosshand world-model checkpoint"):
+        load_world_model(tmp_path / "other.pt")
+
+
+def test_mean_ci95_closed_form():
+    m, h, n = mean_ci95([1.0, 2.0, 3.0, float("nan")])
+    # t_{0.975, 2} = 4.302652729911275, std = 1, n = 3
+    assert (m, n) == (2.0, 3) and np.isclose(h, 4.302652729911275 / np.sqrt(3))
+    assert mean_ci95([5.0]) == (5.0, 0.0, 1)
+
+
+def test_evaluation_baseline_matches_direct_computation():
+    from crosshand.learn.model import ParticleWorldModel
+
+    eps = pushing_episodes(3, seed=4, embodiment="bar", spec=PushingSpec(frames=5, box_n=(3, 3, 2)))
+    m = ParticleWorldModel(WorldModelConfig(hidden=8, n_clusters=2))
+    m.set_stats({"hand_disp_rms": 0.003, "object_disp_rms": 0.002})
+    r = evaluate_episodes(m, eps, horizon=2, emd=True)
+    per_ep = [np.mean([((e.obj[t + 1] - e.obj[t]) ** 2).sum(1).mean() for t in range(4)]) for e in eps]
+    assert np.isclose(r["groups"]["bar/sim"]["baseline_one_step_mse"]["mean"], np.mean(per_ep), rtol=1e-5)
+    roll = [((e.obj[2] - e.obj[0]) ** 2).sum(1).mean() for e in eps]
+    assert np.isclose(r["all"]["baseline_rollout_mse"]["mean"], np.mean(roll), rtol=1e-5)
+    assert r["all"]["one_step_emd"]["n"] == 3
+
+
+def test_train_cli_reports_bad_config_cleanly(capsys):
+    from crosshand import cli
+
+    rc = cli.main(["train", "--config", str(ROOT / "configs/learn/tiny.yaml"), "optim.lr=-1"])
+    err = capsys.readouterr().err
+    assert rc == 1 and "optim.lr must be > 0" in err and "Traceback" not in err
+    rc = cli.main(["train", "--config", str(ROOT / "configs/learn/tiny.yaml"), "model.radius_objekt=0.1"])
+    assert rc == 1 and "radius_objekt" in capsys.readouterr().err
+
+
+def test_early_stopping_and_rerun_of_a_stopped_run(tmp_path):
+    eps = pushing_episodes(8, seed=5, embodiment="ball", spec=SPEC)
+    cfg = _cfg(tmp_path / "run", epochs=10, steps=1, final_eval=False, min_delta=0.5)
+    cfg.early_stopping_patience, cfg.optim.lr = 2, 1e-9  # no epoch can improve by 50%
+    res = train(cfg, episodes_by_source=[eps])
+    assert res.stopped_early and res.epochs_run == 3
+    again = train(cfg, episodes_by_source=[eps])  # resumes into a finished run: nothing more to train
+    assert again.epochs_run == 3 and again.resumed_from_epoch == 2
+
+
+def test_evaluate_cli_writes_tables(tmp_path):
+    from crosshand.commands import evaluate as evaluate_cmd
+
+    write_pushing_dataset(tmp_path / "data", 3, "fork", "sim", seed=1, spec=PushingSpec(frames=5, box_n=(3, 3, 2)))
+    eps = pushing_episodes(6, seed=2, embodiment="ball", spec=SPEC)
+    res = train(_cfg(tmp_path / "run", epochs=1, steps=1, final_eval=False), episodes_by_source=[eps])
+    rc = evaluate_cmd.main(["--checkpoint", str(res.best_checkpoint), "--data", str(tmp_path / "data"),
+                            "--horizon", "2", "--out", str(tmp_path / "ev")])
+    assert rc == 0
+    ev = json.loads((tmp_path / "ev" / "eval.json").read_text())
+    assert list(ev["groups"]) == ["fork/sim"] and ev["all"]["rollout_emd"]["n"] == 3
+    assert "fork/sim" in (tmp_path / "ev" / "eval.md").read_text()

@@ -1,0 +1,202 @@
+"""The plasticine env's protocol: observations in the particle representation, fixed object
+correspondences, state round trips that replay, primitives; configs and dough shapes."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from crosshand.core.errors import ConfigError
+
+TINY = "configs/envs/plasticine_tiny.yaml"
+
+
+@pytest.fixture(scope="module")
+def env(ti_backend):
+    from crosshand.sim.envs import load_env_config, make_env
+
+    e = make_env(load_env_config(TINY))
+    yield e
+    e.close()
+
+
+def _press_actions(env, n: int, depth: float):
+    from crosshand.sim.envs.base import Action
+
+    obs = env.observe()
+    out = []
+    for k in range(n):
+        w = obs.wrist_pose.copy()
+        w[:, 2] -= depth * (k + 1) / n
+        out.append(Action(obs.qpos.copy(), w))
+    return out
+
+
+def test_hand_particles_are_fk_of_the_measured_joints(env):
+    import torch
+
+    from crosshand.robots.sapien_hand import SapienHand  # noqa: F401  (the articulation the env measures)
+
+    obs = env.reset(1)
+    for a in _press_actions(env, 2, 0.01):
+        obs = env.step(a)
+    kin = env.hand.kinematics("cpu")
+    fk = kin.particles(torch.as_tensor(obs.qpos), torch.as_tensor(obs.wrist_pose)).numpy()
+    np.testing.assert_allclose(obs.hand_particles, fk, atol=1e-6)
+    # independently: the particles in their link frames moved by SAPIEN's own link poses
+    parts = env.hand.particles()
+    T = env.hands[0].link_poses()[parts.link_ids]  # [Ne, 4, 4]
+    world = np.einsum("nij,nj->ni", T[:, :3, :3], parts.points) + T[:, :3, 3]
+    np.testing.assert_allclose(obs.hand_particles[0], world, atol=2e-4)
+    assert obs.hand_particles.shape == (1, env.spec.n_hand_particles, 3)
+    assert env.spec.hand_link_ids.shape == (env.spec.n_hand_particles,)
+    assert obs.contact.shape == (1, len(env.spec.link_names))
+
+
+def test_object_particles_are_a_fixed_fps_subset(env):
+    obs0 = env.reset(2)
+    idx = env.get_state().object_points[0]
+    x = env.solver.get_state().x[0]
+    np.testing.assert_array_equal(obs0.object_particles[0], x[idx])
+    assert len(np.unique(idx)) == env.config.n_object_particles
+    for a in _press_actions(env, 2, 0.02):
+        obs = env.step(a)
+    np.testing.assert_array_equal(env.get_state().object_points[0], idx)       # same material points
+    np.testing.assert_array_equal(obs.object_particles[0], env.solver.get_state().x[0][idx])
+    # farthest point sampling spreads the subset: its closest pair is farther apart than a random subset's
+    from scipy.spatial.distance import pdist
+
+    act = env.solver.get_state().active_x(0)
+    rand = np.random.default_rng(0).choice(len(act), len(idx), replace=False)
+    assert pdist(x[idx]).min() > pdist(env.dough_particles(0)[rand]).min()
+
+
+def test_get_state_set_state_replays_the_same_steps(env, tmp_path):
+    from crosshand.sim.envs.base import EnvState
+
+    env.reset(3)
+    acts = _press_actions(env, 6, 0.03)
+    for a in acts[:3]:
+        env.step(a)
+    saved = env.get_state()
+    path = saved.save(tmp_path / "state.npz")
+    first = [env.step(a) for a in acts[3:]]
+    env.set_state(saved)
+    again = [env.step(a) for a in acts[3:]]
+    env.set_state(EnvState.load(path))
+    loaded = [env.step(a) for a in acts[3:]]
+    for a, b, c in zip(first, again, loaded):
+        for field in ("hand_particles", "object_particles", "qpos", "wrist_pose"):
+            np.testing.assert_allclose(getattr(b, field), getattr(a, field), atol=2e-5, err_msg=field)
+            np.testing.assert_allclose(getattr(c, field), getattr(a, field), atol=2e-5, err_msg=field)
+        np.testing.assert_array_equal(b.contact, a.contact)
+    assert first[-1].step == again[-1].step == 6
+
+
+def test_state_of_another_task_or_size_is_refused(env):
+    from crosshand.core.errors import SchemaError
+
+    env.reset(0)
+    st = env.get_state()
+    st.task = "push"
+    with pytest.raises(SchemaError, match="push"):
+        env.set_state(st)
+
+
+def test_primitives_give_actions_inside_the_limits(env):
+    env.reset(0)
+    names = env.primitive_names()
+    assert set(names) == {"FingersPinch", "PalmPress", "ThumbPinch"}
+    rng = np.random.default_rng(0)
+    for name in names:
+        p = env.sample_primitive(name, rng)
+        prim = env.hand.primitives()[name]
+        vec = np.array([p[0][k] for k in prim.param_names])
+        assert np.all(vec >= prim.low) and np.all(vec <= prim.high)
+        seq = env.primitive_actions(name, p, 5)
+        assert seq.qpos.shape == (5, 1, env.hand.dof) and seq.wrist.shape == (5, 1, 7)
+        assert np.all(seq.qpos >= env.hand.lower - 1e-6) and np.all(seq.qpos <= env.hand.upper + 1e-6)
+        np.testing.assert_allclose(seq.wrist[0, 0], env.get_state().target_wrist[0], atol=1e-6)  # starts where the hand is
+    with pytest.raises(ConfigError, match="Push"):
+        env.sample_primitive("Push", rng)
+
+
+def test_step_checks_the_action(env):
+    from crosshand.sim.envs.base import Action
+
+    obs = env.reset(0)
+    with pytest.raises(ConfigError, match="Action.qpos"):
+        env.step(Action(np.zeros((1, 3)), obs.wrist_pose))
+    bad = obs.wrist_pose.copy()
+    bad[0, 0] = np.nan
+    with pytest.raises(ConfigError, match="NaN"):
+        env.step(Action(obs.qpos, bad))
+
+
+# ---- configs and dough shapes (no simulation) ----------------------------------------------------
+def test_env_config_errors_name_the_key():
+    from crosshand.sim.envs import load_env_config
+
+    with pytest.raises(ConfigError, match="doughh"):
+        load_env_config(TINY, ["doughh.size=[0.03, 0.04]"])
+    with pytest.raises(ConfigError, match="physics_dt / mpm.dt"):
+        load_env_config(TINY, ["mpm.dt=3e-4"])
+    with pytest.raises(ConfigError, match="reserved"):
+        load_env_config(TINY, ["effects.hand.type=damping"])
+    with pytest.raises(ConfigError, match="dough.shape"):
+        load_env_config(TINY, ["dough.shape=torus"])
+    with pytest.raises(ConfigError, match="type"):
+        load_env_config(None, ["hand=ability"])
+    cfg = load_env_config(TINY, ["material.yield_stress=2000", "effects.damp.type=damping", "effects.damp.rate=3"])
+    assert cfg.material.yield_stress == 2000 and cfg.effects["damp"].rate == 3
+
+
+@pytest.mark.parametrize("preset", ["plasticine", "plasticine_tiny", "push", "push_tiny"])
+def test_presets_decode(preset):
+    from crosshand.sim.envs import load_env_config
+
+    cfg = load_env_config(f"configs/envs/{preset}.yaml")
+    assert cfg.task == preset.split("_")[0]
+
+
+def test_dough_shapes_volumes_and_placement():
+    from crosshand.sim.envs.config import DoughConfig
+    from crosshand.sim.envs.dough import dough_capacity, sample_dough
+
+    dx = 0.005
+    for shape, volume in (("cube", lambda s, h: s * s * h), ("cylinder", lambda s, h: np.pi * s * s / 4 * h)):
+        cfg = DoughConfig(shape=shape, size=[0.04, 0.04], height_ratio=[0.5, 0.5], jitter=0.0)
+        x, vol, drawn = sample_dough(cfg, dx, np.random.default_rng(0))
+        assert drawn == shape
+        assert abs(vol.sum() / volume(0.04, 0.02) - 1) < 0.08, (shape, vol.sum(), volume(0.04, 0.02))
+        assert x[:, 2].min() == pytest.approx(cfg.particle_spacing(dx) / 2)
+        assert abs(x[:, :2].mean(0)).max() < 1e-3
+    cfg = DoughConfig(shape="blob", size=[0.05, 0.05], blob_roughness=0.2)
+    x, vol, _ = sample_dough(cfg, dx, np.random.default_rng(1))
+    r = np.linalg.norm(x - x.mean(0), axis=1)
+    assert r.max() < 0.025 * 1.2 + dx and len(x) <= dough_capacity(cfg, dx)
+    a, _, _ = sample_dough(cfg, dx, np.random.default_rng(1))
+    np.testing.assert_array_equal(a, x)  # deterministic per seed
+    drawn = {sample_dough(DoughConfig(), dx, np.random.default_rng(s))[2] for s in range(12)}
+    assert drawn == {"cube", "cylinder", "blob"}
+
+
+def test_dough_particles_all_is_every_active_particle(env):
+    env.reset(4)
+    st = env.solver.get_state()
+    allx = env.dough_particles_all()
+    assert len(allx) == env.B
+    np.testing.assert_array_equal(allx[0], st.active_x(0))
+
+
+def test_simulation_error_names_the_scenes(env):
+    from crosshand.core.errors import SimulationError
+    from crosshand.sim.envs.base import Action
+
+    obs = env.reset(0)
+    st = env.get_state()
+    st.mpm.x[0, np.flatnonzero(st.mpm.active[0])[0]] = np.nan
+    env.set_state(st)
+    with pytest.raises(SimulationError) as info:
+        env.step(Action(obs.qpos, obs.wrist_pose))
+    assert info.value.scenes == [0]
+    env.reset(0)  # usable again
