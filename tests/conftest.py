@@ -5,6 +5,9 @@ import os
 
 import pytest
 
+# An absent hand asset skips the test that needs it (with the reason) instead of erroring.
+pytest_plugins = ["support.asset_skip"]
+
 
 def _cuda() -> bool:
     try:
@@ -50,3 +53,4 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(n)
+
