@@ -31,7 +31,8 @@ from typing import Any
 
 import torch
 
-from crosshand.core.errors import SchemaError
+from crosshand.core.atomic import atomic_path
+from crosshand.core.errors import ConfigError, SchemaError
 from crosshand.learn.model.particle_model import ParticleWorldModel, WorldModelConfig, feature_spec
 
 FORMAT = "crosshand.world_model"
@@ -52,12 +53,10 @@ def code_version() -> dict[str, str]:
 
 
 def atomic_torch_save(obj: Any, path: str | os.PathLike) -> Path:
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, p)
-    return p
+    """torch.save through crosshand.core.atomic: a kill leaves the old file (and at most a named temp file)."""
+    with atomic_path(path) as tmp:
+        torch.save(obj, tmp)
+    return Path(path)
 
 
 def unwrap(model: torch.nn.Module) -> ParticleWorldModel:
@@ -132,7 +131,26 @@ def model_from_payload(payload: dict, source: str = "checkpoint") -> ParticleWor
     return model
 
 
+def resolve_device(name: str | torch.device) -> torch.device:
+    """"auto" -> CUDA when available, else the CPU; "cuda"/"cuda:N" without CUDA (or N beyond the
+    devices) -> ConfigError."""
+    if isinstance(name, torch.device):
+        name = str(name)
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda"):
+        if not torch.cuda.is_available():
+            raise ConfigError(f"device {name!r} but CUDA is not available on this machine (use cpu or auto)")
+        index = int(name.split(":", 1)[1]) if ":" in name and name.split(":", 1)[1].isdigit() else 0
+        if index >= torch.cuda.device_count():
+            raise ConfigError(f"device {name!r} but this machine has {torch.cuda.device_count()} CUDA device(s)")
+    elif name != "cpu":
+        raise ConfigError(f"device {name!r}; known: auto, cpu, cuda, cuda:N")
+    return torch.device(name)
+
+
 def load_world_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> ParticleWorldModel:
     """The world model stored in a checkpoint, in eval mode on `device`. Needs no config file."""
+    dev = resolve_device(device)
     payload = read_checkpoint(path)
-    return model_from_payload(payload, str(path)).to(device).eval()
+    return model_from_payload(payload, str(path)).to(dev).eval()

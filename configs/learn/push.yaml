@@ -19,6 +19,6 @@ optim:
   epochs: 100
   lr_decay: 0.98
 eval:
-  rollout_horizon: 10
+  horizons: [5, 10]
 run_dir: runs/push
 early_stopping_patience: 15

@@ -20,7 +20,7 @@ optim:
   epochs: 4
   steps_per_epoch: 10
 eval:
-  rollout_horizon: 3
+  horizons: [2, 3]
 run_dir: runs/tiny
 device: cpu
 cpu_threads: 1

@@ -8,5 +8,5 @@ tasks: [push]
 hands: [ball, bar, fork]
 targets: [ball]
 data_path: runs/data/toy/sim/{hand}/push
-eval_horizon: 2
+eval_horizons: [2]
 resources: {cpus: 1, gpus: 0}

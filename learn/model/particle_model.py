@@ -198,23 +198,56 @@ class ParticleWorldModel(nn.Module):
     def rollout(self, b: ParticleBatch, hand_disps: torch.Tensor) -> torch.Tensor:
         """Open-loop rollout under a sequence of hand displacement fields.
 
-        b: the initial scene (its hand_disp is ignored); hand_disps [H, Nh, 3] m.
+        b: the initial scene(s) (its hand_disp is ignored); hand_disps [H, Nh, 3] m.
         Returns predicted object particles [H, No, 3] at t+1 .. t+H. Clusters are chosen once on
-        the initial object (particles keep their identity along a rollout, as in DPI-Net).
+        the initial object (particles keep their identity along a rollout, as in DPI-Net). A scene
+        whose prediction turns non-finite is NaN from that step on, while the other scenes of the
+        batch go on (its last finite state is what the graph of the next steps sees).
         """
         if b.obj_cluster is None and self.cfg.hierarchical:
             b = b.replace(obj_cluster=clusters_torch(b.obj_pos, b.obj_batch, b.num_graphs, self.cfg.n_clusters))
         obj, hand, hist = b.obj_pos, b.hand_pos, b.obj_hist
+        dead = torch.zeros(b.num_graphs, dtype=torch.bool, device=obj.device)
         out = []
         for k in range(hand_disps.shape[0]):
             cur = b.replace(obj_pos=obj, hand_pos=hand, hand_disp=hand_disps[k], obj_hist=hist)
             d = self.predict_displacement(cur).to(obj.dtype)
+            bad = ~torch.isfinite(d).all(1)
+            dead = dead | (torch.zeros_like(dead, dtype=torch.long).index_add_(0, b.obj_batch, bad.long()) > 0)
+            d = torch.where(dead[b.obj_batch][:, None], torch.zeros_like(d), d)
             obj = obj + d
             hand = hand + hand_disps[k]
             if hist is not None:
                 hist = torch.cat([d[:, None], hist[:, :-1]], 1)
-            out.append(obj)
+            out.append(torch.where(dead[b.obj_batch][:, None], torch.full_like(obj, float("nan")), obj))
         return torch.stack(out)
+
+    @torch.no_grad()
+    def rollout_samples(self, obj_pos: torch.Tensor, hand_pos: torch.Tensor, hand_disps: torch.Tensor,
+                        obj_hist: torch.Tensor | None = None) -> torch.Tensor:
+        """S candidate action sequences from one scene, in one batched rollout (planning).
+
+        obj_pos [No, 3] m, hand_pos [Nh, 3] m (the current scene), hand_disps [S, H, Nh, 3] m (per
+        sample, per step, the hand particles' displacements, e.g. from forward kinematics),
+        obj_hist [No, k, 3] m (previous object displacements, newest first; zeros if the model has
+        history and none is given). Returns [S, H, No, 3]: the predicted object particles after
+        each step of each sample. The S scenes are one flat graph (one network call per step);
+        clusters are computed once and shared, since every sample starts from the same object.
+        """
+        S, H, Nh, _ = hand_disps.shape
+        No = obj_pos.shape[0]
+        dev = obj_pos.device
+        if obj_hist is None and self.cfg.history:
+            obj_hist = torch.zeros(No, self.cfg.history, 3, dtype=obj_pos.dtype, device=dev)
+        one = ParticleBatch(obj_pos, torch.zeros(No, dtype=torch.long, device=dev), hand_pos, hand_disps[0, 0],
+                            torch.zeros(Nh, dtype=torch.long, device=dev), 1)
+        cluster = (clusters_torch(obj_pos, one.obj_batch, 1, self.cfg.n_clusters).repeat(S)
+                   if self.cfg.hierarchical else None)
+        b = ParticleBatch(obj_pos.repeat(S, 1), torch.arange(S, device=dev).repeat_interleave(No), hand_pos.repeat(S, 1),
+                          hand_disps[:, 0].reshape(S * Nh, 3), torch.arange(S, device=dev).repeat_interleave(Nh), S,
+                          obj_hist=None if obj_hist is None else obj_hist.repeat(S, 1, 1), obj_cluster=cluster)
+        disps = hand_disps.permute(1, 0, 2, 3).reshape(H, S * Nh, 3)
+        return self.rollout(b, disps).reshape(H, S, No, 3).permute(1, 0, 2, 3)
 
     def describe(self) -> dict:
         return {"model_config": asdict(self.cfg), "feature_spec": feature_spec(self.cfg), "stats": self.stats()}

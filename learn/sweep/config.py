@@ -34,7 +34,7 @@ class SweepConfig:
     ratios: list[float] = field(default_factory=lambda: [0.0, 0.25, 0.5, 1.0, 2.0, 4.0])
     include_sim_only: bool = True        # also train on simulation alone (the paper's worst case)
     # evaluation of each trial
-    eval_horizon: int = 5
+    eval_horizons: list[int] = field(default_factory=lambda: [5, 10])  # rollout steps scored
     eval_emd: bool = False               # exact EMD per window is O(N^3): off by default in sweeps
     metric: str = ""                     # plotted metric; "": one_step_mse (scaling) / one_step_chamfer (co-training)
     # execution

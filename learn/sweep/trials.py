@@ -20,6 +20,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from crosshand.core.atomic import write_bytes_atomic
 from crosshand.core.config import config_to_dict, deep_merge, load_config, parse_overrides, read_yaml
 from crosshand.learn.sweep.config import SweepConfig
 
@@ -95,13 +96,13 @@ def check_trial_devices(cfg: SweepConfig, trials: list[dict[str, Any]]) -> None:
 def run_trial(trial: dict[str, Any], sweep: dict[str, Any]) -> dict[str, Any]:
     """Train and evaluate one trial; returns its result (the runner writes it). Resumes a killed trial."""
     from crosshand.core.config import decode_config
-    from crosshand.learn.checkpoint import load_world_model
+    from crosshand.learn.checkpoint import load_world_model, resolve_device
     from crosshand.learn.data.episodes import expand_paths, load_episode
     from crosshand.learn.data.mixture import split_episodes
-    from crosshand.learn.evaluate import evaluate_episodes
+    from crosshand.learn.evaluate import BASELINES, evaluate_episodes, format_markdown
     from crosshand.learn.sweep.config import SweepConfig
     from crosshand.learn.train.config import TrainConfig
-    from crosshand.learn.train.trainer import resolve_device, train
+    from crosshand.learn.train.trainer import train
 
     cfg = decode_config(SweepConfig, sweep, "sweep")
     tc = decode_config(TrainConfig, trial_train_config(cfg, trial), f"trial {trial['id']}")
@@ -113,19 +114,20 @@ def run_trial(trial: dict[str, Any], sweep: dict[str, Any]) -> dict[str, Any]:
         raise ValueError(f"trial {trial['id']}: no held-out episodes in {trial['eval']['path']} "
                          f"(val_fraction={tc.data.val_fraction})")
     device = resolve_device(tc.device)
-    ev = evaluate_episodes(load_world_model(res.best_checkpoint, device), held_out, cfg.eval_horizon, device,
+    ev = evaluate_episodes(load_world_model(res.best_checkpoint, device), held_out, cfg.eval_horizons, device,
                            emd=cfg.eval_emd)
-    return {"trial": trial, "metrics": ev["all"], "groups": ev["groups"], "eval_episodes": [e.name for e in held_out],
+    write_text_atomic(Path(tc.run_dir) / "eval.md", format_markdown(ev, f"Trial {trial['id']}: held-out episodes"))
+    return {"trial": trial, "metrics": ev["all"]["model"], "baselines": {p: ev["all"][p] for p in BASELINES},
+            "verdict": ev["verdict"]["all"], "groups": ev["groups"], "eval_episodes": [e.name for e in held_out],
             "best_val_loss": res.best_val_loss, "epochs_run": res.epochs_run, "checkpoint": str(res.best_checkpoint)}
 
 
 def write_json_atomic(path: str | os.PathLike, obj: Any) -> Path:
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(obj, indent=1, default=float))
-    os.replace(tmp, p)
-    return p
+    return write_bytes_atomic(path, json.dumps(obj, indent=1, default=float).encode())
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
+    return write_bytes_atomic(path, text.encode())
 
 
 def absolutize_paths(cfg: SweepConfig) -> SweepConfig:

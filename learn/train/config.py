@@ -30,9 +30,10 @@ class LossConfig:
 
 @dataclass
 class EvalConfig:
-    rollout_horizon: int = 5
+    horizons: list[int] = field(default_factory=lambda: [5, 10])  # rollout steps scored (learn/evaluate)
     emd: bool = True               # exact EMD (Hungarian) in the final evaluation
     max_episodes: int = 0          # 0: all validation episodes
+    contact_distance: float = 0.01  # m, contact of the follows-hand baseline (learn/evaluate/baselines.py)
 
 
 @dataclass
@@ -67,5 +68,7 @@ class TrainConfig:
             raise ConfigError(f"optim.lr must be > 0, got {self.optim.lr}")
         if self.model.history and self.data.history < self.model.history:
             raise ConfigError(f"model.history={self.model.history} needs data.history >= {self.model.history}")
+        if not self.eval.horizons or min(self.eval.horizons) < 1:
+            raise ConfigError(f"eval.horizons must be a non-empty list of steps >= 1, got {self.eval.horizons}")
         if not (self.device in ("auto", "cpu", "cuda") or self.device.startswith("cuda:")):
             raise ConfigError(f"device {self.device!r}; known: auto, cpu, cuda, cuda:N")

@@ -4,6 +4,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from crosshand.core.atomic import atomic_path
+
 
 def read_metrics(path: str | Path) -> list[dict]:
     p = Path(path)
@@ -42,8 +44,7 @@ def plot_loss_curves(metrics_path: str | Path, out_path: str | Path) -> Path | N
     ax.legend()
     fig.tight_layout()
     out = Path(out_path)
-    tmp = out.with_name(out.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=120)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
     plt.close(fig)
-    tmp.replace(out)
     return out

@@ -35,9 +35,10 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import torch
 
+from crosshand.core.atomic import write_bytes_atomic
 from crosshand.core.config import config_to_dict, save_config
 from crosshand.core.errors import ConfigError
-from crosshand.learn.checkpoint import read_checkpoint, save_checkpoint, strip_wrapper_prefix, unwrap
+from crosshand.learn.checkpoint import read_checkpoint, resolve_device, save_checkpoint, strip_wrapper_prefix, unwrap
 from crosshand.learn.data.mixture import Mixture
 from crosshand.learn.data.stats import compute_stats
 from crosshand.learn.data.windows import collate
@@ -47,14 +48,6 @@ from crosshand.learn.train.distributed import (DistContext, all_reduce_sum, broa
                                      effective_hyperparameters, min_max, unused_parameters)
 from crosshand.learn.train.objective import scene_losses
 from crosshand.learn.train.plots import plot_loss_curves, read_metrics
-
-
-def resolve_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise ConfigError(f"device={name!r} but CUDA is not available on this machine (use device=cpu)")
-    return torch.device(name)
 
 
 class _Rows(torch.utils.data.Dataset):
@@ -278,17 +271,16 @@ def train(cfg: TrainConfig, rank: int = 0, world_size: int = 1, episodes_by_sour
             eps = mixture.val_episodes()
             if cfg.eval.max_episodes:
                 eps = eps[:cfg.eval.max_episodes]
-            result.eval = evaluate_episodes(load_world_model(best_path, device), eps, cfg.eval.rollout_horizon,
-                                            device, emd=cfg.eval.emd)
-            (run_dir / "eval.json").write_text(json.dumps(result.eval, indent=1))
-            (run_dir / "eval.md").write_text(format_markdown(result.eval))
+            result.eval = evaluate_episodes(load_world_model(best_path, device), eps, cfg.eval.horizons, device,
+                                            emd=cfg.eval.emd, contact_distance=cfg.eval.contact_distance,
+                                            progress=cfg.progress)
+            write_bytes_atomic(run_dir / "eval.json", json.dumps(result.eval, indent=1).encode())
+            write_bytes_atomic(run_dir / "eval.md", format_markdown(result.eval, "Validation episodes").encode())
         result.summary = {"best_val_loss": result.best_val_loss, "epochs_run": result.epochs_run,
                           "stopped_early": stopped_early, "resumed_from_epoch": resumed_from,
                           "best_checkpoint": str(best_path), "sources": mixture.summary(), "stats": model.stats(),
                           "device": str(device), "parallel": parallel}
-        tmp = run_dir / ".summary.json.tmp"
-        tmp.write_text(json.dumps(result.summary, indent=1))
-        tmp.replace(run_dir / "summary.json")
+        write_bytes_atomic(run_dir / "summary.json", json.dumps(result.summary, indent=1).encode())
     return result
 
 

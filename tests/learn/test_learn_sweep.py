@@ -115,7 +115,7 @@ def test_killed_sweep_resumes_and_skips_finished_trials(tmp_path):
     out = tmp_path / "sweep"
     cmd = [sys.executable, "-m", "crosshand.cli", "sweep", "--config", str(ROOT / "configs/sweeps/tiny.yaml"),
            "--backend", "local", f"data_path={tmp_path / 'data'}/{{hand}}/push", f"out_dir={out}",
-           f"base_config={ROOT / 'configs/learn/tiny.yaml'}", "base_overrides=[optim.epochs=1, optim.steps_per_epoch=1, optim.batch_size=4]", "eval_horizon=1"]
+           f"base_config={ROOT / 'configs/learn/tiny.yaml'}", "base_overrides=[optim.epochs=1, optim.steps_per_epoch=1, optim.batch_size=4]", "eval_horizons=[1]"]
     p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     results = out / "results"
     deadline = time.time() + 180

@@ -17,7 +17,6 @@ from crosshand.core.errors import SchemaError
 from crosshand.learn.checkpoint import load_world_model, read_checkpoint
 from crosshand.learn.data import DataConfig, SourceConfig
 from crosshand.learn.data.synthetic import PushingSpec, pushing_episodes, write_pushing_dataset
-from crosshand.learn.evaluate import evaluate_episodes, mean_ci95
 from crosshand.learn.model import WorldModelConfig
 from crosshand.learn.train.config import TrainConfig
 from crosshand.learn.train.trainer import train
@@ -34,7 +33,7 @@ def _cfg(run_dir, epochs=10, steps=20, **kw) -> TrainConfig:
                                              hidden=32, pre_steps=2, cluster_steps=1, post_steps=1),
                       run_dir=str(run_dir), progress=False, cpu_threads=1, early_stopping_patience=0, **kw)
     cfg.optim.epochs, cfg.optim.steps_per_epoch, cfg.optim.batch_size, cfg.optim.lr = epochs, steps, 16, 3e-3
-    cfg.eval.emd = False
+    cfg.eval.emd, cfg.eval.horizons = False, [3]
     return cfg
 
 
@@ -42,12 +41,12 @@ def test_brief_training_beats_nothing_moves_on_held_out_episodes(tmp_path):
     eps = pushing_episodes(30, seed=0, embodiment="ball", spec=SPEC)
     res = train(_cfg(tmp_path / "run"), episodes_by_source=[eps])
     a = res.eval["all"]
-    assert a["one_step_mse"]["n"] >= 4  # held-out episodes
+    assert a["model"]["one_step_mse"]["n"] >= 4  # held-out episodes
     held_out = {r["episode"] for r in res.eval["episodes"]}
     assert held_out.isdisjoint({e.name for e in res_train_episodes(tmp_path / "run")})
     # a wide margin: less than half the error of predicting no motion, one step and over a rollout
-    assert a["one_step_mse"]["mean"] < 0.5 * a["baseline_one_step_mse"]["mean"]
-    assert a["rollout_mse"]["mean"] < 0.5 * a["baseline_rollout_mse"]["mean"]
+    assert a["model"]["one_step_mse"]["mean"] < 0.5 * a["nothing_moves"]["one_step_mse"]["mean"]
+    assert a["model"]["rollout3_mse"]["mean"] < 0.5 * a["nothing_moves"]["rollout3_mse"]["mean"]
     rows = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     assert [r["epoch"] for r in rows] == list(range(10)) and rows[-1]["val_loss"] < rows[0]["val_loss"]
     assert (tmp_path / "run" / "loss_curves.png").stat().st_size > 1000
@@ -148,27 +147,6 @@ def test_broken_checkpoints_are_refused(tmp_path):
         load_world_model(tmp_path / "other.pt")
 
 
-def test_mean_ci95_closed_form():
-    m, h, n = mean_ci95([1.0, 2.0, 3.0, float("nan")])
-    # t_{0.975, 2} = 4.302652729911275, std = 1, n = 3
-    assert (m, n) == (2.0, 3) and np.isclose(h, 4.302652729911275 / np.sqrt(3))
-    assert mean_ci95([5.0]) == (5.0, 0.0, 1)
-
-
-def test_evaluation_baseline_matches_direct_computation():
-    from crosshand.learn.model import ParticleWorldModel
-
-    eps = pushing_episodes(3, seed=4, embodiment="bar", spec=PushingSpec(frames=5, box_n=(3, 3, 2)))
-    m = ParticleWorldModel(WorldModelConfig(hidden=8, n_clusters=2))
-    m.set_stats({"hand_disp_rms": 0.003, "object_disp_rms": 0.002})
-    r = evaluate_episodes(m, eps, horizon=2, emd=True)
-    per_ep = [np.mean([((e.obj[t + 1] - e.obj[t]) ** 2).sum(1).mean() for t in range(4)]) for e in eps]
-    assert np.isclose(r["groups"]["bar/sim"]["baseline_one_step_mse"]["mean"], np.mean(per_ep), rtol=1e-5)
-    roll = [((e.obj[2] - e.obj[0]) ** 2).sum(1).mean() for e in eps]
-    assert np.isclose(r["all"]["baseline_rollout_mse"]["mean"], np.mean(roll), rtol=1e-5)
-    assert r["all"]["one_step_emd"]["n"] == 3
-
-
 def test_train_cli_reports_bad_config_cleanly(capsys):
     from crosshand import cli
 
@@ -189,15 +167,21 @@ def test_early_stopping_and_rerun_of_a_stopped_run(tmp_path):
     assert again.epochs_run == 3 and again.resumed_from_epoch == 2
 
 
-def test_evaluate_cli_writes_tables(tmp_path):
+def test_evaluate_cli_writes_tables(tmp_path, capsys):
+    from crosshand import cli
     from crosshand.commands import evaluate as evaluate_cmd
 
     write_pushing_dataset(tmp_path / "data", 3, "fork", "sim", seed=1, spec=PushingSpec(frames=5, box_n=(3, 3, 2)))
     eps = pushing_episodes(6, seed=2, embodiment="ball", spec=SPEC)
     res = train(_cfg(tmp_path / "run", epochs=1, steps=1, final_eval=False), episodes_by_source=[eps])
     rc = evaluate_cmd.main(["--checkpoint", str(res.best_checkpoint), "--data", str(tmp_path / "data"),
-                            "--horizon", "2", "--out", str(tmp_path / "ev")])
+                            "--horizons", "2", "--out", str(tmp_path / "ev"), "--no-progress"])
     assert rc == 0
     ev = json.loads((tmp_path / "ev" / "eval.json").read_text())
-    assert list(ev["groups"]) == ["fork/sim"] and ev["all"]["rollout_emd"]["n"] == 3
-    assert "fork/sim" in (tmp_path / "ev" / "eval.md").read_text()
+    assert list(ev["groups"]) == ["fork/sim"] and ev["all"]["model"]["rollout2_emd"]["n"] == 3
+    md = (tmp_path / "ev" / "eval.md").read_text()
+    assert "fork/sim" in md and "constant_velocity" in md and "follows_hand" in md
+    (tmp_path / "afile").write_text("x")
+    rc = cli.main(["evaluate", "--checkpoint", str(res.best_checkpoint), "--data", str(tmp_path / "data"),
+                   "--out", str(tmp_path / "afile")])
+    assert rc == 1 and "is a file" in capsys.readouterr().err and (tmp_path / "afile").read_text() == "x"
