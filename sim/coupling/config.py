@@ -15,7 +15,7 @@ class CouplingConfig:
     max_force: float = 200.0         # clamp of the force one link receives [N] (a safety net, see README)
     max_torque: float = 20.0         # clamp of the torque about a link's centre of mass [N m]
     relaxation: float = 1.0          # applied = r * new + (1 - r) * previous applied, r in (0, 1]
-    contact_impulse: float = 1e-6    # a link whose reaction impulse over a physics step exceeds this [N s] is "in contact"
+    contact_distance: Optional[float] = None  # a link is "in contact" when a particle is this close to its surface [m]; None: dx / 2 (contact.py)
     skin: Optional[float] = None     # collider contact layer [m]; None: dx / 2 (crosshand.sim.effects.colliders)
     guard: bool = True               # particle-stage no-tunnelling projection
     sdf_spacing: Optional[float] = None  # node spacing of the baked convex-piece SDFs [m]; None: dx / 2
@@ -28,8 +28,9 @@ class CouplingConfig:
                               f"{self.max_force}, {self.max_torque}")
         if not 0.0 < self.relaxation <= 1.0:
             raise ConfigError(f"coupling.relaxation must lie in (0, 1], got {self.relaxation}")
-        if not self.contact_impulse >= 0:
-            raise ConfigError(f"coupling.contact_impulse must be >= 0 [N s], got {self.contact_impulse}")
+        if self.contact_distance is not None and not (math.isfinite(self.contact_distance) and self.contact_distance >= 0):
+            raise ConfigError(f"coupling.contact_distance must be a length >= 0 [m] (or null: dx / 2), got "
+                              f"{self.contact_distance}")
         if self.skin is not None and not self.skin >= 0:
             raise ConfigError(f"coupling.skin must be >= 0 [m], got {self.skin}")
         if self.sdf_spacing is not None and not self.sdf_spacing > 0:

@@ -13,6 +13,8 @@ One physics step of length h = n dt (n MPM substeps of dt), for all B scenes:
        accumulated per shape (impulse J_s, angular impulse L_s about the shape's origin)
     5. per link l: F_l = sum_s J_s / h, tau_l = sum_s (L_s + (p_s - c_l) x J_s) / h with the
        shape origin p_s and link COM c_l at mid-step; clamp; relax; pending for the next step.
+    Contact flags are geometric (a particle within the contact distance of a link's surface,
+    crosshand.sim.coupling.contact), measured on demand by `measure_contact`, not the impulse.
 
 Why this staggering (and not extrapolated poses with current forces): the material never sees a
 link where SAPIEN did not put it, so contact geometry, no-tunnelling and the wrist's motion through
@@ -87,6 +89,7 @@ class HandMPMCoupling:
         self._member = np.zeros((colliders.n_shapes, self.L))  # shape s belongs to link shape_link[s]
         self._member[np.arange(colliders.n_shapes), colliders.shape_link] = 1.0
         self.state = CouplingState.zeros(self.B, self.L)
+        self._contact = None  # LinkContact, built on the first measurement
         self.clamped = 0  # links whose force or torque hit a clamp since construction (diagnostics)
         self.effect.set_friction(config.friction)
 
@@ -129,7 +132,6 @@ class HandMPMCoupling:
         # per-link sums over the link's shapes as one matmul with the [S, L] membership matrix
         force = np.einsum("bsk,sl->blk", J, self._member) / self.h
         torque = np.einsum("bsk,sl->blk", ang, self._member) / self.h
-        mag = np.linalg.norm(J, axis=-1) @ self._member
         cfg = self.config
         force, nf = _clamp_norm(force, cfg.max_force)
         torque, nt = _clamp_norm(torque, cfg.max_torque)
@@ -138,8 +140,29 @@ class HandMPMCoupling:
         if r < 1.0:
             force = r * force + (1.0 - r) * self.state.force
             torque = r * torque + (1.0 - r) * self.state.torque
-        self.state = CouplingState(force, torque, mag > cfg.contact_impulse)
+        # contact is geometric and measured on demand (measure_contact): carried over unchanged here
+        self.state = CouplingState(force, torque, self.state.contact, self.state.gap)
         return self.state
+
+    def measure_contact(self, x: np.ndarray, active: np.ndarray) -> CouplingState:
+        """Contact flags and gaps (crosshand.sim.coupling.contact) of particles x [B, N, 3] (active
+        [B, N]) against the colliders where the last step left them; stored in the state."""
+        if self._contact is None:
+            from crosshand.sim.coupling.contact import LinkContact
+
+            self._contact = LinkContact.of_effect(self.effect, self.colliders.shape_link, self.L)
+        d_c = self.contact_distance
+        gap = self._contact.gaps(*self.effect.pose(), x, active, reach=d_c)
+        self.state = CouplingState(self.state.force, self.state.torque, gap < d_c, gap)
+        return self.state
+
+    @property
+    def contact_distance(self) -> float:
+        """d_c [m]: coupling.contact_distance, else the colliders' contact layer (coupling.skin, dx / 2)."""
+        c = self.config.contact_distance
+        if c is None:
+            c = self.config.skin
+        return float(c) if c is not None else 0.5 * float(self.solver.dx)
 
     def physics_step(self, hands: Sequence["SapienHand"], scenes: Sequence) -> CouplingState:
         """Steps 1-5 for all scenes (SAPIEN and MPM advance by one physics step h). A non-finite

@@ -19,8 +19,10 @@ Observations are in the particle representation of the paper:
                                 box: fixed points on the box surface moved with its pose
   qpos, qvel        [B, dof]    measured actuated joints, order spec.joint_names
   wrist_pose        [B, 7]      measured wrist pose, xyz [m] + quaternion wxyz
-  contact           [B, L]      per link (spec.link_names): touched the object during the last
-                                physics step of the control step
+  contact           [B, L]      per link (spec.link_names): touching the object at the end of the
+                                control step. Plasticine: a particle within the contact distance
+                                (dx / 2) of the link's collider surface (crosshand.sim.coupling.contact);
+                                push: PhysX reports a link-box contact with a non-zero impulse
 
 An action is one control step's PD target: joint targets [B, dof] (clipped to the hand's effective
 limits) and the wrist target pose [B, 7]. Within the control step the env ramps the drive targets
@@ -205,18 +207,18 @@ class EnvState:
                 arrays[f"mpm/{f.name}"] = np.asarray(getattr(self.mpm, f.name))
         if self.coupling is not None:
             for f in fields(self.coupling):
-                arrays[f"coupling/{f.name}"] = getattr(self.coupling, f.name)
+                arrays[f"coupling/{f.name}"] = np.asarray(getattr(self.coupling, f.name))
         if self.box is not None:
             for f in fields(self.box):
                 arrays[f"box/{f.name}"] = getattr(self.box, f.name)
         for k, v in self.params.items():
             arrays[f"params/{k}"] = np.asarray(v)
+        from crosshand.core.atomic import atomic_path
+
         p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
-        os.replace(tmp, p)
+        with atomic_path(p) as tmp:  # a kill leaves the old file (or none) and a recognisable temp file
+            with open(tmp, "wb") as fh:
+                np.savez(fh, **arrays)
         return p
 
     @staticmethod
@@ -250,7 +252,8 @@ class EnvState:
                 contact=d["contact"].astype(bool), object_points=d["object_points"],
                 mpm=MPMState(**{k: (float(v) if k == "time" else int(v) if k == "substep" else v)
                                 for k, v in mpm.items()}) if mpm else None,
-                coupling=CouplingState(coup["force"], coup["torque"], coup["contact"].astype(bool)) if coup else None,
+                coupling=CouplingState(coup["force"], coup["torque"], coup["contact"].astype(bool),
+                                       coup.get("gap")) if coup else None,
                 params=group("params/"),
                 box=RigidBodyState(**box) if box else None,
                 seeds=d.get("seeds"))

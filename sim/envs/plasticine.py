@@ -144,6 +144,8 @@ class PlasticineEnv(HandEnv):
                 e.scenes = self.bad_scenes()  # type: ignore[attr-defined]  (the generator reruns the others)
             raise
         self._x_cache = None
+        if last:  # the observation's contact: geometric, where this control step ends
+            self.coupling.measure_contact(self._positions(), self._active())
 
     def bad_scenes(self) -> list[int]:
         """Scenes whose material has a non-finite x / v / F or left the stencil-safe box now."""
@@ -193,12 +195,16 @@ class PlasticineEnv(HandEnv):
         """[n_b, 3] all active MPM particles of scene b now."""
         return self.dough_particles_all()[b]
 
-    def dough_particles_all(self) -> list[np.ndarray]:
-        """Every scene's active MPM particles now ([n_b, 3] each), from one read of x and active."""
+    def _active(self) -> np.ndarray:
         if self._active_cache is None:
             self._active_cache = self.solver.P.active.to_numpy().astype(bool)
+        return self._active_cache
+
+    def dough_particles_all(self) -> list[np.ndarray]:
+        """Every scene's active MPM particles now ([n_b, 3] each), from one read of x and active."""
+        act = self._active()
         x = self._positions()
-        return [x[b][self._active_cache[b]] for b in range(self.B)]
+        return [x[b][act[b]] for b in range(self.B)]
 
     def close(self) -> None:
         self.solver.close()

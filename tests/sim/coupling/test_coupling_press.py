@@ -10,7 +10,7 @@ TINY = "configs/envs/plasticine_tiny.yaml"
 
 @pytest.fixture(scope="module")
 def press(ti_backend):
-    from crosshand.sim.coupling.inspect import max_penetration, material_volume
+    from crosshand.sim.coupling.inspect import collider_sdf, max_penetration, material_volume
     from crosshand.sim.envs import load_env_config, make_env
     from crosshand.sim.envs.base import Action
 
@@ -26,7 +26,8 @@ def press(ti_backend):
     q_hold, w0 = obs.qpos.copy(), obs.wrist_pose.copy()
     n_down, n_hold, n_up = 8, 3, 8
     offsets = list(np.linspace(0, depth, n_down + 1)[1:]) + [depth] * n_hold + list(np.linspace(depth, 0, n_up + 1)[1:]) + [0.0] * 2
-    rec = {"z": [], "target": [], "pen": [], "vol": [], "contact": [], "fz": []}
+    rec = {"z": [], "target": [], "pen": [], "vol": [], "contact": [], "fz": [], "flags": [], "gap": [],
+           "ref_gap": [], "link_force": []}
     V0 = material_volume(env.solver.get_state(), 0)
     effect = env.solver.effects["hand"]
     for d in offsets:
@@ -40,7 +41,17 @@ def press(ti_backend):
         rec["vol"].append(material_volume(st, 0) / V0)
         rec["contact"].append(bool(obs.contact.any()))
         rec["fz"].append(float(env.coupling.state.force[0, :, 2].sum()))
+        # the reference gap per link: every active particle against every shape (no bounding-sphere
+        # filter), by the inspection module's SDFs
+        phi = collider_sdf(effect, 0, st.active_x(0)).min(axis=1)  # [S]
+        ref = np.full(len(env.link_names), np.inf)
+        np.minimum.at(ref, env.colliders.shape_link, phi)
+        rec["flags"].append(obs.contact[0].copy())
+        rec["gap"].append(env.coupling.state.gap[0].copy())
+        rec["ref_gap"].append(ref)
+        rec["link_force"].append(np.linalg.norm(env.coupling.state.force[0], axis=-1))
     rec.update(z0=z0, depth=depth, x0=x0, x1=env.dough_particles(0), dx=env.solver.dx,
+               contact_distance=env.coupling.contact_distance,
                n_down=n_down, n_hold=n_hold)
     yield rec
     env.close()
@@ -76,3 +87,28 @@ def test_press_leaves_the_dough_flattened(press):
            f"{np.percentile(x1[:, 2], 90):.4f}, xy spread {x0[:, :2].std():.4f} -> {x1[:, :2].std():.4f}")
     assert x1[:, 2].mean() < x0[:, 2].mean() - 0.002, msg
     assert x1[:, :2].std() > x0[:, :2].std() + 0.0005, msg  # floor friction 0.5 limits the spreading
+
+
+def test_contact_means_a_particle_within_the_contact_distance(press):
+    """No flag while no particle is within d_c = dx / 2 of a link's surface; the flag is on once
+    one is. The gap is compared with the reference (all particles, all shapes) to the rounding of
+    a float64 SDF evaluation (~16 roundings of 0.1 m values); a flag may differ from the
+    reference only where the reference gap lies within that tolerance of d_c."""
+    from support.tolerance import rounding_atol
+
+    d_c = press["contact_distance"]
+    assert d_c == 0.5 * press["dx"]
+    atol = rounding_atol(np.float64, 0.1, 16)
+    ref = np.array(press["ref_gap"])       # [T, L]
+    gap = np.array(press["gap"])
+    flags = np.array(press["flags"])
+    near = ref < d_c                        # the gap is exact where a particle is within reach (d_c)
+    np.testing.assert_allclose(gap[near], ref[near], atol=atol)
+    assert np.all(gap[~near] >= ref[~near] - atol)  # beyond it particles are skipped, never misjudged
+    decided = np.abs(ref - d_c) > atol
+    np.testing.assert_array_equal(flags[decided], (ref < d_c)[decided])
+    assert flags.any(), "the press should bring particles within the contact distance"
+    # the reason for the definition: the grid pushes on links before any particle is that close
+    # (nodes get mass from particles up to ~1.5 dx away), so a reaction alone is not contact
+    force = np.array(press["link_force"])
+    assert np.any((force > 1e-3) & ~flags), "expected reactions on links that no particle touches"

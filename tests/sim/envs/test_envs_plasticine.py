@@ -79,17 +79,37 @@ def test_get_state_set_state_replays_the_same_steps(env, tmp_path):
         env.step(a)
     saved = env.get_state()
     path = saved.save(tmp_path / "state.npz")
-    first = [env.step(a) for a in acts[3:]]
+
+    def replay() -> tuple[list, list]:
+        obs, gaps = [], []
+        for a in acts[3:]:
+            obs.append(env.step(a))
+            gaps.append(env.coupling.state.gap.copy())
+        return obs, gaps
+
+    first, gap = replay()
     env.set_state(saved)
-    again = [env.step(a) for a in acts[3:]]
+    again, _ = replay()
     env.set_state(EnvState.load(path))
-    loaded = [env.step(a) for a in acts[3:]]
-    for a, b, c in zip(first, again, loaded):
+    loaded, _ = replay()
+    # Not a rounding bound: the restored PhysX scene re-converges its iterative joint solve from
+    # another warm start (see test_envs_push), and the MPM's float32 atomics sum in another order
+    # on CUDA (1.02e-5 m on one particle measured on an H100, test_mpm_physics), so positions agree
+    # to POS (1.3e-7 m measured on the CPU); a wrong restore is off by far more (checked below).
+    POS = 2e-5
+    d_c = env.coupling.contact_distance
+    for a, b, c, g in zip(first, again, loaded, gap):
         for field in ("hand_particles", "object_particles", "qpos", "wrist_pose"):
-            np.testing.assert_allclose(getattr(b, field), getattr(a, field), atol=2e-5, err_msg=field)
-            np.testing.assert_allclose(getattr(c, field), getattr(a, field), atol=2e-5, err_msg=field)
-        np.testing.assert_array_equal(b.contact, a.contact)
+            np.testing.assert_allclose(getattr(b, field), getattr(a, field), atol=POS, err_msg=field)
+            np.testing.assert_allclose(getattr(c, field), getattr(a, field), atol=POS, err_msg=field)
+        # contact is the threshold gap < d_c of a distance that moves with the particles and links,
+        # so the replays agree on every flag whose gap is farther than 2 POS (particle + link) from d_c
+        decided = np.abs(g - d_c) > 2 * POS
+        np.testing.assert_array_equal(b.contact[decided], a.contact[decided])
+        np.testing.assert_array_equal(c.contact[decided], a.contact[decided])
     assert first[-1].step == again[-1].step == 6
+    not_restored, _ = replay()  # the same actions from where the replay ended, not from the saved state
+    assert max(np.abs(n.hand_particles - a.hand_particles).max() for n, a in zip(not_restored, first)) > 10 * POS
 
 
 def test_state_of_another_task_or_size_is_refused(env):
