@@ -1,6 +1,15 @@
-"""crosshand base layer: errors, typed configs, registries, asset paths, frame conventions, CLI.
+"""crosshand: cross-embodiment world models for dexterous manipulation.
 
-Every other package (robots, sim, learn, plan, real, diagnose) may import this one; it imports
-none of them, and nothing heavy (no taichi, sapien, torch) at import time.
+The import root of every package: `crosshand.core` (the base layer), `crosshand.robots`,
+`crosshand.sim`, `crosshand.learn`, `crosshand.plan`, `crosshand.real`, `crosshand.diagnose`, and
+the CLI (`crosshand.cli`) on top. The installed package maps the repository's top-level folders
+under this root (setup.py's package_dir); a checkout that is only on sys.path, not installed (an
+offline GPU node), finds them through the fallback below.
 """
+from pathlib import Path as _Path
+
 __version__ = "0.1.0"
+
+_checkout = _Path(__file__).resolve().parent.parent
+if (_checkout / "sim" / "__init__.py").is_file() and not (_Path(__file__).parent / "sim").exists():
+    __path__.append(str(_checkout))  # crosshand.sim -> <checkout>/sim, crosshand.robots -> <checkout>/robots
