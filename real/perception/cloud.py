@@ -1,0 +1,158 @@
+"""Point-cloud stages of object perception (numpy + scipy): depth images -> fused world cloud ->
+workspace crop -> table plane removal -> statistical outlier removal -> oriented normals.
+
+Each stage is a pure function of arrays, so the pipeline (object.py) reads as a recipe and each
+stage is tested on its own closed form.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from crosshand.core.errors import ConfigError
+
+
+@dataclass
+class FusedCloud:
+    points: np.ndarray  # [N, 3] float64 world, m
+    camera: np.ndarray  # [N] int: index of the camera that measured the point (orients its normal)
+
+
+def depth_to_points(depth: np.ndarray, cam) -> np.ndarray:
+    """A depth image [H, W] (m, z in the camera frame; 0 or NaN: no return) -> world points [M, 3]
+    through the pixel centres (crosshand.sim.observe.PinholeCamera.backproject). Returns outside
+    (near, far) are discarded, as the sensor would."""
+    depth = np.asarray(depth, dtype=np.float64)
+    if depth.shape != (cam.height, cam.width):
+        raise ConfigError(f"camera {cam.name}: depth image is {depth.shape}, calibration says "
+                          f"{(cam.height, cam.width)} (height, width)")
+    flat = depth.ravel()
+    pix = np.flatnonzero(np.isfinite(flat) & (flat > cam.near) & (flat < cam.far))
+    return cam.backproject(pix, flat[pix])
+
+
+def fuse_depth(depths: Sequence[np.ndarray], cameras: Sequence) -> FusedCloud:
+    """Every camera's depth image back-projected into the world frame and concatenated."""
+    if len(depths) != len(cameras):
+        raise ConfigError(f"{len(depths)} depth images for {len(cameras)} cameras")
+    pts = [depth_to_points(d, c) for d, c in zip(depths, cameras)]
+    cam = np.concatenate([np.full(len(p), k, dtype=np.int64) for k, p in enumerate(pts)]) if pts else np.zeros(0, int)
+    return FusedCloud(np.concatenate(pts) if pts else np.zeros((0, 3)), cam)
+
+
+def crop_box(points: np.ndarray, lo: Sequence[float], hi: Sequence[float]) -> np.ndarray:
+    """[N] bool: inside the axis-aligned box [lo, hi] (m)."""
+    return np.all((points >= np.asarray(lo)) & (points <= np.asarray(hi)), axis=1)
+
+
+@dataclass
+class Plane:
+    normal: np.ndarray  # [3] unit, pointing up (n_z > 0)
+    offset: float       # plane: n . x + offset = 0
+    inliers: int
+
+    def signed_distance(self, points: np.ndarray) -> np.ndarray:
+        return points @ self.normal + self.offset
+
+
+def fit_table_plane(points: np.ndarray, threshold: float, rng: np.random.Generator, iterations: int = 200,
+                    max_tilt_deg: float = 20.0) -> Plane:
+    """RANSAC for the table: the plane with the most points within `threshold` (m) among planes
+    whose normal is within `max_tilt_deg` of world +z (so a large flat face of the object, e.g. a
+    box's side, is never taken for the table), refined by least squares on its inliers.
+
+    Iterations: with inlier share w the chance that none of k three-point samples is all-inlier is
+    (1 - w^3)^k; the table is most of a cropped workspace (w >= 0.3) so k = 200 leaves < 1e-2."""
+    n = len(points)
+    if n < 3:
+        raise ConfigError(f"table plane: {n} points, need at least 3 (nothing seen inside the workspace?)")
+    cos_tilt = np.cos(np.radians(max_tilt_deg))
+    idx = rng.integers(0, n, size=(iterations, 3))
+    a, b, c = points[idx[:, 0]], points[idx[:, 1]], points[idx[:, 2]]
+    nrm = np.cross(b - a, c - a)
+    length = np.linalg.norm(nrm, axis=1)
+    ok = length > 1e-12
+    nrm[ok] /= length[ok, None]
+    nrm *= np.where(nrm[:, 2:3] < 0, -1.0, 1.0)
+    ok &= nrm[:, 2] >= cos_tilt
+    if not ok.any():
+        raise ConfigError(f"table plane: no near-horizontal plane (within {max_tilt_deg} deg of +z) among "
+                          f"{iterations} samples of {n} points")
+    best, best_count = -1, -1
+    for i in np.flatnonzero(ok):  # [k] candidates, each counted over all points
+        count = int(np.count_nonzero(np.abs((points - a[i]) @ nrm[i]) < threshold))
+        if count > best_count:
+            best, best_count = i, count
+    inl = np.abs((points - a[best]) @ nrm[best]) < threshold
+    # least squares: the normal is the direction of least variance of the inliers
+    q = points[inl]
+    centre = q.mean(0)
+    _, _, vt = np.linalg.svd(q - centre, full_matrices=False)
+    normal = vt[-1] * (1.0 if vt[-1][2] >= 0 else -1.0)
+    return Plane(normal, float(-normal @ centre), int(inl.sum()))
+
+
+def remove_table(points: np.ndarray, plane: Plane, threshold: float) -> np.ndarray:
+    """[N] bool: points more than `threshold` above the table (the table and anything under it go)."""
+    return plane.signed_distance(points) > threshold
+
+
+def statistical_outliers(points: np.ndarray, k: int = 16, std_ratio: float = 2.0) -> np.ndarray:
+    """[N] bool keep-mask: a point whose mean distance to its k nearest neighbours exceeds the
+    cloud's mean of that quantity by more than std_ratio standard deviations is an outlier (a flying
+    pixel at a depth edge, a wrong stereo match)."""
+    from scipy.spatial import cKDTree
+
+    n = len(points)
+    if n <= k:
+        return np.ones(n, dtype=bool)
+    d, _ = cKDTree(points).query(points, k=k + 1)  # the first neighbour is the point itself
+    mean_d = d[:, 1:].mean(1)
+    return mean_d <= mean_d.mean() + std_ratio * mean_d.std()
+
+
+def estimate_normals(points: np.ndarray, eyes: np.ndarray, k: int = 16) -> np.ndarray:
+    """[N, 3] unit normals: the least-variance direction of each point's k nearest neighbours (PCA),
+    flipped to face the camera that saw it (`eyes` [N, 3], its optical centre): a surface seen by a
+    camera faces it, so the normal points out of the object."""
+    from scipy.spatial import cKDTree
+
+    k = min(k, len(points))
+    _, nb = cKDTree(points).query(points, k=k)
+    q = points[nb] - points[nb].mean(1, keepdims=True)  # [N, k, 3]
+    cov = np.einsum("nki,nkj->nij", q, q)
+    _, vec = np.linalg.eigh(cov)  # ascending eigenvalues
+    nrm = vec[:, :, 0]
+    flip = np.einsum("ni,ni->n", nrm, eyes - points) < 0
+    nrm[flip] *= -1
+    return nrm
+
+
+def chamfer(x: np.ndarray, y: np.ndarray) -> float:
+    """Symmetric Chamfer distance (m): mean nearest-neighbour distance x -> y plus y -> x, the
+    definition of crosshand.learn.losses.chamfer (not squared)."""
+    from scipy.spatial import cKDTree
+
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    return float(cKDTree(y).query(x)[0].mean() + cKDTree(x).query(y)[0].mean())
+
+
+def main_clusters(points: np.ndarray, radius: float, min_fraction: float = 0.1, min_points: int = 1) -> np.ndarray:
+    """[N] bool keep-mask: points of the connected components (points closer than `radius` are
+    linked) holding at least `min_fraction` of the largest one and at least `min_points`. Table noise that survived the plane
+    cut and stray returns form small islands; the object is one large component (or a few, when
+    the hand hides its middle from every camera)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    n = len(points)
+    if n == 0:
+        return np.zeros(0, dtype=bool)
+    pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, label = connected_components(graph, directed=False)
+    size = np.bincount(label)
+    return (size[label] >= min_fraction * size.max()) & (size[label] >= min_points)

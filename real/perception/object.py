@@ -1,0 +1,133 @@
+"""Object perception: multi-view depth images -> the object's particles (the paper's Sec. II-B).
+
+    est = perceive_object(depths, rig.pinhole_cameras(), ObjectPerceptionConfig(count=300), rig)
+    est.points          # [count, 3] float32 world, m: farthest point samples of the surface
+
+Recipe: back-project every camera's depth into the world and fuse (cloud.fuse_depth) -> crop to
+the rig's workspace box -> find the table by RANSAC and drop it and everything under it ->
+statistical outlier removal -> normals by PCA, oriented to the camera that saw each point -> the
+bottom face closed on the table inside the object's footprint -> Poisson surface (grid, or
+open3d's octree) -> dense surface samples above the table -> farthest point sampling to `count`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from crosshand.core.errors import ConfigError
+from crosshand.real.perception import cloud as C
+from crosshand.real.perception import surface as S
+
+
+@dataclass
+class ObjectPerceptionConfig:
+    count: int = 300                      # No: particles of the world model
+    plane_threshold: float = 0.003        # m: RANSAC inlier band of the table; points this close are table
+    plane_iterations: int = 200
+    outlier_k: int = 16                   # neighbours of the statistical outlier test
+    outlier_std: float = 2.0              # ... and its threshold in standard deviations
+    cluster_radius: float = 0.005         # m: points closer than this belong to one cluster
+    cluster_min_fraction: float = 0.1     # clusters smaller than this share of the largest are dropped
+    cluster_min_points: int = 30          # ... and clusters of fewer points (islands of table noise)
+    normal_k: int = 16                    # neighbours of the PCA normal
+    close_bottom: bool = True             # add the table inside the footprint as the object's bottom face
+    method: str = "grid"                  # grid (numpy, always there) | open3d (optional extra)
+    sample: str = "surface"               # surface (the paper: FPS of the surface) | volume (FPS of the
+                                          # interior, like the simulator's MPM particles; grid method only)
+    grid_spacing: float = 0.002           # m: the grid method's cell h
+    open3d_depth: int = 7                 # octree depth of open3d's Poisson
+    open3d_density_quantile: float = 0.02  # open3d: drop mesh vertices of the lowest density share
+    open3d_samples: int = 20000           # open3d: area-uniform samples of the mesh before FPS
+    trim: float = 0.004                   # m: surface samples farther than this from the cloud are dropped
+    min_points: int = 50                  # fewer object points than this after cleaning: an error
+    seed: int = 0                         # RANSAC, sampling and the FPS start
+
+    def validate(self, where: str = "perception.object") -> None:
+        if self.count < 1:
+            raise ConfigError(f"{where}.count must be >= 1, got {self.count}")
+        if self.sample not in ("surface", "volume"):
+            raise ConfigError(f"{where}.sample {self.sample!r}: choose surface or volume")
+        if self.sample == "volume" and self.method != "grid":
+            raise ConfigError(f"{where}: sample = volume needs method = grid (its indicator grid gives the interior)")
+        if self.method not in S.METHODS:
+            raise ConfigError(f"{where}.method {self.method!r}: choose one of {', '.join(S.METHODS)}")
+        for name in ("plane_threshold", "grid_spacing", "trim", "outlier_std", "cluster_radius"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"{where}.{name} must be > 0, got {getattr(self, name)}")
+        if self.outlier_k < 2 or self.normal_k < 3 or self.plane_iterations < 1:
+            raise ConfigError(f"{where}: outlier_k >= 2, normal_k >= 3 and plane_iterations >= 1 are needed")
+        if not 0 <= self.open3d_density_quantile < 1:
+            raise ConfigError(f"{where}.open3d_density_quantile must lie in [0, 1), got {self.open3d_density_quantile}")
+
+
+@dataclass
+class ObjectEstimate:
+    points: np.ndarray                    # [count, 3] float32 world, m
+    cloud: np.ndarray                     # [n, 3] the cleaned measured object points (before reconstruction)
+    surface: np.ndarray                   # [m, 3] the dense surface samples FPS chose from
+    table: C.Plane                        # the table plane found
+    counts: dict[str, int] = field(default_factory=dict)  # points left after each stage
+
+
+def perceive_object(depths: Sequence[np.ndarray], cameras: Sequence, cfg: ObjectPerceptionConfig,
+                    workspace_lo: Sequence[float], workspace_hi: Sequence[float]) -> ObjectEstimate:
+    """Depth images (one per camera, [H, W] m) -> ObjectEstimate. See the module doc."""
+    cfg.validate()
+    rng = np.random.default_rng(cfg.seed)
+    fused = C.fuse_depth(depths, cameras)
+    counts = {"fused": len(fused.points)}
+    keep = C.crop_box(fused.points, workspace_lo, workspace_hi)
+    pts, cam = fused.points[keep], fused.camera[keep]
+    counts["cropped"] = len(pts)
+    plane = C.fit_table_plane(pts, cfg.plane_threshold, rng, cfg.plane_iterations)
+    above = C.remove_table(pts, plane, cfg.plane_threshold)
+    pts, cam = pts[above], cam[above]
+    counts["above_table"] = len(pts)
+    inl = C.statistical_outliers(pts, cfg.outlier_k, cfg.outlier_std)
+    pts, cam = pts[inl], cam[inl]
+    counts["inliers"] = len(pts)
+    main = C.main_clusters(pts, cfg.cluster_radius, cfg.cluster_min_fraction, cfg.cluster_min_points)
+    pts, cam = pts[main], cam[main]
+    counts["clustered"] = len(pts)
+    if len(pts) < cfg.min_points:
+        raise ConfigError(f"object perception: {len(pts)} object points after cleaning (fused {counts['fused']}, "
+                          f"in the workspace {counts['cropped']}, above the table {counts['above_table']}, "
+                          f"outlier-free {counts['inliers']}), "
+                          f"fewer than min_points = {cfg.min_points}: is the object in the workspace and in view?")
+    eyes = np.stack([c.eye for c in cameras])[cam]
+    normals = C.estimate_normals(pts, eyes, cfg.normal_k)
+    oriented_pts, oriented_n = pts, normals
+    table_z_of = (lambda xy: -(plane.offset + xy @ plane.normal[:2]) / plane.normal[2])
+    if cfg.close_bottom:
+        spacing = float(np.median(_nn_distance(pts)))
+        bottom = S.table_footprint(pts, 0.0, max(spacing, 1e-4))
+        bottom[:, 2] = table_z_of(bottom[:, :2])
+        oriented_pts = np.concatenate([pts, bottom])
+        oriented_n = np.concatenate([normals, np.tile(-plane.normal, (len(bottom), 1))])
+        counts["bottom"] = len(bottom)
+    if cfg.method == "open3d":
+        surf = S.poisson_open3d(oriented_pts, oriented_n, cfg.open3d_depth, cfg.open3d_samples,
+                                cfg.open3d_density_quantile, cfg.seed)
+    else:
+        grid = S.poisson_grid(oriented_pts, oriented_n, cfg.grid_spacing)
+        surf = grid.surface_samples()
+    # keep the supported surface: near a measured (or bottom) point, and not under the table
+    from scipy.spatial import cKDTree
+
+    near = cKDTree(oriented_pts).query(surf, distance_upper_bound=cfg.trim)[0] < cfg.trim
+    surf = surf[near & (plane.signed_distance(surf) >= -0.5 * cfg.plane_threshold)]
+    if cfg.sample == "volume":
+        # interior nodes under the supported surface: inside chi > iso and above the table
+        inner = grid.interior_samples()
+        surf = inner[plane.signed_distance(inner) >= 0.0]
+    counts["surface"] = len(surf)
+    idx = S.farthest_points(surf, cfg.count, start=int(rng.integers(len(surf))) if len(surf) else 0)
+    return ObjectEstimate(surf[idx].astype(np.float32), pts, surf, plane, counts)
+
+
+def _nn_distance(points: np.ndarray) -> np.ndarray:
+    from scipy.spatial import cKDTree
+
+    return cKDTree(points).query(points, k=2)[0][:, 1]
