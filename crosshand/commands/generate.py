@@ -13,7 +13,9 @@ def main(argv: list[str]) -> int:
         prog="crosshand generate", description=HELP,
         epilog="overrides: dotted keys, e.g. episodes=10 hands='[ability]' batch=2 "
                "envs.plasticine.mpm.dx=0.01 domain.observe.count=500. A killed run resumes when re-run "
-               f"with the same config. Exit status {EXIT_FAILURES}: some episodes failed (listed in the summary).")
+               f"with the same config; a dataset root written by another config is refused (naming the differing keys). "
+               "A preset's env_factory is Python code that every worker imports and runs: read presets from "
+               f"elsewhere before running them. Exit status {EXIT_FAILURES}: some episodes failed (listed in the summary).")
     parser.add_argument("--config", help="YAML preset (configs/data/*.yaml)")
     parser.add_argument("--ray-address", help="join this Ray cluster (e.g. auto, ray://head:10001) "
                                               "instead of starting a local one")
@@ -40,10 +42,9 @@ def main(argv: list[str]) -> int:
         from crosshand.sim.generate.runner import plan
 
         cfg.validate()
-        units, done, removed = plan(cfg)
+        units, done, _ = plan(cfg, remove_stale=False)  # --plan changes nothing
         owed = sum(len(u.indices) for u in units)
-        print(f"{done} complete, {owed} owed in {len(units)} work units of up to {cfg.batch} episodes"
-              + (f"; removed {len(removed)} stale temp files" if removed else ""))
+        print(f"{done} complete, {owed} owed in {len(units)} work units of up to {cfg.batch} episodes")
         return 0
     from crosshand.sim.generate.runner import run
 

@@ -2,7 +2,7 @@
 
 Runs an MLS-MPM scene (crosshand.sim.scene.SceneConfig) and writes into --out: config.yaml (the resolved
 config), states/frame_XXXX.npz (exact MPMState), ply/frame_XXXX_scene_YY.ply, frames/*.png and
-animation.gif. Overrides are dotted keys, e.g. `dt=2e-4 materials.plasticine.yield_stress=3e3`.
+animation.gif. An --out folder written by another config is refused, naming the differing keys. Overrides are dotted keys, e.g. `dt=2e-4 materials.plasticine.yield_stress=3e3`.
 `crosshand sim params --config <yaml>` lists the run-time parameters and effects of a scene.
 """
 from __future__ import annotations
@@ -29,6 +29,20 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def check_out_folder(cfg, out: Path) -> None:
+    """An output folder belongs to one resolved scene config: a folder whose config.yaml differs is
+    refused naming the keys (its frames would stay beside the new ones), and so is a non-empty
+    folder without one. The same config again rewrites the same files."""
+    import yaml
+
+    from crosshand.core.config import config_to_yaml
+    from crosshand.sim.generate.run_folder import refuse_other_config, refuse_unrecorded
+
+    hint = "use another --out, or delete the folder"
+    refuse_unrecorded(out, out / "config.yaml", out.is_dir() and any(out.iterdir()), hint)
+    refuse_other_config(out / "config.yaml", yaml.safe_load(config_to_yaml(cfg)), out, (), hint)
+
+
 def main(argv: list[str]) -> int:
     args = _parser().parse_args(argv)
     from crosshand.sim.scene import load_scene_config
@@ -45,11 +59,13 @@ def main(argv: list[str]) -> int:
                 print(f"  {name}.{p} = {getattr(e, p)} [{e.UNITS.get(p, '')}]")
         return 0
 
+    out = Path(args.out) if args.out else Path("runs") / "sim" / Path(args.config).stem
+    check_out_folder(cfg, out)  # before taichi starts: a refused run changes nothing
+
     from crosshand.sim import backend
     from crosshand.sim.scene import run_scene
 
     arch = backend.init(args.arch)
-    out = Path(args.out) if args.out else Path("runs") / "sim" / Path(args.config).stem
     summary = run_scene(cfg, out, progress=not args.no_progress)
     print(f"{summary['scenes']} scene(s), {summary['particles']} particles, {summary['substeps']} substeps in "
           f"{summary['wall_s']:.1f} s ({summary['particle_substeps_per_s']:.3g} particle-substeps/s, {arch}, "

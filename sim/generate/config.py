@@ -13,6 +13,14 @@
 
 Unknown keys anywhere are errors naming the dotted key (the env sections are checked by the env's
 own config class before any work starts).
+
+`env_factory` names Python code that the generator imports and runs in every worker: a data
+preset is a program, not only data. Read a preset from elsewhere before running it.
+
+A dataset root belongs to one resolved config (`<out>/generate_config.yaml`): a re-run with
+another one is refused naming the differing keys (sim/generate/run_folder.py); only the keys that
+change how, not what, is generated may differ (EXECUTION_KEYS), and `episodes` (episode i is the
+same whatever the count).
 """
 from __future__ import annotations
 
@@ -101,6 +109,9 @@ class DomainConfig:
     # the labels); a sealed benchmark also hides e.g. "envs" (which effects exist says which is hidden)
     hide: list[str] = field(default_factory=lambda: ["domain.prior"])
     object_source: str = "dense"  # real: what the cameras see: dense (all MPM particles) | observed (env object particles)
+    # real: the key of the hidden draws (sim/generate/sealed.py); "" = drawn once per labels folder
+    # and stored there. Never written to the data folder; set it only to reproduce a sealed dataset
+    secret: str = ""
 
     def validate(self) -> None:
         if self.profile not in PROFILES:
@@ -127,7 +138,9 @@ class GenerateConfig:
     batch: int = 4  # scenes per env
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
     envs: dict[str, dict[str, Any]] = field(default_factory=dict)  # task -> env config (optional `preset:` file)
-    env_factory: str = "crosshand.sim.generate.envs:crosshand_env"  # module:function(task, hand, batch, section) -> Env
+    # module:function(task, hand, batch, section) -> Env, or path/file.py:function. This is code that
+    # runs (imported in every worker): a preset from someone else can execute anything; read it first
+    env_factory: str = "crosshand.sim.generate.envs:crosshand_env"
     domain: DomainConfig = field(default_factory=DomainConfig)
     backend: str = "ray"
     workers: int = 0  # processes; 0 = all CPU cores (ray) / 1 (local)
@@ -147,6 +160,7 @@ class GenerateConfig:
             vals = getattr(self, key)
             if len(set(vals)) != len(vals):
                 raise ConfigError(f"{key}: duplicate entries in {vals}")
+        check_hand_uids(list(self.hands))
         for t in self.tasks:
             if not _NAME.match(t):
                 raise ConfigError(f"tasks: {t!r} must be letters, digits and '_' (it is part of file names)")
@@ -172,5 +186,22 @@ class GenerateConfig:
 
 
 def file_name(uid: str) -> str:
-    """A hand uid as used in file names (letters, digits, '_'): procedural/7 -> procedural_7."""
+    """A hand uid as used in folder and file names (letters, digits, '_'): procedural/7 ->
+    procedural_7. Every tool that maps uids to folders (generate, sweep, evaluate) uses this one
+    function, so they agree; check_hand_uids refuses uids that would collide or escape."""
     return re.sub(r"[^A-Za-z0-9_]", "_", uid)
+
+
+def check_hand_uids(uids: list[str], where: str = "hands") -> None:
+    """ConfigError for a uid with a '..' or an absolute path part, an empty one, or two uids that
+    map to one folder name."""
+    seen: dict[str, str] = {}
+    for uid in uids:
+        parts = str(uid).replace("\\", "/").split("/")
+        if not uid or any(p in ("", ".", "..") for p in parts):
+            raise ConfigError(f"{where}: hand uid {uid!r} has an empty, '.' or '..' path part (uids look like "
+                              f"'allegro' or 'procedural/7')")
+        name = file_name(uid)
+        if name in seen:
+            raise ConfigError(f"{where}: hand uids {seen[name]!r} and {uid!r} both map to the folder {name!r}")
+        seen[name] = uid

@@ -15,7 +15,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Callable, Optional
 
-from crosshand.core.config import config_to_yaml, decode_config, save_config
+from crosshand.core.config import config_to_yaml, decode_config
 from crosshand.core.errors import ConfigError
 from crosshand.sim.generate.config import GenerateConfig, file_name
 from crosshand.sim.generate.envs import THREADS_ENV
@@ -27,16 +27,17 @@ CONFIG_FILE = "generate_config.yaml"
 SUMMARY_FILE = "generate_summary.json"
 
 
-def plan(cfg: GenerateConfig) -> tuple[list[WorkUnit], int, list[Path]]:
-    """(work units of owed episodes, number already complete, stale temp files removed).
-    With verify_existing, files failing the structural check are owed again (and logged)."""
+def plan(cfg: GenerateConfig, remove_stale: bool = True) -> tuple[list[WorkUnit], int, list[Path]]:
+    """(work units of owed episodes, number already complete, stale temp files removed; with
+    remove_stale=False nothing is deleted). With verify_existing, files failing the structural
+    check are owed again (and logged)."""
     from crosshand.core.io import completed_episodes, episode_path, labels_path
 
-    done = completed_episodes(cfg.out, verify=cfg.verify_existing)
+    done = completed_episodes(cfg.out, remove_stale=remove_stale, verify=cfg.verify_existing)
     removed = list(done.removed_temp)
     complete = set(done.paths)
     real = cfg.domain.profile == "real"
-    if real:
+    if real and remove_stale:
         removed += completed_episodes(labels_dir(cfg)).removed_temp  # stale label temp files
     units, n_done = [], 0
     for hand in cfg.hands:
@@ -136,23 +137,74 @@ def _run_ray(units: list[WorkUnit], cfg: GenerateConfig, on_result: Callable[[li
             ray.shutdown()
 
 
+EXECUTION_KEYS = ("backend", "workers", "ray_address", "arch", "gpus_per_worker", "compression", "verify_existing",
+                  "progress", "episodes")  # may differ between runs into one dataset root (how, not what)
+HINT = "use another `out` (and domain.labels) for a dataset of another config"
+
+
+def _recorded_configs(cfg: GenerateConfig) -> list[tuple[Path, str, bool]]:
+    """(file, its YAML text, whether values may be shown) of the configs a run records: the public
+    one in the data root (hidden keys removed), and for the real profile the full one (hidden keys
+    included, never the secret) next to the labels."""
+    from crosshand.sim.generate.sealed import CONFIG_FILE as LABELS_CONFIG
+    from crosshand.sim.generate.sealed import config_text
+
+    real = cfg.domain.profile == "real"
+    out = [(Path(cfg.out) / CONFIG_FILE, config_text(cfg, cfg.domain.hide if real else ()), True)]
+    if real:
+        out.append((Path(labels_dir(cfg)) / LABELS_CONFIG, config_text(cfg), False))
+    return out
+
+
+def check_run_folder(cfg: GenerateConfig) -> None:
+    """Refuse (ConfigError naming the differing keys) a dataset root or labels folder written by
+    another resolved config, or a root holding episodes without a recorded config. Writes nothing."""
+    import yaml
+
+    from crosshand.core.io import completed_episodes
+    from crosshand.sim.generate.run_folder import refuse_other_config, refuse_unrecorded
+
+    recorded = _recorded_configs(cfg)
+    has_episodes = bool(completed_episodes(cfg.out, remove_stale=False).paths)
+    refuse_unrecorded(Path(cfg.out), recorded[0][0], has_episodes, HINT)
+    for path, text, show in recorded:
+        refuse_other_config(path, yaml.safe_load(text), path.parent, EXECUTION_KEYS, HINT, show_values=show)
+
+
 def run(cfg: GenerateConfig, console: Any = None) -> Summary:
-    """Generate every owed episode of `cfg`; returns (and writes) the summary."""
+    """Generate every owed episode of `cfg`; returns (and writes) the summary. Every check (config,
+    env sections, the run folder's own config, the labels' secret) happens before anything is
+    written or deleted."""
+    from dataclasses import replace
+
     from rich.console import Console
 
+    from crosshand.core.atomic import write_bytes_atomic
     from crosshand.core.progress import progress_bar
+    from crosshand.sim.generate.sealed import SUMMARY_FILE as LABELS_SUMMARY
+    from crosshand.sim.generate.sealed import resolve_secret, write_secret
 
     cfg.validate()
     _labels_outside(cfg)
     check_envs(cfg)
-    if cfg.domain.profile == "real":
+    real = cfg.domain.profile == "real"
+    if real:
         from crosshand.sim.generate.measured import check_observe_keys
 
         check_observe_keys(list(cfg.domain.prior))
+    check_run_folder(cfg)
+    secret, new_secret = resolve_secret(labels_dir(cfg), cfg.domain.secret) if real else ("", False)
     console = console or Console(stderr=True)
+    # the run is sure to start: from here on it writes
+    recorded = _recorded_configs(cfg)
     units, n_done, removed = plan(cfg)
-    Path(cfg.out).mkdir(parents=True, exist_ok=True)
-    save_config(cfg, Path(cfg.out) / CONFIG_FILE)
+    if real:
+        Path(labels_dir(cfg)).mkdir(parents=True, exist_ok=True)
+        if new_secret:
+            write_secret(labels_dir(cfg), secret)
+        cfg = replace(cfg, domain=replace(cfg.domain, secret=secret))  # the workers' key of the hidden draws
+    for path, text, _ in recorded:
+        write_bytes_atomic(path, text.encode())
     owed = sum(len(u.indices) for u in units)
     summary = Summary(requested=cfg.episodes * len(cfg.hands) * len(cfg.tasks), already_complete=n_done,
                       removed_temp=[str(p) for p in removed], backend=cfg.backend)
@@ -174,8 +226,40 @@ def run(cfg: GenerateConfig, console: Any = None) -> Summary:
         else:
             summary.workers = _run_ray(units, cfg, on_result)
     summary.wall_s = time.perf_counter() - t0
-    write_summary(summary, Path(cfg.out) / SUMMARY_FILE)
+    if not real:  # the whole dataset's contact tally from the files (real files record no contact)
+        summary.contact_all = dataset_contact(cfg)
+    if real:  # the data root gets what a real capture would know; the full summary goes with the labels
+        write_summary(summary, Path(labels_dir(cfg)) / LABELS_SUMMARY)
+        write_summary(summary.public(), Path(cfg.out) / SUMMARY_FILE)
+    else:
+        write_summary(summary, Path(cfg.out) / SUMMARY_FILE)
     return summary
+
+
+def dataset_contact(cfg: GenerateConfig) -> dict[str, list[int]]:
+    """"<hand>/<task>": [episodes with any contact frame, complete episodes] over every complete
+    episode of the config (this run's and earlier runs')."""
+    import h5py
+    import numpy as np
+
+    from crosshand.core.io import episode_path
+
+    out: dict[str, list[int]] = {}
+    for hand in cfg.hands:
+        for task in cfg.tasks:
+            tally = [0, 0]
+            for i in range(cfg.episodes):
+                p = episode_path(cfg.out, file_name(hand), task, i)
+                if not p.is_file():
+                    continue
+                try:
+                    with h5py.File(p, "r") as f:
+                        tally[0] += int(np.any(f["contact"][()]))
+                except (OSError, KeyError):  # a damaged file is no complete episode (verify_existing redoes it)
+                    continue
+                tally[1] += 1
+            out[f"{hand}/{task}"] = tally
+    return out
 
 
 def write_summary(summary: Summary, path: Path) -> None:

@@ -19,10 +19,14 @@ class Summary:
     backend: str = ""
     removed_temp: list[str] = field(default_factory=list)  # stale temp files of killed writers, deleted
     failures: list[dict[str, Any]] = field(default_factory=list)  # hand, task, index, seed, error
-    # "<hand>/<task>": [episodes with any contact, episodes written]. Random interaction data is only
+    # "<hand>/<task>": [episodes with any contact, episodes written]; contact means a particle within
+    # the contact distance of a link (crosshand.sim.coupling.contact). Random interaction data is only
     # as good as the share of episodes that interact: a start pose or primitive range that misses
     # the object shows up here, not as an error
-    contact: dict[str, list[int]] = field(default_factory=dict)
+    contact: dict[str, list[int]] = field(default_factory=dict)  # this run's episodes only
+    # the same over every complete episode of the dataset (earlier runs' too; sim profile: from the
+    # files' contact datasets, so a resumed run reports the whole dataset beside its own part)
+    contact_all: dict[str, list[int]] = field(default_factory=dict)
 
     LOW_CONTACT = 0.5  # below this share of touching episodes the summary warns
 
@@ -38,6 +42,15 @@ class Summary:
             else:
                 self.failures.append({"hand": r.hand, "task": r.task, "index": r.index, "seed": r.seed,
                                       "error": r.error})
+
+    def public(self) -> "Summary":
+        """What the measured-domain data root may show: counts and timings, failures by episode and
+        exception type only (a message can name a hidden value), no simulator contact tally (a
+        real capture measures no contact)."""
+        from dataclasses import replace
+
+        return replace(self, failures=[{**f, "error": str(f.get("error", "")).split(":", 1)[0]} for f in self.failures],
+                       contact={}, contact_all={})
 
     @property
     def complete(self) -> int:
@@ -64,13 +77,16 @@ class Summary:
                 ("backend", f"{self.backend} ({self.workers} worker{'s' if self.workers != 1 else ''})")]
         if self.removed_temp:
             rows.append(("stale temp files removed", str(len(self.removed_temp))))
+        tally = lambda d: ", ".join(f"{k} {a}/{n}" for k, (a, n) in sorted(d.items()))  # noqa: E731
         if self.contact:
-            rows.append(("episodes with contact", ", ".join(f"{k} {a}/{n}" for k, (a, n) in sorted(self.contact.items()))))
+            rows.append(("episodes with contact (this run)", tally(self.contact)))
+        if self.contact_all and self.already_complete:
+            rows.append(("episodes with contact (whole dataset)", tally(self.contact_all)))
         for k, v in rows:
             t.add_row(k, v)
         console.print(t)
-        for k, (a, n) in sorted(self.contact.items()):
-            if a < self.LOW_CONTACT * n:
+        for k, (a, n) in sorted((self.contact_all or self.contact).items()):
+            if n and a < self.LOW_CONTACT * n:
                 console.print(f"[yellow]{k}: only {a} of {n} episodes touched the object[/yellow] (start pose "
                               f"or primitive ranges miss it? see the env config's wrist_start and primitive bounds)")
         for f in self.failures:

@@ -23,7 +23,9 @@ import numpy as np
 from crosshand.core.errors import ConfigError, CrosshandError
 from crosshand.sim.generate.config import GenerateConfig, file_name
 from crosshand.sim.generate.envs import dense_object_points, load_factory, scene_params, set_scene_params
-from crosshand.sim.generate.seeds import STREAM_ACTIONS, STREAM_OBSERVE, episode_rng
+from crosshand.sim.generate.sealed import config_text as config_text_of
+from crosshand.sim.generate.sealed import sealed_seed
+from crosshand.sim.generate.seeds import STREAM_ACTIONS, STREAM_OBSERVE, STREAM_PRIOR
 
 
 @dataclass
@@ -146,7 +148,8 @@ def _rollout(env: Any, cfg: GenerateConfig, seeds: list[int], profile: Any, live
     rec = _Rollout(primitives=[[] for _ in range(B)])
     obs = env.reset([int(s) for s in seeds])
     if profile is not None:
-        rec.draws = [profile.draw(s) for s in seeds]
+        # hidden draws: keyed by the labels folder's secret, not the published seed (sealed.py)
+        rec.draws = [profile.draw(sealed_seed(cfg.domain.secret, s, STREAM_PRIOR)) for s in seeds]
         keys = sorted(rec.draws[0].solver)
         if keys:
             set_scene_params(env, {k: np.stack([np.asarray(d.solver[k], np.float64) for d in rec.draws]) for k in keys})
@@ -186,27 +189,9 @@ def _rollout(env: Any, cfg: GenerateConfig, seeds: list[int], profile: Any, live
             per_frame = lambda name: np.stack([np.asarray(getattr(o, name)[b]) for o in F])  # noqa: E731
             rec.observed[b] = profile.observe_episode(
                 np.stack(dense_frames[b]), per_frame("qpos"), per_frame("wrist_pose"), per_frame("hand_particles"),
-                rec.draws[b], episode_rng(seeds[b], STREAM_OBSERVE), float(env.spec.dt))
+                rec.draws[b], np.random.default_rng(sealed_seed(cfg.domain.secret, seeds[b], STREAM_OBSERVE)),
+                float(env.spec.dt))
     return rec
-
-
-def _config_text(cfg: GenerateConfig, hide: list[str] = ()) -> str:
-    """The resolved config as YAML, without the dotted keys in `hide` (a header names them)."""
-    import yaml
-
-    from crosshand.core.config import config_to_dict
-
-    d = config_to_dict(cfg)
-    gone = []
-    for key in hide:
-        node, parts = d, key.split(".")
-        for p in parts[:-1]:
-            node = node.get(p) if isinstance(node, dict) else None
-        if isinstance(node, dict) and parts[-1] in node:
-            del node[parts[-1]]
-            gone.append(key)
-    head = f"# hidden (in the label files): {', '.join(gone)}\n" if gone else ""
-    return head + yaml.safe_dump(d, sort_keys=False)
 
 
 def _episode(env: Any, cfg: GenerateConfig, rec: _Rollout, b: int, seed: int, profile: Any) -> tuple[Any, Optional[dict]]:
@@ -223,7 +208,7 @@ def _episode(env: Any, cfg: GenerateConfig, rec: _Rollout, b: int, seed: int, pr
         contact = stack("contact").astype(bool)
         params: dict[str, Any] = {"scene": params_b, "primitives": rec.primitives[b]}
         has_corr, domain = bool(spec.has_correspondence), "sim"
-        config_text = _config_text(cfg)
+        config_text = config_text_of(cfg)
     else:
         from crosshand.sim.generate.measured import fill_hidden_frames
 
@@ -239,8 +224,8 @@ def _episode(env: Any, cfg: GenerateConfig, rec: _Rollout, b: int, seed: int, pr
         contact = np.zeros((len(F), len(spec.link_names)), dtype=bool)
         params = {**profile.public_params(), "primitives": rec.primitives[b]}
         has_corr, domain = False, "real"
-        config_text = _config_text(cfg, cfg.domain.hide)
-        labels = {**rec.draws[b].labels(), "scene_params": params_b, "config": _config_text(cfg),
+        config_text = config_text_of(cfg, cfg.domain.hide)
+        labels = {**rec.draws[b].labels(), "scene_params": params_b, "config": config_text_of(cfg),
                   "seed": int(seed)}
     meta = EpisodeMeta(dt=float(spec.dt), domain=domain, embodiment=spec.embodiment, task=spec.task,
                        link_names=list(spec.link_names), joint_names=list(spec.joint_names), seed=int(seed),

@@ -116,10 +116,50 @@ def test_failing_episodes_are_reported_and_the_run_continues(tmp_path):
     cfg_file.write_text(yaml.safe_dump({"out": str(tmp_path / "d"), "hands": ["toy", "toy2"], "tasks": ["plasticine"],
                                         "episodes": 3, "batch": 2, "seed": 5, "env_factory": STANDIN,
                                         "episode": {"n_primitives": 2, "steps_per_primitive": 3},
-                                        "envs": {"plasticine": {"fail_seeds": [bad_batch]}}, "progress": False}))
+                                        "envs": {"plasticine": {"fail_seeds": [bad_batch], "nan_seeds": [bad_scene]}},
+                                        "progress": False}))
     assert main(["generate", "--config", str(cfg_file), "--backend", "local"]) == 3
     summary = json.loads((tmp_path / "d" / SUMMARY_FILE).read_text())
-    assert summary["written"] == 1 and summary["already_complete"] == 4 and len(summary["failures"]) == 1
+    assert summary["written"] == 0 and summary["already_complete"] == 4 and len(summary["failures"]) == 2
+
+
+def test_a_dataset_root_of_another_config_is_refused_naming_the_keys(tmp_path, capsys):
+    """A re-run with other settings would mix two datasets under one description: refused before
+    anything is written, naming the differing keys; execution keys and `episodes` may differ."""
+    from crosshand.cli import main
+
+    cfg = standin_config(tmp_path / "d", hands=["toy"], episodes=1)
+    run(cfg)
+    files = {p: p.stat().st_mtime_ns for p in (tmp_path / "d").rglob("*") if p.is_file()}
+    cfg_file = tmp_path / "c.yaml"
+    cfg_file.write_text(yaml.safe_dump({"out": str(tmp_path / "d"), "hands": ["toy"], "tasks": ["plasticine"],
+                                        "episodes": 1, "batch": 2, "seed": 6, "env_factory": STANDIN,
+                                        "episode": {"n_primitives": 2, "steps_per_primitive": 4}, "progress": False}))
+    assert main(["generate", "--config", str(cfg_file), "--backend", "local"]) != 0
+    err = capsys.readouterr().err
+    assert "another config" in err and "episode.steps_per_primitive" in err and "seed: 5 -> 6" in err
+    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "d").rglob("*") if p.is_file()} == files  # nothing changed
+    # more episodes of the same config, on another backend: allowed (episode i is the same)
+    again = run(standin_config(tmp_path / "d", hands=["toy"], episodes=2, backend="local", workers=0))
+    assert again.written == 1 and again.already_complete == 1
+    # a root holding episodes without a recorded config: refused
+    (tmp_path / "d" / "generate_config.yaml").unlink()
+    with pytest.raises(ConfigError, match="no generate_config.yaml"):
+        run(standin_config(tmp_path / "d", hands=["toy"], episodes=2))
+
+
+def test_hand_uids_map_to_safe_distinct_folders():
+    from crosshand.sim.generate.config import check_hand_uids, file_name
+
+    assert file_name("procedural/7") == "procedural_7"
+    check_hand_uids(["procedural/7", "allegro"])
+    for bad in (["../x"], ["a/../b"], ["/abs"], [""], ["procedural/"]):
+        with pytest.raises(ConfigError, match="path part"):
+            check_hand_uids(bad)
+    with pytest.raises(ConfigError, match="both map to the folder 'procedural_7'"):
+        check_hand_uids(["procedural/7", "procedural_7"])
+    with pytest.raises(ConfigError, match=r"'\.\.'"):
+        decode_config(GenerateConfig, {"hands": ["../../etc"]}).validate()
 
 
 def test_killed_run_resumes_to_a_complete_dataset(tmp_path):
@@ -153,16 +193,20 @@ def test_killed_run_resumes_to_a_complete_dataset(tmp_path):
     mine = temp_path_for(out / "toy" / "plasticine" / "toy-plasticine-000007.h5")
     stale = mine.with_name(mine.name.replace(f".{os.getpid()}.", f".{gone.pid}."))
     stale.write_bytes(b"partial")
-    summary = run(decode_config(GenerateConfig, {**cfg, "envs": {"plasticine": {}}}))
+    summary = run(decode_config(GenerateConfig, cfg))  # the same config (another one is refused)
     assert summary.written == 8 - n_before and summary.already_complete == n_before and not summary.failures
     assert str(stale) in summary.removed_temp and not stale.exists()
     files = list_episodes(out)
+    # the contact tally: this run's episodes, and beside it the whole dataset's (from the files)
+    assert summary.contact["toy/plasticine"][1] == 8 - n_before
+    touched = sum(bool(read_episode(p).contact.any()) for p in files)
+    assert summary.contact_all == {"toy/plasticine": [touched, 8]}
     assert [parse_episode_path(p)[2] for p in files] == list(range(8))  # each episode exactly once
     for p in files:
         validate_episode(p)
     # identical to an uninterrupted run
     ref = tmp_path / "ref"
-    run(decode_config(GenerateConfig, {**cfg, "out": str(ref), "envs": {"plasticine": {}}}))
+    run(decode_config(GenerateConfig, {**cfg, "out": str(ref)}))
     for p in files:
         a, b = arrays(p), arrays(ref / p.relative_to(out))
         assert all(np.array_equal(a[k], b[k]) for k in ARRAYS)

@@ -14,6 +14,7 @@ from crosshand.core.errors import ConfigError
 from crosshand.sim.generate import GenerateConfig
 from crosshand.sim.generate.prior import draw
 from crosshand.sim.generate.runner import run
+from crosshand.sim.generate.sealed import stored_secret
 from crosshand.core.io import list_episodes, read_episode, read_labels, validate_episode
 from crosshand.core.paths import REPO_ROOT
 
@@ -89,8 +90,9 @@ def test_hidden_parameters_are_in_the_label_file_only(tmp_path):
         assert "scene_params" not in text and "yield_stress" not in json.dumps(ep.meta.params)
         draws.append(d["plasticine.yield_stress"])
     assert len(set(draws)) == 3  # drawn per episode
-    # same seed: the same hidden draws and the same observed clouds
+    # same seed and the same secret: the same hidden draws and the same observed clouds
     again = real_config(tmp_path / "data2", tmp_path / "labels2")
+    again.domain.secret = stored_secret(tmp_path / "labels")
     run(again)
     for p in files:
         q = tmp_path / "data2" / p.relative_to(tmp_path / "data")
@@ -187,3 +189,56 @@ def test_camera_latency_makes_a_moving_object_appear_where_it_was(tmp_path):
     assert shift[0] == pytest.approx(np.zeros(3), abs=1e-9)  # before the episode: held at frame 0
     np.testing.assert_allclose(shift[1:, 0], -0.01, atol=1.5e-3)
     assert np.abs(shift[1:, 1:]).max() < 1.5e-3
+
+
+def test_no_label_is_recoverable_from_the_data_folder(tmp_path):
+    """Sealed: everything under the data root (files, configs, summary) names no hidden value, and
+    the published seeds with the full prior (the worst case: an attacker who knows it) reproduce no
+    label; with the labels folder's secret they do (so the check can fail)."""
+    from crosshand.sim.generate.config import PriorSpec
+    from crosshand.sim.generate.sealed import CONFIG_FILE, SECRET_FILE, sealed_seed
+    from crosshand.sim.generate.seeds import STREAM_PRIOR, episode_seed
+
+    cfg = real_config(tmp_path / "data", tmp_path / "labels", episodes=2)
+    run(cfg)
+    secret = stored_secret(tmp_path / "labels")
+    assert len(secret) == 64 and (tmp_path / "labels" / SECRET_FILE).is_file()
+    full = (tmp_path / "labels" / CONFIG_FILE).read_text()
+    assert "plasticine.yield_stress" in full and secret not in full  # the full config sits with the labels
+    text = "\n".join(p.read_text() for p in (tmp_path / "data").rglob("*") if p.suffix in (".yaml", ".json"))
+    text += "\n".join(_all_attribute_text(p) for p in list_episodes(tmp_path / "data"))
+    assert secret not in text and "yield_stress" not in text and "prior" not in text.replace("domain.prior", "")
+    prior = {k: PriorSpec(**v) for k, v in PRIOR.items()}
+    for p in list_episodes(tmp_path / "data"):
+        labels = read_labels(tmp_path / "labels", p)["prior_draws"]
+        for v in (labels["plasticine.yield_stress"], labels["floor.friction"], labels["observe.noise.bias"]):
+            assert repr(v) not in text and f"{v:.6g}" not in text
+        published = read_episode(p).meta.seed
+        _, _, index = p.stem.rpartition("-")
+        for s in (published, episode_seed(cfg.seed, "toy", "plasticine", int(index)), cfg.seed):
+            guess = draw(prior, s)
+            assert guess["plasticine.yield_stress"] != labels["plasticine.yield_stress"]
+        assert draw(prior, sealed_seed(secret, published, STREAM_PRIOR)) == labels
+
+
+def test_a_resume_keeps_the_secret_and_a_foreign_secret_is_refused(tmp_path):
+    cfg = real_config(tmp_path / "data", tmp_path / "labels", episodes=1)
+    run(cfg)
+    first = stored_secret(tmp_path / "labels")
+    run(real_config(tmp_path / "data", tmp_path / "labels", episodes=2))  # resume: one more episode
+    assert stored_secret(tmp_path / "labels") == first
+    with pytest.raises(ConfigError, match="domain.secret differs"):
+        run(_with_secret(real_config(tmp_path / "data", tmp_path / "labels", episodes=3), "ab" * 32))
+    # a changed prior is a different dataset: refused before anything is written, no value shown
+    other = real_config(tmp_path / "data", tmp_path / "labels", episodes=2)
+    other.domain.prior["floor.friction"].high = 1.5
+    before = sorted(p.name for p in (tmp_path / "labels").iterdir())
+    with pytest.raises(ConfigError, match=r"domain\.prior\.floor\.friction\.high differ") as e:
+        run(other)
+    assert "1.5" not in str(e.value)
+    assert sorted(p.name for p in (tmp_path / "labels").iterdir()) == before
+
+
+def _with_secret(cfg, secret):
+    cfg.domain.secret = secret
+    return cfg

@@ -1,0 +1,74 @@
+"""A run folder belongs to one resolved config.
+
+A re-run into a folder written by another config would mix two datasets (or two scenes' frames)
+under one description. So before anything is written, the resolved config is compared with the
+one the folder records: a difference is refused with a message naming the differing dotted keys;
+a folder with outputs but no recorded config is refused too. Keys that change how, not what, is
+produced (the backend, worker counts, the progress display) may differ.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Iterable
+
+from crosshand.core.errors import ConfigError
+
+
+def flatten(d: Any, prefix: str = "") -> dict[str, Any]:
+    """Nested mappings -> {dotted key: leaf value} (lists are leaves; an empty mapping is no key,
+    as a section left out)."""
+    if not isinstance(d, dict):
+        return {prefix: d}
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}.{k}" if prefix else str(k)
+        if isinstance(v, dict):
+            out.update(flatten(v, key))
+        else:
+            out[key] = v
+    return out
+
+
+def differing_keys(old: dict[str, Any], new: dict[str, Any], ignore: Iterable[str] = ()) -> list[str]:
+    """Dotted keys whose values differ (or exist on one side only); a key under an ignored prefix
+    is skipped."""
+    ign = tuple(ignore)
+    a, b = flatten(old), flatten(new)
+    skip = lambda k: any(k == p or k.startswith(p + ".") for p in ign)  # noqa: E731
+    return sorted(k for k in set(a) | set(b) if not skip(k) and a.get(k, _MISSING) != b.get(k, _MISSING))
+
+
+_MISSING = object()
+
+
+def _show(v: Any) -> str:
+    return "(absent)" if v is _MISSING else repr(v)
+
+
+def refuse_other_config(recorded: Path, new: dict[str, Any], folder: Path, ignore: Iterable[str] = (),
+                        hint: str = "use another output folder", show_values: bool = True) -> None:
+    """ConfigError if `recorded` (a YAML config file) exists and differs from `new` outside `ignore`.
+    Values are shown for at most three keys (show_values=False for configs with hidden keys)."""
+    import yaml
+
+    if not recorded.is_file():
+        return
+    try:
+        old = yaml.safe_load(recorded.read_text()) or {}  # a header of '#' lines is a YAML comment
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{recorded}: unreadable config ({e}); the folder's run cannot be checked, {hint}") from None
+    keys = differing_keys(old, new, ignore)
+    if keys and not show_values:
+        raise ConfigError(f"{folder} was written by another config: {', '.join(keys)} differ; {hint}")
+    if keys:
+        a, b = flatten(old), flatten(new)
+        shown = "; ".join(f"{k}: {_show(a.get(k, _MISSING))} -> {_show(b.get(k, _MISSING))}" for k in keys[:3])
+        more = f" (and {len(keys) - 3} more)" if len(keys) > 3 else ""
+        raise ConfigError(f"{folder} was written by another config: {', '.join(keys)} differ ({shown}{more}); "
+                          f"{hint}")
+
+
+def refuse_unrecorded(folder: Path, recorded: Path, has_outputs: bool, hint: str) -> None:
+    """ConfigError if `folder` holds outputs but no recorded config."""
+    if has_outputs and not recorded.is_file():
+        raise ConfigError(f"{folder} holds outputs but no {recorded.name}: which config wrote them is unknown; {hint}")
