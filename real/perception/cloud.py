@@ -99,6 +99,17 @@ def remove_table(points: np.ndarray, plane: Plane, threshold: float) -> np.ndarr
     return plane.signed_distance(points) > threshold
 
 
+def away_from(points: np.ndarray, exclude: np.ndarray, margin: float) -> np.ndarray:
+    """[N] bool: farther than `margin` (m) from every point of `exclude` [M, 3] (the hand: its FK
+    particles or its mesh's vertices and surface samples; the object is what is left)."""
+    from scipy.spatial import cKDTree
+
+    if exclude is None or len(exclude) == 0 or len(points) == 0:
+        return np.ones(len(points), dtype=bool)
+    d = cKDTree(np.asarray(exclude, np.float64)).query(points, distance_upper_bound=margin)[0]
+    return ~(d < margin)
+
+
 def statistical_outliers(points: np.ndarray, k: int = 16, std_ratio: float = 2.0) -> np.ndarray:
     """[N] bool keep-mask: a point whose mean distance to its k nearest neighbours exceeds the
     cloud's mean of that quantity by more than std_ratio standard deviations is an outlier (a flying

@@ -4,7 +4,8 @@
     est.points          # [count, 3] float32 world, m: farthest point samples of the surface
 
 Recipe: back-project every camera's depth into the world and fuse (cloud.fuse_depth) -> crop to
-the rig's workspace box -> find the table by RANSAC and drop it and everything under it ->
+the rig's workspace box -> find the table by RANSAC and drop it and everything under it -> drop the
+returns on the hand (near its FK particles or mesh) ->
 statistical outlier removal -> normals by PCA, oriented to the camera that saw each point -> the
 bottom face closed on the table inside the object's footprint -> Poisson surface (grid, or
 open3d's octree) -> dense surface samples above the table -> farthest point sampling to `count`.
@@ -12,7 +13,7 @@ open3d's octree) -> dense surface samples above the table -> farthest point samp
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -24,6 +25,7 @@ from crosshand.real.perception import surface as S
 @dataclass
 class ObjectPerceptionConfig:
     count: int = 300                      # No: particles of the world model
+    hand_margin: float = 0.008            # m: points this close to the hand (FK particles / mesh) are the hand
     plane_threshold: float = 0.003        # m: RANSAC inlier band of the table; points this close are table
     plane_iterations: int = 200
     outlier_k: int = 16                   # neighbours of the statistical outlier test
@@ -53,7 +55,7 @@ class ObjectPerceptionConfig:
             raise ConfigError(f"{where}: sample = volume needs method = grid (its indicator grid gives the interior)")
         if self.method not in S.METHODS:
             raise ConfigError(f"{where}.method {self.method!r}: choose one of {', '.join(S.METHODS)}")
-        for name in ("plane_threshold", "grid_spacing", "trim", "outlier_std", "cluster_radius"):
+        for name in ("plane_threshold", "grid_spacing", "trim", "outlier_std", "cluster_radius", "hand_margin"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{where}.{name} must be > 0, got {getattr(self, name)}")
         if self.outlier_k < 2 or self.normal_k < 3 or self.plane_iterations < 1:
@@ -72,8 +74,11 @@ class ObjectEstimate:
 
 
 def perceive_object(depths: Sequence[np.ndarray], cameras: Sequence, cfg: ObjectPerceptionConfig,
-                    workspace_lo: Sequence[float], workspace_hi: Sequence[float]) -> ObjectEstimate:
-    """Depth images (one per camera, [H, W] m) -> ObjectEstimate. See the module doc."""
+                    workspace_lo: Sequence[float], workspace_hi: Sequence[float],
+                    hand_points: Optional[np.ndarray] = None) -> ObjectEstimate:
+    """Depth images (one per camera, [H, W] m) -> ObjectEstimate. See the module doc. hand_points
+    [M, 3]: where the hand is (its FK particles, or a hand mesh's vertices and surface samples,
+    spaced well under hand_margin): returns within hand_margin of them are removed."""
     cfg.validate()
     rng = np.random.default_rng(cfg.seed)
     fused = C.fuse_depth(depths, cameras)
@@ -85,6 +90,9 @@ def perceive_object(depths: Sequence[np.ndarray], cameras: Sequence, cfg: Object
     above = C.remove_table(pts, plane, cfg.plane_threshold)
     pts, cam = pts[above], cam[above]
     counts["above_table"] = len(pts)
+    off_hand = C.away_from(pts, hand_points, cfg.hand_margin)
+    pts, cam = pts[off_hand], cam[off_hand]
+    counts["off_hand"] = len(pts)
     inl = C.statistical_outliers(pts, cfg.outlier_k, cfg.outlier_std)
     pts, cam = pts[inl], cam[inl]
     counts["inliers"] = len(pts)
