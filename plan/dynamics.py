@@ -1,0 +1,161 @@
+"""Dynamics for planning: (state, S commanded hand motions) -> predicted object particles [S, No, 3].
+
+    Dynamics protocol:  dynamics(state: PlanState, motion: HandMotion) -> torch.Tensor [S, No, 3]
+
+`WorldModelDynamics` rolls a learned particle world model out under the motions' FK displacement
+fields (all S samples as one batch of S scenes per model step); `SimulatorDynamics` executes the
+motions in the project's simulator from the observed env state (the oracle baseline), `env.batch`
+samples at a time. Both return the object particles after the motion's last control step.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Optional, Protocol, runtime_checkable
+
+import numpy as np
+import torch
+
+from crosshand.core.errors import ConfigError
+
+if TYPE_CHECKING:
+    from crosshand.learn.model.particle_model import ParticleWorldModel
+    from crosshand.plan.motion import HandMotion
+
+
+@dataclass
+class PlanState:
+    """What a replan starts from."""
+
+    object_particles: np.ndarray         # [No, 3] m
+    qpos: np.ndarray                     # [dof] joint state (or the last joint targets)
+    wrist: np.ndarray                    # [4, 4] or [7] wrist pose the next primitive starts from
+    env_state: Optional[Any] = None      # sim.envs EnvState of one scene (SimulatorDynamics needs it)
+
+    @staticmethod
+    def from_env(env: Any, scene: int = 0) -> "PlanState":
+        """Scene `scene` of a sim env: observed object particles, the last joint / wrist targets
+        (where the env's next primitive starts, as env.primitive_actions does) and its state."""
+        obs = env.observe()
+        st = env.get_state()
+        return PlanState(object_particles=np.asarray(obs.object_particles[scene], np.float64),
+                         qpos=np.asarray(st.target_qpos[scene], np.float64),
+                         wrist=np.asarray(st.target_wrist[scene], np.float64),
+                         env_state=scene_state(st, scene) if st.batch > 1 else st)
+
+
+@runtime_checkable
+class Dynamics(Protocol):
+    def __call__(self, state: PlanState, motion: "HandMotion") -> torch.Tensor: ...
+
+
+class WorldModelDynamics:
+    """A ParticleWorldModel as dynamics (a checkpoint: `from_checkpoint`).
+
+    The S samples become S scenes of one ParticleBatch per model step: the observed object copied S
+    times, each sample's hand particles Phi(q_0) and displacement fields a_t (motion.py); clusters
+    of the hierarchical stage are chosen once on the observed object and shared (every sample
+    starts from the same object). `chunk` samples per batch bound the memory."""
+
+    def __init__(self, model: "ParticleWorldModel", device: str | torch.device = "cpu", chunk: int = 300):
+        self.model = model.to(device).eval()
+        self.device = torch.device(device)
+        self.chunk = int(chunk)
+
+    @staticmethod
+    def from_checkpoint(path: str, device: str = "cpu", chunk: int = 300) -> "WorldModelDynamics":
+        from crosshand.learn.checkpoint import load_world_model
+
+        return WorldModelDynamics(load_world_model(path, device), device, chunk)
+
+    @torch.no_grad()
+    def __call__(self, state: PlanState, motion: "HandMotion") -> torch.Tensor:
+        from crosshand.learn.model.batch import ParticleBatch
+        from crosshand.learn.model.clusters import clusters_torch
+
+        if motion.hand_particles is None:
+            raise ValueError("WorldModelDynamics needs motion.hand_particles (ActionSpace.particles)")
+        cfg = self.model.cfg
+        obj = torch.as_tensor(np.asarray(state.object_particles), dtype=torch.float32, device=self.device)
+        No = obj.shape[0]
+        one = torch.zeros(No, dtype=torch.long, device=self.device)
+        cluster = clusters_torch(obj, one, 1, cfg.n_clusters) if cfg.hierarchical else None
+        hand_all = motion.hand_particles.to(self.device, torch.float32)  # [S, N + 1, Ne, 3]
+        out = []
+        for s0 in range(0, motion.samples, self.chunk):
+            hand = hand_all[s0:s0 + self.chunk]
+            S, N1, Ne = hand.shape[:3]
+            disps = (hand[:, 1:] - hand[:, :-1]).permute(1, 0, 2, 3).reshape(N1 - 1, S * Ne, 3)
+            b = ParticleBatch(
+                obj_pos=obj.repeat(S, 1), obj_batch=torch.arange(S, device=self.device).repeat_interleave(No),
+                hand_pos=hand[:, 0].reshape(S * Ne, 3), hand_disp=torch.zeros(S * Ne, 3, device=self.device),
+                hand_batch=torch.arange(S, device=self.device).repeat_interleave(Ne), num_graphs=S,
+                obj_hist=torch.zeros(S * No, cfg.history, 3, device=self.device) if cfg.history else None,
+                obj_cluster=None if cluster is None else cluster.repeat(S))
+            pred = self.model.rollout(b, disps)  # [N, S No, 3]
+            out.append(pred[-1].reshape(S, No, 3))
+        return torch.cat(out)
+
+
+def scene_state(state: Any, b: int) -> Any:
+    """Scene b of an EnvState as a 1-scene state."""
+    return tile_state(state, b, 1)
+
+
+def tile_state(state: Any, b: int, n: int) -> Any:
+    """An EnvState of n copies of scene b (every per-scene array repeated along its scene axis)."""
+    import dataclasses
+
+    B = state.batch
+
+    def rep(a: Any) -> Any:
+        a = np.asarray(a)
+        return np.repeat(a[b:b + 1], n, axis=0) if a.ndim >= 1 and a.shape[0] == B else a.copy()
+
+    def rep_fields(obj: Any) -> Any:
+        if obj is None:
+            return None
+        kw = {f.name: (rep(getattr(obj, f.name)) if isinstance(getattr(obj, f.name), np.ndarray) else getattr(obj, f.name))
+              for f in dataclasses.fields(obj)}
+        return type(obj)(**kw)
+
+    obj_pts = np.asarray(state.object_points)
+    return dataclasses.replace(
+        state, articulation=[state.articulation[b]] * n, target_qpos=rep(state.target_qpos),
+        target_wrist=rep(state.target_wrist), contact=rep(state.contact),
+        object_points=rep(obj_pts) if state.mpm is not None else obj_pts.copy(),
+        mpm=rep_fields(state.mpm), coupling=rep_fields(state.coupling),
+        params={k: rep(v) for k, v in state.params.items()}, box=rep_fields(state.box),
+        seeds=None if state.seeds is None else rep(state.seeds))
+
+
+class SimulatorDynamics:
+    """The simulator as dynamics (oracle): each sample's actions executed from `state.env_state` in
+    a sim env of `env.batch` scenes (its scenes all reset to the observed scene, then stepped with
+    one sample each). Slow on a CPU (an MPM step per control step); exact by definition."""
+
+    def __init__(self, env: Any, on_chunk: Optional[Any] = None):
+        self.env = env
+        self.on_chunk = on_chunk
+
+    def __call__(self, state: PlanState, motion: "HandMotion") -> torch.Tensor:
+        from crosshand.sim.envs.base import Action
+
+        if state.env_state is None:
+            raise ConfigError("SimulatorDynamics needs PlanState.env_state (PlanState.from_env)")
+        if state.env_state.batch != 1:
+            raise ConfigError(f"SimulatorDynamics: the plan state holds {state.env_state.batch} scenes, expected 1")
+        B = self.env.B
+        wrist7 = motion.wrist_poses()  # [S, N + 1, 7]
+        tiled = tile_state(state.env_state, 0, B)
+        out = []
+        for s0 in range(0, motion.samples, B):
+            idx = np.arange(s0, min(s0 + B, motion.samples))
+            rows = np.concatenate([idx, np.full(B - len(idx), idx[-1])])  # pad the last chunk
+            self.env.set_state(tiled)
+            obs = None
+            for t in range(1, motion.n_steps + 1):
+                obs = self.env.step(Action(motion.q[rows, t], wrist7[rows, t]))
+            out.append(np.asarray(obs.object_particles)[:len(idx)])
+            if self.on_chunk is not None:
+                self.on_chunk(len(idx))
+        return torch.as_tensor(np.concatenate(out), dtype=torch.float32)
