@@ -84,6 +84,9 @@ class DoughConfig:
     blob_roughness: float = 0.2             # relative radius variation of a blob [-]
     jitter: float = 0.5                     # lattice jitter, fraction of the particle spacing
     spacing: Optional[float] = None         # particle lattice spacing [m]; None: dx / 2 (8 per cell)
+    settle_time: float = 0.3                # [s] simulated under gravity, the hand's colliders off, before frame 0
+                                            # (then at rest: v = C = 0), so no episode records the dough's drop:
+                                            # 0.3 s leaves < 1 um per 20 ms frame (tiny preset; 0.1 s: 64 um, none: 1.2 mm)
 
     def validate(self, dx: float) -> None:
         if self.shape not in SHAPES:
@@ -98,6 +101,8 @@ class DoughConfig:
             raise ConfigError(f"dough.blob_roughness must lie in [0, 0.5), got {self.blob_roughness}")
         if not 0 <= self.jitter <= 1:
             raise ConfigError(f"dough.jitter must lie in [0, 1], got {self.jitter}")
+        if not (math.isfinite(self.settle_time) and self.settle_time >= 0):
+            raise ConfigError(f"dough.settle_time must be >= 0 [s], got {self.settle_time}")
         if self.size[0] < 2 * self.particle_spacing(dx):
             raise ConfigError(f"dough.size {self.size[0]} m is less than two particle spacings "
                               f"({self.particle_spacing(dx)} m)")

@@ -102,8 +102,40 @@ class PlasticineEnv(HandEnv):
         mat = self.solver.materials[MATERIAL]
         state = assemble_state(sets, [MATERIAL], {MATERIAL: getattr(mat, "INITIAL_JP", 1.0)}, n_particles=self.capacity)
         self.solver.set_state(state)
+        self._settle_dough()
+        for b, x in enumerate(self.dough_particles_all()):  # placement sees the settled dough
+            self._dough_top[b] = x[:, 2].max()
+            self._dough_xy[b] = x[:, :2].min(0), x[:, :2].max(0)
+
+    def _settle_dough(self) -> None:
+        """dough.settle_time under gravity with the hand's colliders off, then at rest (v = C = 0).
+        Why: the lattice is cut with its lowest particles half a spacing above z = 0, not where the
+        floor condition holds them, and unloaded (no elastic sag): unsettled, every episode began
+        with a 1.2 mm drop and a 0.5 mm bounce before the hand arrived, motion a world model would
+        learn to predict from nothing. Zeroing the velocities afterwards removes the residual ring."""
+        n = int(round(self.config.dough.settle_time / self.config.mpm.dt))
+        if n > 0:
+            self.solver.set_active(COLLIDERS, np.zeros(self.B, bool))
+            try:
+                self.solver.step(n)
+            finally:
+                self.solver.set_active(COLLIDERS, np.ones(self.B, bool))
+            st = self.solver.get_state()
+            st.v[:] = 0.0
+            st.C[:] = 0.0
+            self.solver.set_state(st)
         self.coupling.set_state(CouplingState.zeros(self.B, self.colliders.n_links))
         self._x_cache = self._active_cache = None
+
+    def settle(self) -> None:
+        """Settle the dough again where it is (e.g. after per-scene parameters such as the material's
+        stiffness or the gravity direction were changed after reset, as a domain prior does); the
+        hand stays where it is and the observation is refreshed. Changes no step or time count."""
+        self._settle_dough()
+        self._after_hand_teleport()
+        self._contact[:] = False
+        if self._obs is not None:
+            self._obs = self._observe()
 
     def _start_wrist(self, b: int, rng: np.random.Generator) -> np.ndarray:
         """The box of the start-pose hand's palm and fingers (working_mask: not Shadow's forearm)

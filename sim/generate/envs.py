@@ -10,6 +10,8 @@ driver calls it before any work starts, so a typo fails at once, naming the key)
 Optional env capabilities the generator uses when present (and works around when not):
   env.solver.params() / set_param(name, [B])   per-scene material and effect parameters
   env.dough_particles(b) -> [n, 3]             every MPM particle of a scene (what cameras see)
+  env.settle()                                 let the object come to rest again after parameters were
+                                               set (the measured profile calls it after its prior's draws)
 """
 from __future__ import annotations
 

@@ -153,6 +153,9 @@ def _rollout(env: Any, cfg: GenerateConfig, seeds: list[int], profile: Any, live
         keys = sorted(rec.draws[0].solver)
         if keys:
             set_scene_params(env, {k: np.stack([np.asarray(d.solver[k], np.float64) for d in rec.draws]) for k in keys})
+            settle = getattr(env, "settle", None)
+            if callable(settle):  # the object comes to rest under its drawn parameters before frame 0
+                settle()
         obs = env.observe()
         rec.observed = [[] for _ in range(B)]
     rec.params = scene_params(env)

@@ -220,3 +220,31 @@ def test_simulation_error_names_the_scenes(env):
         env.step(Action(obs.qpos, obs.wrist_pose))
     assert info.value.scenes == [0]
     env.reset(0)  # usable again
+
+
+def test_the_dough_starts_settled(env):
+    """No settling drop in an episode: with the hand held still above the dough (no contact), the
+    first frames move no particle by more than SETTLED per frame (10 um: under 1% of the 1.2 mm
+    drop an unsettled dough makes, and 1/20 of the depth sensor's 0.2 mm noise floor). An
+    unsettled dough (settle_time 0) fails the same check."""
+    from crosshand.sim.envs import load_env_config, make_env
+    from crosshand.sim.envs.base import Action
+
+    SETTLED = 1e-5
+
+    def first_frame_motion(e) -> list[float]:
+        obs = e.reset(5)
+        hold = Action(obs.qpos.copy(), obs.wrist_pose.copy())
+        x = [e.dough_particles(0)]
+        for _ in range(3):
+            assert not e.step(hold).contact.any()
+            x.append(e.dough_particles(0))
+        return [float(np.abs(b - a).max()) for a, b in zip(x, x[1:])]
+
+    moved = first_frame_motion(env)
+    assert max(moved) < SETTLED, moved
+    raw = make_env(load_env_config(TINY, ["dough.settle_time=0"]))
+    try:
+        assert first_frame_motion(raw)[0] > 100 * SETTLED
+    finally:
+        raw.close()
