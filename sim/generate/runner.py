@@ -265,7 +265,9 @@ def dataset_contact(cfg: GenerateConfig) -> dict[str, list[int]]:
 def write_summary(summary: Summary, path: Path) -> None:
     from crosshand.core.atomic import write_bytes_atomic
 
-    write_bytes_atomic(path, (json.dumps(asdict(summary), indent=1, default=str) + "\n").encode())
+    d = asdict(summary)
+    d.pop("_signals", None)  # per-episode values: the means are in signal_noise
+    write_bytes_atomic(path, (json.dumps(d, indent=1, default=str) + "\n").encode())
 
 
 class _NoProgress:

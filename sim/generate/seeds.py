@@ -8,7 +8,7 @@ import numpy as np
 
 SEED_BITS = 31  # seeds fit every library's seed argument (SAPIEN, taichi, numpy)
 # independent random streams of one episode
-STREAM_ACTIONS, STREAM_PRIOR, STREAM_OBSERVE = 0, 1, 2
+STREAM_ACTIONS, STREAM_PRIOR, STREAM_OBSERVE, STREAM_REOBSERVE = 0, 1, 2, 3
 
 
 def episode_seed(config_seed: int, hand: str, task: str, index: int) -> int:

@@ -27,8 +27,13 @@ class Summary:
     # the same over every complete episode of the dataset (earlier runs' too; sim profile: from the
     # files' contact datasets, so a resumed run reports the whole dataset beside its own part)
     contact_all: dict[str, list[int]] = field(default_factory=dict)
+    # real profile, this run: "<hand>/<task>" -> object motion vs observation noise (signal_noise.py),
+    # means over episodes in m and their ratios
+    signal_noise: dict[str, dict[str, float]] = field(default_factory=dict)
+    _signals: dict[str, list[Any]] = field(default_factory=dict, repr=False)
 
     LOW_CONTACT = 0.5  # below this share of touching episodes the summary warns
+    LOW_SNR = 3.0  # below this episode motion / noise floor ratio the summary warns
 
     def add(self, results: list[EpisodeResult]) -> None:
         for r in results:
@@ -39,6 +44,12 @@ class Summary:
                 tally = self.contact.setdefault(f"{r.hand}/{r.task}", [0, 0])
                 tally[0] += int(r.contact_frames > 0)
                 tally[1] += 1
+                if r.signal is not None:
+                    from crosshand.sim.generate.signal_noise import summarise
+
+                    key = f"{r.hand}/{r.task}"
+                    self._signals.setdefault(key, []).append(r.signal)
+                    self.signal_noise[key] = summarise(self._signals[key])
             else:
                 self.failures.append({"hand": r.hand, "task": r.task, "index": r.index, "seed": r.seed,
                                       "error": r.error})
@@ -50,7 +61,7 @@ class Summary:
         from dataclasses import replace
 
         return replace(self, failures=[{**f, "error": str(f.get("error", "")).split(":", 1)[0]} for f in self.failures],
-                       contact={}, contact_all={})
+                       contact={}, contact_all={}, signal_noise={}, _signals={})
 
     @property
     def complete(self) -> int:
@@ -82,6 +93,10 @@ class Summary:
             rows.append(("episodes with contact (this run)", tally(self.contact)))
         if self.contact_all and self.already_complete:
             rows.append(("episodes with contact (whole dataset)", tally(self.contact_all)))
+        for k, sn in sorted(self.signal_noise.items()):
+            rows.append((f"signal / noise {k}", f"object moves {1e3 * sn['motion']:.2f} mm per episode "
+                         f"({1e3 * sn['step_motion']:.3f} mm per frame), observation noise {1e3 * sn['noise']:.2f} mm "
+                         f"(Chamfer, frame 0 seen twice): SNR {sn['snr']:.2f} per episode, {sn['snr_step']:.3f} per frame"))
         for k, v in rows:
             t.add_row(k, v)
         console.print(t)
@@ -89,5 +104,10 @@ class Summary:
             if n and a < self.LOW_CONTACT * n:
                 console.print(f"[yellow]{k}: only {a} of {n} episodes touched the object[/yellow] (start pose "
                               f"or primitive ranges miss it? see the env config's wrist_start and primitive bounds)")
+        for k, sn in sorted(self.signal_noise.items()):
+            if sn["snr"] < self.LOW_SNR:
+                console.print(f"[yellow]{k}: the object moves only {sn['snr']:.2f} noise floors per episode[/yellow] "
+                              f"(a co-training effect needs several: more camera points (domain.observe.count), "
+                              f"less sensor noise, or longer / deeper primitives)")
         for f in self.failures:
             console.print(f"[red]failed[/red] {f['hand']}/{f['task']} #{f['index']} (seed {f['seed']}): {f['error']}")

@@ -25,7 +25,8 @@ from crosshand.sim.generate.config import GenerateConfig, file_name
 from crosshand.sim.generate.envs import dense_object_points, load_factory, scene_params, set_scene_params
 from crosshand.sim.generate.sealed import config_text as config_text_of
 from crosshand.sim.generate.sealed import sealed_seed
-from crosshand.sim.generate.seeds import STREAM_ACTIONS, STREAM_OBSERVE, STREAM_PRIOR
+from crosshand.sim.generate.seeds import STREAM_ACTIONS, STREAM_OBSERVE, STREAM_PRIOR, STREAM_REOBSERVE
+from crosshand.sim.generate.signal_noise import SignalNoise
 
 
 @dataclass
@@ -49,6 +50,7 @@ class EpisodeResult:
     error: str = ""  # "<ExceptionType>: message" for failures
     contact_frames: int = 0  # frames in which any hand link touched the object (the simulator's
                              # flags, also for the real profile, whose files hold no contact)
+    signal: Optional[SignalNoise] = None  # real profile: object motion vs observation noise
 
 
 @dataclass
@@ -62,6 +64,7 @@ class _Rollout:
     observed: Optional[list[list[Any]]] = None  # real: per scene, FrameObservation per frame
     draws: Optional[list[Any]] = None  # real: EpisodeDraws per scene
     params: dict[str, np.ndarray] = field(default_factory=dict)  # scene parameter table after setup
+    signal: dict[int, Any] = field(default_factory=dict)  # real: scene -> SignalNoise (object motion vs noise)
 
 
 _ENVS: "OrderedDict[tuple, Any]" = OrderedDict()  # per process: built envs (compiled kernels) for reuse
@@ -194,6 +197,14 @@ def _rollout(env: Any, cfg: GenerateConfig, seeds: list[int], profile: Any, live
                 np.stack(dense_frames[b]), per_frame("qpos"), per_frame("wrist_pose"), per_frame("hand_particles"),
                 rec.draws[b], np.random.default_rng(sealed_seed(cfg.domain.secret, seeds[b], STREAM_OBSERVE)),
                 float(env.spec.dt))
+            # frame 0 seen once more, independently: the floor of the Chamfer metric (signal_noise.py)
+            again = profile.observe_episode(
+                np.stack(dense_frames[b][:1]), per_frame("qpos")[:1], per_frame("wrist_pose")[:1],
+                per_frame("hand_particles")[:1], rec.draws[b],
+                np.random.default_rng(sealed_seed(cfg.domain.secret, seeds[b], STREAM_REOBSERVE)), float(env.spec.dt))[0]
+            first = rec.observed[b][0]
+            rec.signal[b] = SignalNoise.of_episode(np.stack(dense_frames[b]), first.points, first.real,
+                                                   again.points, again.real)
     return rec
 
 
@@ -271,6 +282,7 @@ def _write(cfg: GenerateConfig, unit: WorkUnit, env: Any, rec: _Rollout, slots: 
             continue
         res.ok, res.frames, res.path = True, ep.n_frames, str(path)
         res.contact_frames = int(sum(bool(np.any(o.contact[b])) for o in rec.frames))
+        res.signal = rec.signal.get(b)
         out.append(res)
     return out
 

@@ -242,3 +242,26 @@ def test_a_resume_keeps_the_secret_and_a_foreign_secret_is_refused(tmp_path):
 def _with_secret(cfg, secret):
     cfg.domain.secret = secret
     return cfg
+
+
+def test_signal_to_noise_closed_forms_and_the_summary(tmp_path):
+    """chamfer of a cloud and its copy shifted by d along the normal of a plane grid (spacing >> d)
+    is 2 d; the motion of a rigid translation by d is d. The generator reports the means per hand
+    and task next to the labels, never in the data root."""
+    from crosshand.sim.generate.signal_noise import SignalNoise, chamfer, summarise
+
+    g = np.stack(np.meshgrid(np.arange(5) * 0.01, np.arange(5) * 0.01, [0.0], indexing="ij"), -1).reshape(-1, 3)
+    d = 1e-4
+    assert chamfer(g, g) == 0.0
+    assert chamfer(g, g + [0.0, 0.0, d]) == pytest.approx(2 * d, rel=1e-9)
+    dense = np.stack([g, g + [d, 0, 0], g + [2 * d, 0, 0]])
+    real = np.ones(len(g), bool)
+    sn = SignalNoise.of_episode(dense, g, real, g + [0, 0, d], real)
+    assert sn.motion == pytest.approx(2 * d) and sn.step_motion == pytest.approx(d) and sn.noise == pytest.approx(2 * d)
+    assert summarise([sn])["snr"] == pytest.approx(1.0)
+    summary = run(real_config(tmp_path / "data", tmp_path / "labels", episodes=2))
+    sn = summary.signal_noise["toy/plasticine"]
+    assert sn["episodes"] == 2 and sn["noise"] > 0 and sn["motion"] >= 0
+    assert "signal_noise" in (tmp_path / "labels" / "generate_summary.json").read_text()
+    public = json.loads((tmp_path / "data" / "generate_summary.json").read_text())
+    assert public["signal_noise"] == {} and public["contact"] == {}
