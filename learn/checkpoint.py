@@ -99,19 +99,44 @@ def save_checkpoint(path: str | os.PathLike, model: torch.nn.Module, train_confi
 
 
 def read_checkpoint(path: str | os.PathLike) -> dict:
+    """The payload of a checkpoint, read with weights_only=True (plain data: loading runs no code)."""
     p = Path(path)
     if not p.is_file():
         raise SchemaError(f"checkpoint not found: {p}")
     try:
         payload = torch.load(p, map_location="cpu", weights_only=True)
-    except Exception as e:  # truncated or foreign file
-        raise SchemaError(f"{p}: not a readable checkpoint ({type(e).__name__}: {e})") from None
+    except Exception as e:  # truncated, foreign, or holding objects beyond plain data
+        # torch's own message suggests weights_only=False, which would execute whatever the file holds:
+        # never pass that on
+        raise SchemaError(f"{p}: not a readable checkpoint ({type(e).__name__}; a crosshand checkpoint holds only "
+                          f"plain data and tensors, and is never loaded with code execution)") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise SchemaError(f"{p}: not a crosshand world-model checkpoint (format={payload.get('format') if isinstance(payload, dict) else type(payload).__name__!r})")
     if payload.get("format_version") != FORMAT_VERSION:
         raise SchemaError(f"{p}: checkpoint format_version {payload.get('format_version')} not supported "
                           f"(this code reads {FORMAT_VERSION})")
     return payload
+
+
+def load_weights(model: ParticleWorldModel, state: dict, source: str = "checkpoint") -> None:
+    """Load a state dict (wrapper prefixes stripped); SchemaError naming the first mismatch otherwise."""
+    state = strip_wrapper_prefix(state)
+    mine = model.state_dict()
+    missing = sorted(set(mine) - set(state))
+    unexpected = sorted(set(state) - set(mine))
+    shape = [(k, tuple(state[k].shape), tuple(mine[k].shape)) for k in mine if k in state
+             and tuple(state[k].shape) != tuple(mine[k].shape)]
+    if missing or unexpected or shape:
+        parts = []
+        if shape:
+            k, a, b = shape[0]
+            parts.append(f"{len(shape)} tensor(s) of another shape (first: {k} is {a} in the file, {b} in the model)")
+        if missing:
+            parts.append(f"{len(missing)} missing (first: {missing[0]})")
+        if unexpected:
+            parts.append(f"{len(unexpected)} unexpected (first: {unexpected[0]})")
+        raise SchemaError(f"{source}: the weights do not fit the model config: " + "; ".join(parts))
+    model.load_state_dict(state)
 
 
 def model_from_payload(payload: dict, source: str = "checkpoint") -> ParticleWorldModel:
@@ -125,9 +150,7 @@ def model_from_payload(payload: dict, source: str = "checkpoint") -> ParticleWor
         raise SchemaError(f"{source}: the checkpoint's feature spec differs from this code's for the same model config; "
                           f"it was written by code version {payload.get('code_version')}")
     model = ParticleWorldModel(cfg)
-    missing, unexpected = model.load_state_dict(strip_wrapper_prefix(payload["state_dict"]), strict=False)
-    if missing or unexpected:
-        raise SchemaError(f"{source}: weights do not match the model (missing {missing}, unexpected {unexpected})")
+    load_weights(model, payload["state_dict"], source)
     return model
 
 

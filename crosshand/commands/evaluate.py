@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 HELP = "evaluate a world-model checkpoint on episodes against simple-physics baselines (95% CI per hand and domain)"
@@ -48,8 +49,12 @@ def main(argv: list[str]) -> int:
     if not files:
         raise ConfigError(f"--data {args.data} matches no episode files")
     model = load_world_model(args.checkpoint, device)
-    result = evaluate_episodes(model, [load_episode(f) for f in files], args.horizons, device, emd=not args.no_emd,
-                               contact_distance=contact, progress=not args.no_progress)
+    try:
+        result = evaluate_episodes(model, [load_episode(f) for f in files], args.horizons, device,
+                                   emd=not args.no_emd, contact_distance=contact, progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print("crosshand evaluate: interrupted (nothing written)", file=sys.stderr)
+        return 130
     md = format_markdown(result, f"Evaluation of {args.checkpoint}")
     print(md)
     if out is not None:

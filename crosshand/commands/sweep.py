@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 HELP = "run a world-model sweep (embodiment scaling / co-training ratio) through Ray; re-runs skip finished trials"
 
@@ -23,7 +24,8 @@ def main(argv: list[str]) -> int:
     from crosshand.core.config import save_config
     from crosshand.learn.sweep.aggregate import aggregate
     from crosshand.learn.sweep.runner import result_path, run_trials
-    from crosshand.learn.sweep.trials import (absolutize_paths, check_trial_devices, enumerate_trials, load_sweep_config,
+    from crosshand.learn.sweep.trials import (absolutize_paths, check_same_sweep, check_trial_devices, enumerate_trials,
+                                              load_sweep_config,
                                     run_trial, sweep_dict)
 
     cfg = load_sweep_config(args.config, overrides)
@@ -43,14 +45,20 @@ def main(argv: list[str]) -> int:
         print(f"{len(trials)} trials")
         return 0
     check_trial_devices(cfg, trials)
+    check_same_sweep(cfg)
     save_config(cfg, f"{cfg.out_dir}/sweep.yaml")
     report = None
     if not args.aggregate_only:
         print(f"sweep {cfg.kind}: {len(trials)} trials, backend={cfg.backend}", flush=True)
-        report = run_trials(trials, run_trial, sweep_dict(cfg), cfg.out_dir, backend=cfg.backend,
-                            ray_address=cfg.ray_address, num_cpus=cfg.num_cpus, cpus_per_trial=cfg.resources.cpus,
-                            gpus_per_trial=cfg.resources.gpus, num_gpus=cfg.num_gpus,
-                            on_done=lambda tid, status: print(f"{status:6s} {tid}", flush=True))
+        try:
+            report = run_trials(trials, run_trial, sweep_dict(cfg), cfg.out_dir, backend=cfg.backend,
+                                ray_address=cfg.ray_address, num_cpus=cfg.num_cpus, cpus_per_trial=cfg.resources.cpus,
+                                gpus_per_trial=cfg.resources.gpus, num_gpus=cfg.num_gpus,
+                                on_done=lambda tid, status: print(f"{status:6s} {tid}", flush=True))
+        except KeyboardInterrupt:
+            print(f"crosshand sweep: interrupted; finished trials are kept in {cfg.out_dir}/results, a re-run "
+                  f"skips them and resumes the others", file=sys.stderr)
+            return 130
         print(report.line())
         for tid, err in report.failed.items():
             print(f"FAILED {tid}: {err}  (details: {cfg.out_dir}/failed/{tid}.json)")

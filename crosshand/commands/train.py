@@ -70,6 +70,9 @@ def main(argv: list[str]) -> int:
     ctx = init_from_env(cfg.device)
     try:
         result = train(cfg, ctx=ctx)
+    except KeyboardInterrupt as e:  # Ctrl-C: one line; the run resumes from its last checkpoint
+        print(f"crosshand train: {e or 'interrupted; run the same command again to resume'}", file=sys.stderr)
+        return 130
     finally:
         shutdown(ctx)
     if not ctx.is_main:

@@ -9,6 +9,8 @@ import numpy as np
 
 from crosshand.core.errors import SchemaError
 
+MAX_COORDINATE = 100.0  # m: a table-top scene never reaches this far; beyond it the data is corrupt
+
 
 @dataclass
 class Episode:
@@ -44,6 +46,10 @@ class Episode:
         for key, arr in (("hand", self.hand), ("obj", self.obj), ("hand_disp", self.hand_disp)):
             if not np.all(np.isfinite(arr)):
                 raise SchemaError(f"{self.name}: {key} contains NaN or inf")
+            big = float(np.abs(arr).max()) if arr.size else 0.0
+            if big > MAX_COORDINATE:
+                raise SchemaError(f"{self.name}: {key} has a coordinate of {big:.3g} m (more than "
+                                  f"{MAX_COORDINATE:g} m from the origin): a corrupt value, or not in metres")
 
     @property
     def num_frames(self) -> int:

@@ -169,6 +169,7 @@ class Mixture:
             tr, va = split_episodes(eps, cfg.val_fraction, cfg.split_seed)
             self.train_sets.append(WindowSet(tr, cfg.history))
             self.val_sets.append(WindowSet(va, cfg.history))
+        self._check_episodes()
         self.probs = source_probabilities([s.domain for s in self.sources], [s.weight for s in self.sources],
                                           cfg.cotrain_ratio)
         sizes = [len(w) for w in self.train_sets]
@@ -178,6 +179,36 @@ class Mixture:
                                         resample_points=cfg.resample_points, n_clusters=n_clusters)
         self.eval_opts = SampleOptions(history=cfg.history, rotate_z=False, resample_points=cfg.resample_points,
                                        n_clusters=n_clusters)
+
+    def _check_episodes(self) -> None:
+        """Resampling more measured points than an episode has is refused; mixed time steps are warned about."""
+        eps = self.train_episodes() + self.val_episodes()
+        n = self.cfg.resample_points
+        if n > 0:
+            short = [(e.name, e.obj.shape[1]) for e in eps if not e.has_correspondence and e.obj.shape[1] < n]
+            if short:
+                name, count = min(short, key=lambda x: x[1])
+                raise ConfigError(f"data.resample_points={n} but {len(short)} measured episode(s) have fewer points "
+                                  f"per frame (e.g. {name}: {count}); points would repeat: set "
+                                  f"data.resample_points <= {count} (or 0: all points)")
+        dts = sorted({round(e.dt, 9) for e in eps if e.dt > 0})
+        if len(dts) > 1:
+            import warnings
+
+            warnings.warn(f"training episodes have different time steps dt = {', '.join(f'{d:g}' for d in dts)} s: "
+                          f"the model predicts one step of displacement, so steps of different length are "
+                          f"different tasks (generate the data with one dt, or train one model per dt)", stacklevel=3)
+
+    def fingerprint(self) -> str:
+        """A digest of which episodes (file name, shapes, first and last frame) are in which split."""
+        h = hashlib.sha256()
+        for split, sets in (("train", self.train_sets), ("val", self.val_sets)):
+            for s, ws in enumerate(sets):
+                for ep in ws.episodes:
+                    h.update(f"{split}:{s}:{Path(ep.name).name}:{ep.obj.shape}:{ep.hand.shape}".encode())
+                    h.update(np.ascontiguousarray(ep.obj[[0, -1]]).tobytes())
+                    h.update(np.ascontiguousarray(ep.hand[[0, -1]]).tobytes())
+        return h.hexdigest()
 
     def _auto_epoch_size(self, sizes: list[int]) -> int:
         if self.cfg.cotrain_ratio is None:

@@ -4,7 +4,8 @@ A window at frame t of an episode is
     current   X_t^(o) [No, 3], X_t^(e) [Ne, 3]
     action    dX_t^(e) [Ne, 3]  (hand displacement to the next frame)
     target    X_{t+1}^(o) [No, 3]
-    history   X_t^(o) - X_{t-1}^(o), ..., k frames, newest first [No, k, 3] (correspondence data only)
+    history   X_t^(o) - X_{t-1}^(o), ..., k frames, newest first [No, k, 3]; measured clouds (no
+              correspondences) give every point the displacement of the cloud's centroid
 """
 from __future__ import annotations
 
@@ -59,8 +60,9 @@ class WindowSet:
             if ep.has_correspondence:
                 frames = ep.obj[t - opts.history:t + 1]  # [k+1, No, 3]
                 hist = np.transpose(np.diff(frames, axis=0)[::-1], (1, 0, 2)).copy()  # [No, k, 3] newest first
-            else:
-                hist = np.zeros((obj.shape[0], opts.history, 3), dtype=obj.dtype)
+            else:  # points are resampled per frame: the centroid's displacement stands for every point
+                cent = ep.obj[t - opts.history:t + 1].mean(1)  # [k+1, 3]
+                hist = np.broadcast_to(np.diff(cent, axis=0)[::-1][None], (obj.shape[0], opts.history, 3)).copy()
         if not ep.has_correspondence and opts.resample_points > 0:
             if rng is None:
                 raise ValueError("resampling measured particles needs a random generator")

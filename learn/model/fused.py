@@ -174,17 +174,18 @@ def _propagate(stage, h, p, e, g: SlotGraph, steps: int):
     if steps == 0:
         return p
     H = p.shape[1]
+    n = g.num_obj  # receivers: the object nodes; hand nodes only send (graph_net.Propagator)
     w_sr = torch.cat([stage.w_send.weight, stage.w_recv.weight])  # [2H, H]
     lin = stage.rel_out[1]
     # node MLP first layer on cat[h, agg, p] split by blocks; its h part is constant over the steps
     l1, l2 = stage.node[0], stage.node[2]
     w_h, w_a, w_p = l1.weight[:, :H], l1.weight[:, H:2 * H], l1.weight[:, 2 * H:]
-    base = F.linear(h, w_h, l1.bias)  # [N, H]
+    base = F.linear(h[:n], w_h, l1.bias)  # [No, H]
     for _ in range(steps):
         sr = F.linear(p, w_sr)  # [N, 2H]: W_s p | W_r p
         agg = tk.message_sum(e, sr, g.recv, g.send, lin.weight, lin.bias, p.shape[0]).to(p.dtype)
-        x = torch.relu(base + F.linear(agg, w_a) + F.linear(p, w_p))
-        p = p + l2(x)
+        x = torch.relu(base + F.linear(agg[:n], w_a) + F.linear(p[:n], w_p))
+        p = torch.cat([p[:n] + l2(x), p[n:]])
     return p
 
 

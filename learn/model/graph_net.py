@@ -11,7 +11,8 @@ e_ij (sender j -> receiver i) and node effects p_i (initially h_i), one step is
     m_ij = f_R(e_ij, p_j, p_i)                    relation effect            [E, H]
     p_i <- p_i + f_P(h_i, sum_j m_ij, p_i)        residual node update       [N, H]
 
-with f_R and f_P shared across the steps of a stage. The first linear layer of f_R is split,
+with f_R and f_P shared across the steps of a stage. Nodes that no relation points to (the
+driven hand) skip f_P: they only send, and their effect stays their encoding. The first linear layer of f_R is split,
 W [e; p_j; p_i] = W_e e + W_s p_j + W_r p_i, so the projections are computed per node (N rows)
 and per stage for W_e e (which does not change within a stage) instead of per edge and step:
 per step, each edge costs a gather, an add and one H x H layer.
@@ -53,7 +54,9 @@ class Graph:
     """A flat batch of graphs.
 
     node_feat [N, Fn]; edge_index [2, E] long (row 0 sender, row 1 receiver); edge_feat [E, Fe];
-    output_nodes [M] long (nodes whose outputs are decoded); hierarchy or None.
+    output_nodes [M] long (nodes whose outputs are decoded); hierarchy or None; num_receivers: the
+    nodes that relations point to are the first num_receivers (None: any node). The others (driven
+    nodes, e.g. a hand) only send: they skip the node update.
     """
 
     node_feat: torch.Tensor
@@ -61,6 +64,7 @@ class Graph:
     edge_feat: torch.Tensor
     output_nodes: torch.Tensor
     hierarchy: Hierarchy | None = None
+    num_receivers: int | None = None
 
 
 @dataclass
@@ -114,17 +118,20 @@ class Propagator(nn.Module):
         self.node = mlp([3 * hidden, hidden, hidden], layer_norm=layer_norm)
 
     def forward(self, h: torch.Tensor, p: torch.Tensor, e: torch.Tensor, edge_index: torch.Tensor,
-                steps: int) -> torch.Tensor:
-        # h, p [N, H]; e [E, H]; edge_index [2, E]
+                steps: int, num_receivers: int | None = None) -> torch.Tensor:
+        # h, p [N, H]; e [E, H]; edge_index [2, E]; receivers are the first num_receivers nodes
         if steps == 0:
             return p
         send, recv = edge_index[0], edge_index[1]
         e_proj = self.w_edge(e)  # [E, H], constant over the steps of this stage
-        n = p.shape[0]
+        n = p.shape[0] if num_receivers is None else num_receivers
         for _ in range(steps):
-            m = self.rel_out(e_proj + self.w_send(p)[send] + self.w_recv(p)[recv])  # [E, H]
-            agg = scatter_sum(m, recv, n).to(p.dtype)  # [N, H]
-            p = p + self.node(torch.cat([h, agg, p], dim=1))
+            m = self.rel_out(e_proj + self.w_send(p)[send] + self.w_recv(p[:n])[recv])  # [E, H]
+            agg = scatter_sum(m, recv, n).to(p.dtype)  # [n, H]
+            # nodes that receive nothing keep their effect: f_P of (h, 0, p) would only be a
+            # function of the node's own input, which the encoder already is
+            upd = p[:n] + self.node(torch.cat([h[:n], agg, p[:n]], dim=1))
+            p = upd if n == p.shape[0] else torch.cat([upd, p[n:]])
         return p
 
 
@@ -152,13 +159,14 @@ class PropagationNetwork(nn.Module):
         cfg = self.cfg
         h = self.node_enc(g.node_feat)  # [N, H]
         e = self.edge_enc(g.edge_feat)  # [E, H]
-        p = self.pre(h, h, e, g.edge_index, cfg.pre_steps)
+        n = g.num_receivers
+        p = self.pre(h, h, e, g.edge_index, cfg.pre_steps, n)
         if cfg.hierarchical:
             if g.hierarchy is None:
                 raise ValueError("this network is hierarchical: the graph needs a hierarchy (clusters)")
             p = p + self._cluster_stage(p, g.hierarchy)
         if self.post is not None:
-            p = self.post(h, p, e, g.edge_index, cfg.post_steps)
+            p = self.post(h, p, e, g.edge_index, cfg.post_steps, n)
         return self.decoder(p[g.output_nodes])  # [M, out_dim]
 
     def _cluster_stage(self, p: torch.Tensor, hier: Hierarchy) -> torch.Tensor:

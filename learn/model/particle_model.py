@@ -31,7 +31,7 @@ from crosshand.learn.model.clusters import clusters_torch, global_cluster_ids
 from crosshand.learn.model.graph_net import Graph, GraphNetConfig, Hierarchy, PropagationNetwork
 from crosshand.learn.model.neighbors import all_pairs_within, radius_edges
 
-FEATURE_SPEC_VERSION = 1
+FEATURE_SPEC_VERSION = 2  # 2: hand nodes skip the node update
 
 
 @dataclass
@@ -130,7 +130,7 @@ class ParticleWorldModel(nn.Module):
 
         hierarchy = self._hierarchy(b) if cfg.hierarchical else None
         return Graph(node_feat=node_feat, edge_index=edge_index, edge_feat=edge_feat,
-                     output_nodes=torch.arange(No, device=dev), hierarchy=hierarchy)
+                     output_nodes=torch.arange(No, device=dev), hierarchy=hierarchy, num_receivers=No)
 
     def node_features(self, b: ParticleBatch) -> torch.Tensor:
         """[No + Nh, Fn]: type one-hot, normalised hand displacement, history, floor height."""

@@ -59,6 +59,9 @@ class SweepConfig:
                 raise ConfigError(f"sweep targets {sorted(unknown)} are not in hands {self.hands}")
             if len(set(self.hands)) != len(self.hands):
                 raise ConfigError(f"sweep hands has duplicates: {self.hands}")
+            from crosshand.sim.generate.config import check_hand_uids
+
+            check_hand_uids(list(self.hands), "sweep hands")
         else:
             if any(r < 0 for r in self.ratios) or not self.ratios:
                 raise ConfigError(f"sweep ratios must be a non-empty list of values >= 0, got {self.ratios}")

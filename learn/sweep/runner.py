@@ -55,9 +55,38 @@ def placement() -> dict[str, Any]:
     return info
 
 
-def recording_placement(trial_fn: TrialFn) -> TrialFn:
-    """trial_fn whose result (a dict) also holds the trial's placement and wall-clock span."""
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def exit_with_driver(driver_pid: int, host: str, period_s: float = 2.0) -> None:
+    """In a Ray worker: end this process once the sweep's driver is gone (killed, Ctrl-C'd), so no
+    trial trains on for a sweep nobody waits for. Only where the worker shares the driver's host
+    (a cluster worker elsewhere cannot see the driver's pid; Ray itself ends those tasks)."""
+    import threading
+
+    if driver_pid <= 0 or host != socket.gethostname() or os.getpid() == driver_pid:
+        return
+
+    def watch() -> None:
+        while _pid_alive(driver_pid):
+            time.sleep(period_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-driver", daemon=True).start()
+
+
+def recording_placement(trial_fn: TrialFn, driver: tuple[int, str] = (0, "")) -> TrialFn:
+    """trial_fn whose result (a dict) also holds the trial's placement and wall-clock span; with the
+    driver's (pid, host), the trial's process ends when the driver does (exit_with_driver)."""
     def run_placed(trial: dict, sweep: dict) -> dict:
+        exit_with_driver(*driver)
         t0 = time.time()
         out = dict(trial_fn(trial, sweep))
         out["placement"] = {**placement(), "start": t0, "end": time.time()}
@@ -88,7 +117,7 @@ def run_trials(trials: Sequence[dict], trial_fn: TrialFn, sweep: dict[str, Any],
     """Run the trials not finished yet. num_cpus/num_gpus size a local Ray instance started here
     (0 / -1: what Ray detects); an instance already initialised (or a cluster) is used as it is."""
     out = Path(out_dir)
-    trial_fn = recording_placement(trial_fn)
+    bare_fn, trial_fn = trial_fn, recording_placement(trial_fn)
     report = SweepReport()
     todo = []
     for t in trials:
@@ -113,7 +142,8 @@ def run_trials(trials: Sequence[dict], trial_fn: TrialFn, sweep: dict[str, Any],
         raise ValueError(f"unknown sweep backend {backend!r}; known: ray, local")
     import ray
 
-    if not ray.is_initialized():
+    started_here = not ray.is_initialized()
+    if started_here:
         kw: dict[str, Any] = {"ignore_reinit_error": True, "include_dashboard": False, "log_to_driver": False}
         if ray_address:
             kw["address"] = ray_address
@@ -129,8 +159,22 @@ def run_trials(trials: Sequence[dict], trial_fn: TrialFn, sweep: dict[str, Any],
             raise ValueError(f"each trial asks for {gpus_per_trial:g} GPU(s) but the Ray "
                              f"{'cluster' if ray_address else 'instance'} has {total:g}: the trials would never start "
                              f"(resources.gpus=0 trains on CPUs)")
-    remote = ray.remote(num_cpus=cpus_per_trial, num_gpus=gpus_per_trial, max_retries=0)(trial_fn)
+    placed = recording_placement(bare_fn, (os.getpid(), socket.gethostname()))
+    remote = ray.remote(num_cpus=cpus_per_trial, num_gpus=gpus_per_trial, max_retries=0)(placed)
     pending = {remote.remote(t, sweep): t for t in todo}
+    try:
+        _collect(ray, pending, out, report, on_done)
+    except KeyboardInterrupt:  # Ctrl-C: cancel what runs, so no worker trains on for nobody
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        raise
+    finally:
+        if started_here:  # the local instance (raylet, workers) ends with the sweep
+            ray.shutdown()
+    return report
+
+
+def _collect(ray, pending: dict, out: Path, report: SweepReport, on_done) -> None:
     while pending:
         done, _ = ray.wait(list(pending), num_returns=1)
         for ref in done:
@@ -144,4 +188,3 @@ def run_trials(trials: Sequence[dict], trial_fn: TrialFn, sweep: dict[str, Any],
                 status = "failed"
             if on_done:
                 on_done(t["id"], status)
-    return report

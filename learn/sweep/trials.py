@@ -23,6 +23,7 @@ from typing import Any
 from crosshand.core.atomic import write_bytes_atomic
 from crosshand.core.config import config_to_dict, deep_merge, load_config, parse_overrides, read_yaml
 from crosshand.learn.sweep.config import SweepConfig
+from crosshand.sim.generate.config import file_name
 
 
 def _ratio_label(r: float) -> str:
@@ -42,12 +43,14 @@ def enumerate_trials(cfg: SweepConfig) -> list[dict[str, Any]]:
                 plans = [("others", list(s)) for x in range(1, max_x + 1) for s in itertools.combinations(others, x)]
                 plans += [("target_only", [target]), ("all", list(cfg.hands))]
                 for group, train_hands in plans:
-                    tid = f"emb__{task}__{target}__{group}__{'+'.join(train_hands)}__s{seed}"
+                    # hand uids as folder names (procedural/7 -> procedural_7), the generator's mapping
+                    tid = f"emb__{task}__{file_name(target)}__{group}__{'+'.join(map(file_name, train_hands))}__s{seed}"
                     trials.append({"id": tid, "kind": cfg.kind, "task": task, "seed": seed, "target": target,
                                    "group": group, "x": len(train_hands), "train_hands": train_hands,
-                                   "sources": [{"path": cfg.data_path.format(task=task, hand=h), "domain": "sim",
-                                                "name": h} for h in train_hands],
-                                   "eval": {"path": cfg.data_path.format(task=task, hand=target), "domain": "sim"}})
+                                   "sources": [{"path": cfg.data_path.format(task=task, hand=file_name(h)),
+                                                "domain": "sim", "name": h} for h in train_hands],
+                                   "eval": {"path": cfg.data_path.format(task=task, hand=file_name(target)),
+                                            "domain": "sim"}})
         else:
             sim = {"path": cfg.sim_path.format(task=task), "domain": "sim", "name": "sim"}
             real = {"path": cfg.real_path.format(task=task), "domain": "real", "name": "real"}
@@ -148,3 +151,37 @@ def sweep_dict(cfg: SweepConfig) -> dict[str, Any]:
 
 def load_sweep_config(path: str | None, overrides=()) -> SweepConfig:
     return load_config(SweepConfig, path, overrides)
+
+
+# sweep keys that say how to run, not what: a re-run may change them
+EXECUTION_KEYS = ("backend", "ray_address", "num_cpus", "num_gpus", "resources.")
+
+
+def sweep_identity(cfg: SweepConfig) -> dict[str, Any]:
+    """What a sweep's results depend on: its config (less EXECUTION_KEYS) and the base preset's text."""
+    import hashlib
+
+    from crosshand.learn.train.run_dir import flatten
+
+    keys = {k: v for k, v in flatten(config_to_dict(cfg)).items()
+            if not any(k == e or (e.endswith(".") and k.startswith(e)) for e in EXECUTION_KEYS)}
+    base = Path(cfg.base_config)
+    keys["base_config_sha256"] = hashlib.sha256(base.read_bytes()).hexdigest() if base.is_file() else ""
+    return keys
+
+
+def check_same_sweep(cfg: SweepConfig) -> None:
+    """ConfigError when out_dir holds a sweep of another config or base preset (its results would be
+    reported as this one's): the differing keys are named. Writes the identity of a new sweep."""
+    from crosshand.core.errors import ConfigError
+
+    path = Path(cfg.out_dir) / "sweep_identity.json"
+    mine = sweep_identity(cfg)
+    if path.is_file():
+        old = json.loads(path.read_text())
+        diff = sorted(k for k in set(old) | set(mine) if old.get(k) != mine.get(k))
+        if diff:
+            raise ConfigError(f"{cfg.out_dir} holds a sweep with another config (differs in {', '.join(diff[:8])}): "
+                              f"use a new out_dir (its finished trials would be reported as this sweep's)")
+        return
+    write_json_atomic(path, mine)

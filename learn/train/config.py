@@ -50,6 +50,8 @@ class TrainConfig:
     seed: int = 0
     early_stopping_patience: int = 10  # epochs without validation improvement before stopping (0: off)
     min_delta: float = 0.0         # relative improvement that counts
+    select_on: str = "auto"        # best checkpoint by: auto (target domain: measured Chamfer [m] when the run
+                                   # has measured validation data, else the loss) | loss | <domain>_<metric>
     resume: bool = True            # continue from run_dir/checkpoints/last.pt when it exists
     progress: bool = True          # rich progress bar
     final_eval: bool = True        # evaluate the best checkpoint on the validation episodes at the end

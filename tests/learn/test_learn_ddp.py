@@ -126,7 +126,7 @@ def test_two_processes_take_the_steps_of_one_process_with_the_effective_batch(to
     b = ParticleBatch(o, torch.zeros(len(o), dtype=torch.long), h, d, torch.zeros(len(h), dtype=torch.long), 1)
     ref = load_world_model(one / "checkpoints/last.pt").step(b).detach().numpy()
     moved = np.abs(ref - ep.obj[2]).max()
-    assert moved > 0 and np.abs(np.load(pred) - ref).max() < 1e-3 * moved
+    assert moved > 0 and np.abs(np.load(pred, allow_pickle=False) - ref).max() < 1e-3 * moved
 
 
 @pytest.mark.gpu

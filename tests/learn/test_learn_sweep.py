@@ -135,3 +135,30 @@ def test_killed_sweep_resumes_and_skips_finished_trials(tmp_path):
     assert len(list(results.glob("*.json"))) == 5
     table = (out / "scaling.md").read_text()
     assert "target_only" in table and "all" in table and (out / "scaling_push.png").is_file()
+
+
+def test_hand_uids_map_to_the_generators_folders_and_cannot_escape(tmp_path):
+    from crosshand.core.errors import ConfigError
+
+    trials = enumerate_trials(SweepConfig(hands=["procedural/7", "ability"], tasks=["push"], data_path="d/{hand}/{task}"))
+    assert {t["eval"]["path"] for t in trials} == {"d/procedural_7/push", "d/ability/push"}
+    assert all("/" not in t["id"] for t in trials)
+    with pytest.raises(ConfigError, match="'..'"):
+        enumerate_trials(SweepConfig(hands=["../../etc", "ability"], tasks=["push"]))
+
+
+def test_a_changed_sweep_into_the_same_folder_is_refused(tmp_path):
+    from crosshand.core.errors import ConfigError
+    from crosshand.learn.sweep.trials import check_same_sweep
+
+    base = tmp_path / "base.yaml"
+    base.write_text("optim: {epochs: 2}\n")
+    cfg = SweepConfig(hands=["a", "b"], base_config=str(base), out_dir=str(tmp_path / "sw"))
+    check_same_sweep(cfg)
+    check_same_sweep(SweepConfig(hands=["a", "b"], base_config=str(base), out_dir=str(tmp_path / "sw"), backend="local"))
+    with pytest.raises(ConfigError, match="differs in base_overrides"):
+        check_same_sweep(SweepConfig(hands=["a", "b"], base_config=str(base), out_dir=str(tmp_path / "sw"),
+                                     base_overrides=["optim.lr=0.1"]))
+    base.write_text("optim: {epochs: 3}\n")
+    with pytest.raises(ConfigError, match="base_config_sha256"):
+        check_same_sweep(cfg)

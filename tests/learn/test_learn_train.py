@@ -21,6 +21,7 @@ from crosshand.learn.model import WorldModelConfig
 from crosshand.learn.train.config import TrainConfig
 from crosshand.learn.train.trainer import train
 from crosshand.core.paths import REPO_ROOT
+from support.tolerance import rounding_atol
 
 ROOT = REPO_ROOT
 SPEC = PushingSpec(box_n=(3, 3, 2))
@@ -62,12 +63,22 @@ def test_interrupted_training_resumes_to_the_same_weights(tmp_path):
     straight = train(_cfg(tmp_path / "a", epochs=4, steps=3, final_eval=False), episodes_by_source=[eps])
     first = train(_cfg(tmp_path / "b", epochs=2, steps=3, final_eval=False), episodes_by_source=[eps])
     assert first.resumed_from_epoch is None
+    wrong = read_checkpoint(first.last_checkpoint)["state_dict"]  # 2 epochs fewer: what a lost resume gives
     resumed = train(_cfg(tmp_path / "b", epochs=4, steps=3, final_eval=False), episodes_by_source=[eps])
     assert resumed.resumed_from_epoch == 1
     wa = read_checkpoint(straight.last_checkpoint)["state_dict"]
     wb = read_checkpoint(resumed.last_checkpoint)["state_dict"]
+    # the resumed run restores weights, optimiser moments and schedule bit for bit and replays the same
+    # batches, but the two processes need not fuse or order float32 operations alike: each of the
+    # 12 AdamW steps is a chain of ~4 roundings (moments, sqrt, division, update) of values of the
+    # weights' size, so n_ops = 48 at the largest weight's magnitude
     for k in wa:
-        torch.testing.assert_close(wa[k], wb[k], rtol=0, atol=0)
+        if not wa[k].is_floating_point():
+            continue
+        atol = rounding_atol(np.float32, float(wa[k].abs().max()) + 1e-12, 48)
+        torch.testing.assert_close(wa[k], wb[k], rtol=0, atol=atol)
+    far = max(float((wa[k] - wrong[k]).abs().max()) for k in wa if wa[k].is_floating_point())
+    assert far > 100 * rounding_atol(np.float32, 1.0, 48)  # a missed resume would fail the bound
     rows = [json.loads(x) for x in (tmp_path / "b" / "metrics.jsonl").read_text().splitlines()]
     assert [r["epoch"] for r in rows] == [0, 1, 2, 3]
 
@@ -94,7 +105,9 @@ def test_killed_cli_run_resumes(tmp_path):
     p.wait()
     killed_at = read_checkpoint(last)["training_state"]["epoch"]
     assert killed_at < 39
-    out = subprocess.run(cmd[:-3] + ["optim.epochs=" + str(killed_at + 3), "progress=false", "final_eval=false"],
+    # the same run with more epochs (a resume may change optim.epochs, nothing else of the config)
+    out = subprocess.run(cmd[:-4] + ["optim.epochs=" + str(killed_at + 3), "optim.steps_per_epoch=2", "progress=false",
+                                     "final_eval=false"],
                          cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     summary = json.loads(out.stdout.strip().splitlines()[0])
@@ -121,7 +134,7 @@ def test_checkpoint_loads_in_a_fresh_process_without_configs(tmp_path):
         "from crosshand.learn.checkpoint import load_world_model\n"
         "from crosshand.learn.model import ParticleBatch\n"
         "m = load_world_model('model.pt')\n"
-        "o, h, d = (torch.from_numpy(np.load(f)) for f in ('obj.npy', 'hand.npy', 'disp.npy'))\n"
+        "o, h, d = (torch.from_numpy(np.load(f, allow_pickle=False)) for f in ('obj.npy', 'hand.npy', 'disp.npy'))\n"
         "b = ParticleBatch(o, torch.zeros(len(o), dtype=torch.long), h, d, torch.zeros(len(h), dtype=torch.long), 1)\n"
         "np.save('pred.npy', m.step(b).detach().numpy())\n"
         "print(sorted(k for k in sys.modules if k.startswith('crosshand.core.config')))\n")
@@ -133,7 +146,7 @@ def test_checkpoint_loads_in_a_fresh_process_without_configs(tmp_path):
 
     b = ParticleBatch(torch.from_numpy(ep.obj[3]), torch.zeros(ep.obj.shape[1], dtype=torch.long), torch.from_numpy(ep.hand[3]),
                       torch.from_numpy(ep.hand_disp[3]), torch.zeros(ep.hand.shape[1], dtype=torch.long), 1)
-    np.testing.assert_allclose(np.load(tmp_path / "pred.npy"), m.step(b).detach().numpy(), rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(np.load(tmp_path / "pred.npy", allow_pickle=False), m.step(b).detach().numpy(), rtol=1e-6, atol=1e-9)
     assert m.stats() == payload["stats"]
 
 
