@@ -1,0 +1,243 @@
+"""Attribute: which missing effect explains the residual, decided with a penalty.
+
+Rounds, greedy: (1) refit the current model (base material parameters and the effects accepted so
+far) on the calibration episodes; (2) one batched solve gives the sensitivity of the residual to
+every parameter of every candidate at its off value, and a bounded linear fit per candidate ranks
+them (the cheap first pass); (3) the shortlist is fitted together with the base parameters
+(Gauss-Newton or CMA-ES, all candidates side by side); (4) every fit is scored on the held-out
+episodes and passes DIAGNOSE.md's gates or not (stats.decide); (5) the best passing candidate is
+accepted and the next round starts from it. No candidate passes: stop, and if the residual is still
+structured say where and when ("unexplained residual, near the floor, during load, measured
+outside the prediction") instead of naming an effect.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from crosshand.diagnose import library as lib
+from crosshand.diagnose import stats
+from crosshand.diagnose.compare import Comparison, from_distances
+from crosshand.diagnose.evaluate import Evaluator
+from crosshand.diagnose.fit import FitResult, Parts, cma_es, gauss_newton
+from crosshand.diagnose.localise import localise
+from crosshand.diagnose.noise_floor import NoiseFloor
+from crosshand.diagnose.replay import Replay
+
+
+@dataclass
+class AttributeConfig:
+    shortlist: int = 3              # candidates fully fitted per round (ranked by the linear pass)
+    iterations: int = 2             # Gauss-Newton iterations per fit
+    fitter: str = "gauss_newton"    # gauss_newton | cma
+    cma_generations: int = 8
+    max_rounds: int = 3
+    numerical: bool = True          # test the substep pseudo-effect
+    unexplained_excess: float = 2.0  # top cell excess above which a residual counts as structured
+    unexplained_contrast: float = 1.5  # ... and this many times the median cell
+    gates: stats.GateConfig = field(default_factory=stats.GateConfig)
+
+
+@dataclass
+class Attribution:
+    accepted: list[dict[str, Any]]
+    ranking: list[dict[str, Any]]       # first round, best held-out gain first
+    log: list[dict[str, Any]]           # every decision with its statistics
+    answer: str
+    base_fit: dict[str, Any]
+    final_overrides: dict[str, Any]
+    localisation_before: dict[str, Any]
+    localisation_after: dict[str, Any]
+    held_out_before: float
+    held_out_after: float
+    n_eff: dict[str, float]
+    cost: dict[str, float]
+    numerical: list[dict[str, Any]]
+
+    def to_json(self) -> dict[str, Any]:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+def split(n: int) -> tuple[list[int], list[int]]:
+    """Calibration (even) and held-out (odd) episodes; one episode: both."""
+    cal = list(range(0, n, 2))
+    held = list(range(1, n, 2)) or cal
+    return cal, held
+
+
+def _comparison(replay: Replay, episodes: list[int], dists: list, floor: NoiseFloor) -> Comparison:
+    eps = [from_distances(replay.measurements[e], d, floor.sigma) for e, d in zip(episodes, dists)]
+    return Comparison(eps, floor, 0)
+
+
+def _cell(loc: dict[str, Any], top: dict[str, Any] | None) -> float | None:
+    if top is None:
+        return None
+    v = loc["table"].get(f"{top['region']}|{top['phase']}")
+    return None if v is None else v["excess"]
+
+
+def _linear_screen(fit0: FitResult, J_extra: np.ndarray, cols: dict[str, list[int]], cands: dict[str, lib.Candidate],
+                   theta0: np.ndarray, parts0: Parts) -> dict[str, float]:
+    """Predicted calibration loss of each candidate from the linearised residual (bounded LS)."""
+    from scipy.optimize import lsq_linear
+
+    out = {}
+    lo0, hi0 = parts0.bounds()
+    h0 = parts0.steps()
+    for name, idx in cols.items():
+        c = cands[name]
+        h = np.concatenate([h0, [p.step for p in c.params]])
+        lo = np.concatenate([lo0 - theta0, [p.lo for p in c.params] - c.off])
+        hi = np.concatenate([hi0 - theta0, [p.hi for p in c.params] - c.off])
+        J = np.concatenate([fit0.J, J_extra[:, idx]], axis=1) * h
+        res = lsq_linear(J, -fit0.r, bounds=(lo / h, hi / h), method="bvls")
+        out[name] = float(np.mean((fit0.r + J @ res.x) ** 2))
+    return out
+
+
+def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = None,
+              calibration: list[int] | None = None, held_out: list[int] | None = None) -> Attribution:
+    cfg = cfg or AttributeConfig()
+    model = replay.model
+    n = len(replay.measurements)
+    cal0, held0 = split(n)
+    cal = calibration or cal0
+    held = held_out or held0
+    ev = Evaluator(replay, floor.sigma)
+    base = lib.base_parameters(model)
+    library = {c.name: c for c in lib.library(model)}
+    accepted: list[tuple[lib.Candidate, np.ndarray]] = []
+    log: list[dict[str, Any]] = []
+    ranking: list[dict[str, Any]] = []
+    numerical: list[dict[str, Any]] = []
+    theta_cur = base.off.copy()
+    parts_cur = Parts([base])
+    fit_cur = gauss_newton(ev, [parts_cur], [theta_cur], cal, cfg.iterations)[0]
+    first_base = fit_cur
+    held_raw = ev.per_frame([parts_cur.overrides(fit_cur.theta)], held)[0]
+    loc_before = localise(_comparison(replay, held, held_raw, floor), replay.floor_z)
+    loss_held_cur = ev.episode_losses(held_raw)
+    held_before = float(np.sum(loss_held_cur))
+    cal_raw = ev.per_frame([parts_cur.overrides(fit_cur.theta)], cal)[0]
+    neff = stats.effective_sample_size([[(replay.measurements[e].points(t), d[t]) for t in range(1, len(d))]
+                                        for e, d in zip(cal, cal_raw)])
+    loc_cur = loc_before
+    for rnd in range(cfg.max_rounds):
+        remaining = [c for name, c in library.items() if name not in {a.name for a, _ in accepted}]
+        if not remaining:
+            break
+        # (2) sensitivities of every remaining candidate at its off value: one batched solve
+        sets, cols, k = [], {}, 0
+        base_over = parts_cur.overrides(fit_cur.theta)
+        for c in remaining:
+            idx = []
+            for j, p in enumerate(c.params):
+                th = c.off.astype(float).copy()
+                th[j] += p.probe or p.step
+                sets.append({**base_over, **c.apply(th, base_over)})
+                idx.append(k)
+                k += 1
+            cols[c.name] = idx
+        vecs = ev.vectors(sets, cal)
+        steps = np.array([p.probe or p.step for c in remaining for p in c.params])
+        J_extra = np.stack([(v - fit_cur.r) for v in vecs], axis=1) / steps
+        predicted = _linear_screen(fit_cur, J_extra, cols, {c.name: c for c in remaining}, fit_cur.theta, parts_cur)
+        order = sorted(predicted, key=predicted.get)
+        short = order[:cfg.shortlist]
+        # (3) full fits of the shortlist with the base (and accepted) parameters
+        parts_list, starts = [], []
+        for name in short:
+            c = library[name]
+            parts_list.append(Parts(parts_cur.cands + [c]))
+            starts.append(np.concatenate([fit_cur.theta, c.off.astype(float)]))
+        if cfg.fitter == "cma":
+            fits = [cma_es(ev, p, s, cal, cfg.cma_generations) for p, s in zip(parts_list, starts)]
+        else:
+            fits = gauss_newton(ev, parts_list, starts, cal, cfg.iterations)
+        # (4) held-out scores and gates
+        held_raws = ev.per_frame([f.parts.overrides(f.theta) for f in fits], held)
+        decisions = []
+        for name, f, hr in zip(short, fits, held_raws):
+            loss_h = ev.episode_losses(hr)
+            gain, se = stats.held_out_gain(loss_h, loss_held_cur)
+            c = library[name]
+            dbic = stats.delta_bic(f.loss, fit_cur.loss, c.k, neff["n_eff"])
+            cov = f.covariance(neff["n_eff"])
+            lo, hi = f.parts.bounds()
+            p_cur = len(fit_cur.theta)
+            eff_idx = list(range(p_cur, p_cur + c.k))
+            loc_c = localise(_comparison(replay, held, hr, floor), replay.floor_z)
+            d = stats.decide(name, gain, se, dbic, f.theta, cov, eff_idx, list(range(base.k)), c.off, lo, hi,
+                             _cell(loc_cur, loc_cur["top"]), _cell(loc_c, loc_cur["top"]), cfg.gates)
+            d.figures.update({"calibration_loss": f.loss, "calibration_loss_before": fit_cur.loss,
+                              "held_out_loss": float(np.sum(loss_h)), "held_out_loss_before": float(np.sum(loss_held_cur)),
+                              "linear_prediction": predicted[name], "round": rnd + 1, "kind": c.kind,
+                              "parameters": {p.name: float(t) for p, t in zip(c.params, f.theta[p_cur:])},
+                              "base": {p.name: float(np.exp(t) if p.log else t) for p, t in zip(base.params, f.theta[:base.k])}})
+            decisions.append((d, f, loss_h, loc_c))
+            log.append({"candidate": name, "accepted": d.accepted, "reason": d.reason, "gates": d.gates, **d.figures})
+        for name in order[cfg.shortlist:]:
+            log.append({"candidate": name, "accepted": False, "reason": "not shortlisted by the linear pass",
+                        "round": rnd + 1, "linear_prediction": predicted[name], "gates": {}})
+        if rnd == 0:
+            ranking = sorted([{"candidate": d.candidate, "held_out_gain": d.figures["held_out_gain"],
+                               "accepted": d.accepted} for d, *_ in decisions], key=lambda x: -x["held_out_gain"])
+            ranking += [{"candidate": nm, "held_out_gain": None, "accepted": False} for nm in order[cfg.shortlist:]]
+            if cfg.numerical:
+                numerical = _numerical(ev, replay, parts_cur, fit_cur, held, loss_held_cur)
+        passing = [x for x in decisions if x[0].accepted]
+        if not passing:
+            break
+        d, f, loss_h, loc_c = max(passing, key=lambda x: x[0].figures["held_out_gain"])
+        c = library[d.candidate]
+        accepted.append((c, f.theta[len(fit_cur.theta):]))
+        parts_cur, fit_cur, loss_held_cur, loc_cur = f.parts, f, loss_h, loc_c
+    answer = _answer(accepted, loc_cur, cfg, numerical)
+    final = parts_cur.overrides(fit_cur.theta)
+    acc = [{"candidate": c.name, "parameters": {p.name: float(t) for p, t in zip(c.params, th)},
+            **next(x for x in log if x["candidate"] == c.name and x["accepted"])} for c, th in accepted]
+    return Attribution(acc, ranking, log, answer,
+                       {"theta": first_base.theta.tolist(), "loss": first_base.loss,
+                        "parameters": {p.name: float(np.exp(t)) for p, t in zip(base.params, first_base.theta)}},
+                       {k: (list(v) if isinstance(v, tuple) else v) for k, v in final.items()},
+                       loc_before, loc_cur, held_before, float(np.sum(loss_held_cur)), neff,
+                       {"batched_solves": ev.runs, "scene_frames": ev.scene_frames}, numerical)
+
+
+def _numerical(ev: Evaluator, replay: Replay, parts: Parts, fit: FitResult, held: list[int],
+               loss_held: np.ndarray) -> list[dict[str, Any]]:
+    """Held-out gain of the current fit at a finer substep (no refit): a discretisation check."""
+    out = []
+    for name, factor in lib.numerical_variants():
+        ev2 = Evaluator(replay, ev.sigma, dt=replay.solver_config.dt * factor)
+        raw = ev2.per_frame([parts.overrides(fit.theta)], held)[0]
+        loss = ev2.episode_losses(raw)
+        gain, se = stats.held_out_gain(loss, loss_held)
+        out.append({"variant": name, "factor": factor, "held_out_gain": gain, "gain_se": se,
+                    "blames_discretisation": bool(abs(gain) >= max(0.05, 2 * se))})
+        ev.runs += ev2.runs
+        ev.scene_frames += ev2.scene_frames
+    replay.solver(replay.solver_config.dt)
+    return out
+
+
+def _answer(accepted: list, loc: dict[str, Any], cfg: AttributeConfig, numerical: list[dict[str, Any]]) -> str:
+    parts = []
+    if accepted:
+        parts.append("missing effect(s): " + ", ".join(c.name for c, _ in accepted))
+    num = [n["variant"] for n in numerical if n["blames_discretisation"]]
+    if num and not accepted:
+        parts.append("the model is not converged in " + ", ".join(num) + " (a refinement alone changes the "
+                     "held-out error beyond the gate): refine the discretisation before trusting an attribution")
+    top = loc.get("top")
+    cells = [v["excess"] for v in loc["table"].values() if v["excess"] is not None and v["n"] >= 30]
+    med = float(np.median(cells)) if cells else 0.0
+    if top and top["excess"] >= cfg.unexplained_excess and top["excess"] >= cfg.unexplained_contrast * med and not accepted:
+        parts.append(f"unexplained residual, {top['region']}, during {top['phase']}, {top['direction']} "
+                     f"(excess {top['excess']:.1f}x the noise floor; no library effect passes the gates)")
+    if not parts:
+        parts.append("no confident answer: no effect passes the gates and the residual is not structured")
+    return "; ".join(parts)

@@ -1,0 +1,265 @@
+"""Sealed hidden-effect datasets from the project's own simulator.
+
+A dataset is a few measured episodes (mixed action families and speeds, one dough and one world)
+made by a "true" model: the benchmark's base model with base material parameters drawn from a
+prior and zero, one or two hidden library effects, or one out-of-library plug-in effect, at a
+strength that moves particles by about `level` x the sensor noise. The episodes are seen through
+virtual depth cameras (crosshand.sim.observe: partial views, occlusion by the hand, depth noise,
+outliers, resampling without correspondences) and written in the h5 schema with domain=real; the
+truth (effects, parameters, the true model) goes to a separate labels folder, read only by scoring.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from crosshand.core.errors import ConfigError
+from crosshand.diagnose import library as lib
+from crosshand.diagnose.benchmark import probe
+from crosshand.diagnose.measured import Measurement
+from crosshand.diagnose.model import DiagnosisModel
+from crosshand.diagnose.replay import Job, Replay
+
+
+@dataclass
+class RigConfig:
+    """Virtual depth rig of the benchmark (small images: CPU-friendly)."""
+    n_cameras: int = 4
+    distance: float = 0.3
+    elevation_deg: float = 50.0
+    width: int = 128
+    height: int = 96
+    fx: float = 110.0
+    count: int = 200
+    sigma: float = 8e-4          # depth noise [m] (depth-independent)
+    outlier_fraction: float = 0.002
+    dropout: float = 0.02
+
+    def observer(self):
+        from crosshand.sim.observe import DepthNoise
+        from crosshand.sim.observe.camera import Intrinsics
+        from crosshand.sim.observe.observer import DepthObserver, ObserverConfig, ring_cameras
+
+        cams = ring_cameras(self.n_cameras, self.distance, self.elevation_deg, target=(0.0, 0.0, 0.01),
+                            intrinsics=Intrinsics(width=self.width, height=self.height, fx=self.fx, fy=self.fx))
+        noise = DepthNoise(sigma_a=self.sigma, sigma_b=0.0, outlier_fraction=self.outlier_fraction,
+                           outlier_range=0.01, dropout=self.dropout)
+        return DepthObserver(ObserverConfig(cameras=cams, surface_radius=0.0045, hand_occlusion="particles",
+                                            hand_particle_radius=probe.FINGER_RADIUS, noise=noise,
+                                            count=self.count, voxel=0.002,
+                                            workspace_lo=[-0.1, -0.1, 0.0005], workspace_hi=[0.1, 0.1, 0.1]))
+
+
+@dataclass
+class DatasetSpec:
+    name: str
+    seed: int
+    hidden: list[tuple[str, float]] = field(default_factory=list)   # (library candidate, level x noise)
+    outside: str | None = None                                      # out-of-library effect key
+    outside_level: float = 0.0
+    families: list[str] = field(default_factory=lambda: list(probe.FAMILIES[:4]))
+    n_frames: int = 16
+    rest: int = 3
+
+
+@dataclass
+class BenchPrior:
+    """Base material parameters of a true world, log-uniform around the model's nominal values."""
+    E: tuple[float, float] = (0.8, 1.25)            # factors on the model's E
+    yield_stress: tuple[float, float] = (0.8, 1.25)  # factors on the model's yield stress
+
+    def draw(self, model: DiagnosisModel, rng: np.random.Generator) -> dict[str, float]:
+        m = model.solver.materials[model.material_name]
+        name = model.material_name
+        out = {}
+        for p, (lo, hi) in (("E", self.E), ("yield_stress", self.yield_stress)):
+            out[f"{name}.{p}"] = float(getattr(m, p) * np.exp(rng.uniform(np.log(lo), np.log(hi))))
+        return out
+
+
+def episode_worlds(spec: DatasetSpec, rng: np.random.Generator) -> list[dict[str, Any]]:
+    out = []
+    for k, fam in enumerate(spec.families):
+        dough = probe.Dough(half=(float(rng.uniform(0.016, 0.02)), float(rng.uniform(0.016, 0.02))),
+                            height=float(rng.uniform(0.02, 0.025)))
+        speed = float(rng.choice([0.7, 1.0, 1.4]))
+        centres = probe.trajectory(fam, dough, spec.n_frames, spec.rest, speed, rng)
+        out.append({"family": fam, "speed": speed, "dough": dough, "centres": centres})
+    return out
+
+
+def _placeholder(name: str, hand: np.ndarray, ids: np.ndarray, dt: float) -> Measurement:
+    T = len(hand)
+    return Measurement(name, dt, np.zeros((T, 8, 3)), np.ones((T, 8), bool), hand, ids, list(probe.LINKS),
+                       False, {}, np.zeros((0, 3)))
+
+
+def simulate_worlds(model: DiagnosisModel, worlds: list[dict], frame_dt: float, params: list[dict[str, Any]],
+                    extra_effects: dict | None = None) -> tuple[Replay, list[list[np.ndarray]]]:
+    """True particle trajectories: for each parameter set, [T, n, 3] per world (one batched run)."""
+    ms = []
+    for k, w in enumerate(worlds):
+        hand, ids = probe.hand_particles(w["centres"])
+        ms.append(_placeholder(f"world{k}", hand, ids, frame_dt))
+    rp = Replay(model, ms, extra_effects=extra_effects)
+    for k, w in enumerate(worlds):
+        rp.set_initial(k, 0, w["dough"].lattice(model.particle_spacing))
+    jobs = [Job(k, 0, len(w["centres"]), p) for p in params for k, w in enumerate(worlds)]
+    preds = rp.run(jobs)
+    rp.close()
+    n = len(worlds)
+    return rp, [preds[i * n:(i + 1) * n] for i in range(len(params))]
+
+
+def displacement(a: list[np.ndarray], b: list[np.ndarray]) -> float:
+    """How far an effect moves particles: the 90th percentile over particles of the largest
+    displacement over frames, pooled over the episodes [m]."""
+    per = [np.linalg.norm(x - y, axis=-1).max(axis=0) for x, y in zip(a, b)]
+    return float(np.percentile(np.concatenate(per), 90))
+
+
+def shifted(frames: np.ndarray, offset: float, dt: float) -> np.ndarray:
+    from crosshand.diagnose.replay import apply_measurement
+
+    return apply_measurement(frames, {"observe.time_offset": offset}, dt)
+
+
+def calibrate(model: DiagnosisModel, name: str, worlds: list[dict], frame_dt: float, sigma: float,
+              levels: Sequence[float], base: dict[str, Any], n_grid: int = 10) -> dict[float, float]:
+    """Strength (the candidate's first parameter) moving particles by level x sigma, per level.
+
+    One batched run over a geometric grid of strengths between the candidate's off value and its
+    bound; displacement(strength) is interpolated in log-log. A level the effect cannot reach
+    within its bounds gets the bound (the dataset then says so in its label)."""
+    from crosshand.diagnose.benchmark.hidden_effects import OUT_OF_LIBRARY
+
+    extra = None
+    if name in OUT_OF_LIBRARY:
+        key, pname, lo, hi = OUT_OF_LIBRARY[name]
+        extra = {name: _outside_effect(key)}
+        grid = np.geomspace(lo, hi, n_grid)
+        sets = [dict(base, **{pname: 0.0})] + [dict(base, **{pname: float(s)}) for s in grid]
+    else:
+        cand = {c.name: c for c in lib.library(model)}[name]
+        p0 = cand.params[0]
+        off = float(cand.off[0])
+        span = max(abs(p0.hi - off), abs(p0.lo - off)) if name != "gravity_scale" else 0.5 * off
+        sign = 1.0 if (p0.hi - off) >= (off - p0.lo) else -1.0
+        grid = np.geomspace(span * 1e-3, span, n_grid)
+        thetas = []
+        for s in grid:
+            th = cand.off.astype(float).copy()
+            th[0] = off + sign * s
+            thetas.append(th)
+        sets = [dict(base, **cand.apply(cand.off.astype(float), {}))]
+        sets += [dict(base, **cand.apply(th, {})) for th in thetas]
+    if name == "time_offset":
+        _, traj = simulate_worlds(model, worlds, frame_dt, [base])
+        d = np.array([displacement([shifted(x, s, frame_dt) for x in traj[0]], traj[0]) for s in grid])
+    else:
+        _, traj = simulate_worlds(model, worlds, frame_dt, sets, extra)
+        d = np.array([displacement(traj[i + 1], traj[0]) for i in range(len(grid))])
+    out = {}
+    dm = np.maximum.accumulate(np.maximum(d, 1e-12))   # monotone for the inversion
+    for level in levels:
+        target = level * sigma
+        if target >= dm[-1]:
+            s = grid[-1]
+        elif target <= dm[0]:
+            s = grid[0]
+        else:
+            s = float(np.exp(np.interp(np.log(target), np.log(dm), np.log(grid))))
+        if name in OUT_OF_LIBRARY:
+            out[level] = float(s)
+        else:
+            out[level] = float(off + sign * s)
+    return out
+
+
+def _outside_effect(key: str):
+    from crosshand.diagnose.benchmark import hidden_effects  # noqa: F401  (registers the plug-ins)
+    from crosshand.sim.effects.base import Effect
+
+    return Effect.get_choice_class(key)(rate=0.0)
+
+
+def write_dataset(model: DiagnosisModel, spec: DatasetSpec, strengths: dict[tuple[str, float], float],
+                  out: Path, labels: Path, rig: RigConfig, frame_dt: float, prior: BenchPrior) -> dict[str, Any]:
+    """Simulate, observe and write one dataset; returns its label (also written under `labels`)."""
+    from crosshand.core.io import Episode, EpisodeMeta, write_episode, write_labels
+
+    rng = np.random.default_rng([spec.seed, 11])
+    worlds = episode_worlds(spec, rng)
+    base = prior.draw(model, rng)
+    params: dict[str, Any] = dict(base)
+    cands = {c.name: c for c in lib.library(model)}
+    time_offset = 0.0
+    hidden_values = {}
+    for name, level in spec.hidden:
+        s = strengths[(name, level)]
+        c = cands[name]
+        th = c.off.astype(float).copy()
+        th[0] = s
+        if name == "gravity_tilt":  # a random azimuth of the same tilt angle
+            phi = rng.uniform(0, 2 * np.pi)
+            th = np.array([s * np.cos(phi), s * np.sin(phi)])
+        hidden_values[name] = th.tolist()
+        if name == "time_offset":
+            time_offset = float(s)
+        else:
+            params.update(c.apply(th, params))
+    extra = None
+    if spec.outside:
+        from crosshand.diagnose.benchmark.hidden_effects import OUT_OF_LIBRARY
+
+        key, pname, _, _ = OUT_OF_LIBRARY[spec.outside]
+        extra = {spec.outside: _outside_effect(key)}
+        params[pname] = strengths[(spec.outside, spec.outside_level)]
+        hidden_values[spec.outside] = [params[pname]]
+    _, traj = simulate_worlds(model, worlds, frame_dt, [params], extra)
+    observer = rig.observer()
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    for k, (w, x) in enumerate(zip(worlds, traj[0])):
+        hand, ids = probe.hand_particles(w["centres"])
+        seen = shifted(x, time_offset, frame_dt) if time_offset else x
+        seen_hand = shifted(hand, time_offset, frame_dt) if time_offset else hand
+        orng = np.random.default_rng([spec.seed, 13, k])
+        obs = [observer.observe(seen[t], orng, hand_points=seen_hand[t]) for t in range(len(x))]
+        clouds = np.stack([o.points for o in obs]).astype(np.float32)
+        real = np.stack([o.real for o in obs])
+        T = len(x)
+        meta = EpisodeMeta(dt=frame_dt, domain="real", embodiment="probe2", task="plasticine",
+                           link_names=list(probe.LINKS), joint_names=["a_x", "a_y", "a_z", "b_x", "b_y", "b_z"],
+                           seed=-1, params={"contact": "unknown", "sensor": {"sigma_a": rig.sigma, "sigma_b": 0.0}},
+                           has_correspondence=False)
+        qpos = w["centres"].reshape(T, 6).astype(np.float32)
+        ep = Episode(meta=meta, hand_particles=hand.astype(np.float32), hand_link_ids=ids, hand_qpos=qpos,
+                     wrist_pose=np.tile(np.array([0, 0, 0, 1, 0, 0, 0], np.float32), (T, 1)),
+                     object_particles=clouds, action_qpos=qpos[1:], action_wrist=np.tile(
+                         np.array([0, 0, 0, 1, 0, 0, 0], np.float32), (T - 1, 1)),
+                     contact=np.zeros((T, 2), bool), extra={"object_visible": real},
+                     extra_static={"camera_extrinsics": observer.extrinsics.astype(np.float32),
+                                   "camera_intrinsics": observer.intrinsics.astype(np.float32)})
+        path = out / f"{spec.name}_ep{k:02d}.h5"
+        write_episode(path, ep)
+        files.append(path)
+        write_labels(labels, path, {"family": w["family"], "speed": w["speed"]})
+    label = {"name": spec.name, "hidden": [[n, lv] for n, lv in spec.hidden], "outside": spec.outside,
+             "values": hidden_values, "base": base, "time_offset": time_offset,
+             "true_params": {k: (list(v) if isinstance(v, (tuple, list, np.ndarray)) else v) for k, v in params.items()},
+             "families": [w["family"] for w in worlds], "files": [p.name for p in files]}
+    labels.mkdir(parents=True, exist_ok=True)
+    from crosshand.core.atomic import write_bytes_atomic
+
+    write_bytes_atomic(labels / f"{spec.name}.truth.json", json.dumps(label, indent=1, default=float).encode())
+    return label
+
+
+def check_sealed(data_dir: Path, labels_dir: Path) -> None:
+    if Path(labels_dir).resolve() == Path(data_dir).resolve() or Path(data_dir).resolve() in Path(labels_dir).resolve().parents:
+        raise ConfigError("benchmark labels must live outside the data folder")

@@ -1,0 +1,168 @@
+"""Fitting candidates: batched Gauss-Newton (Levenberg-Marquardt) and batched CMA-ES.
+
+Gauss-Newton: the Jacobian of the residual vector by forward differences, all columns of all
+candidates simulated side by side in one batched solve (a scene per perturbed parameter set),
+then a bounded, damped least-squares step per candidate (scipy's lsq_linear on the stacked system
+[J; sqrt(lambda) I] du = [-r; 0] in scaled coordinates u = theta / step). A step that raises the
+loss is refused and lambda grows. CMA-ES (`cma`): a population of candidates per generation,
+simulated side by side in one batched solve, for effects whose residual is not smooth.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+from scipy.optimize import lsq_linear
+
+from crosshand.diagnose.evaluate import Evaluator
+from crosshand.diagnose.library import Candidate, Param
+
+
+@dataclass
+class Parts:
+    """A model under fit: candidates (base first) with theta slices into one vector."""
+    cands: list[Candidate]
+
+    @property
+    def params(self) -> list[Param]:
+        return [p for c in self.cands for p in c.params]
+
+    def split(self, theta: np.ndarray) -> list[np.ndarray]:
+        out, i = [], 0
+        for c in self.cands:
+            out.append(theta[i:i + c.k])
+            i += c.k
+        return out
+
+    def overrides(self, theta: np.ndarray) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for c, th in zip(self.cands, self.split(theta)):
+            out.update(c.apply(th, out))
+        return out
+
+    @property
+    def name(self) -> str:
+        return "+".join(c.name for c in self.cands[1:]) or "base"
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.array([p.lo for p in self.params]), np.array([p.hi for p in self.params])
+
+    def steps(self) -> np.ndarray:
+        return np.array([p.step for p in self.params])
+
+
+@dataclass
+class FitResult:
+    parts: Parts
+    theta: np.ndarray
+    loss: float                 # mean squared normalised residual on the calibration episodes
+    r: np.ndarray
+    J: np.ndarray               # d r / d theta at theta (natural units)
+    n: int
+    history: list[float] = field(default_factory=list)
+
+    def covariance(self, n_eff: float) -> np.ndarray:
+        """Gauss-Newton covariance of theta, s^2 (J^T J)^-1 inflated by n / n_eff (correlated
+        residuals carry n_eff independent pieces of information, not n)."""
+        p = len(self.theta)
+        s2 = float(self.r @ self.r) / max(self.n - p, 1)
+        JtJ = self.J.T @ self.J
+        cov = s2 * np.linalg.pinv(JtJ, rcond=1e-10)
+        return cov * (self.n / max(n_eff, 1.0))
+
+
+def _perturbed(parts: Parts, theta: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+    lo, hi = parts.bounds()
+    h = parts.steps()
+    sets = [theta]
+    signs = np.ones(len(theta))
+    for j in range(len(theta)):
+        t = theta.copy()
+        if t[j] + h[j] > hi[j]:
+            signs[j] = -1.0
+        t[j] += signs[j] * h[j]
+        sets.append(t)
+    return sets, signs * h
+
+
+def gauss_newton(ev: Evaluator, parts_list: Sequence[Parts], starts: Sequence[np.ndarray], episodes: Sequence[int],
+                 iterations: int = 3, lam0: float = 1e-2) -> list[FitResult]:
+    """Fit every Parts from its start, side by side (one batched solve per iteration)."""
+    states = [dict(parts=p, theta=np.asarray(s, float).copy(), best=None, lam=lam0, hist=[])
+              for p, s in zip(parts_list, starts)]
+    for it in range(iterations + 1):
+        final = it == iterations
+        sets, meta = [], []
+        for i, st in enumerate(states):
+            if final:
+                th_sets, hs = [st["theta"]], None
+            else:
+                th_sets, hs = _perturbed(st["parts"], st["theta"])
+            meta.append((i, len(sets), len(th_sets), hs))
+            sets += [st["parts"].overrides(t) for t in th_sets]
+        vecs = ev.vectors(sets, episodes)
+        for i, a, n, hs in meta:
+            st = states[i]
+            r = vecs[a]
+            loss = float(np.mean(r ** 2))
+            st["hist"].append(loss)
+            J = None if hs is None else np.stack([(vecs[a + 1 + j] - r) / hs[j] for j in range(n - 1)], axis=1)
+            best = st["best"]
+            if best is None or loss < best["loss"]:
+                st["best"] = dict(theta=st["theta"].copy(), r=r, J=J if J is not None else (best or {}).get("J"),
+                                  loss=loss)
+                st["lam"] = max(st["lam"] / 3.0, 1e-6)
+            else:
+                st["lam"] *= 4.0
+            if not final:
+                st["theta"] = _step(st["parts"], st["best"], st["lam"])
+    out = []
+    for st in states:
+        b = st["best"]
+        out.append(FitResult(st["parts"], b["theta"], b["loss"], b["r"], b["J"], len(b["r"]), st["hist"]))
+    return out
+
+
+def _step(parts: Parts, best: dict, lam: float) -> np.ndarray:
+    theta, r, J = best["theta"], best["r"], best["J"]
+    h = parts.steps()
+    lo, hi = parts.bounds()
+    Js = J * h  # scaled coordinates u = theta / h
+    p = Js.shape[1]
+    scale = np.sqrt(lam * max(np.mean(np.sum(Js ** 2, axis=0)), 1e-12))
+    A = np.vstack([Js, scale * np.eye(p)])
+    b = np.concatenate([-r, np.zeros(p)])
+    res = lsq_linear(A, b, bounds=((lo - theta) / h, (hi - theta) / h), method="bvls")
+    return np.clip(theta + res.x * h, lo, hi)
+
+
+def cma_es(ev: Evaluator, parts: Parts, start: np.ndarray, episodes: Sequence[int], generations: int = 8,
+           popsize: int | None = None, seed: int = 0) -> FitResult:
+    """CMA-ES in scaled coordinates; each generation's population is one batched evaluation."""
+    import cma
+
+    h = parts.steps()
+    lo, hi = parts.bounds()
+    x0 = np.asarray(start, float) / h
+    opts = {"bounds": [list(lo / h), list(hi / h)], "seed": seed + 1, "verbose": -9}
+    if popsize:
+        opts["popsize"] = popsize
+    es = cma.CMAEvolutionStrategy(x0, 2.0, opts)
+    best = None
+    hist = []
+    for _ in range(generations):
+        xs = es.ask()
+        thetas = [np.clip(np.asarray(x) * h, lo, hi) for x in xs]
+        vecs = ev.vectors([parts.overrides(t) for t in thetas], episodes)
+        losses = [float(np.mean(v ** 2)) for v in vecs]
+        es.tell(xs, losses)
+        k = int(np.argmin(losses))
+        hist.append(losses[k])
+        if best is None or losses[k] < best[0]:
+            best = (losses[k], thetas[k], vecs[k])
+    # a Jacobian at the optimum for the intervals (one more batched solve)
+    sets, hs = _perturbed(parts, best[1])
+    vecs = ev.vectors([parts.overrides(t) for t in sets], episodes)
+    J = np.stack([(vecs[1 + j] - vecs[0]) / hs[j] for j in range(len(hs))], axis=1)
+    return FitResult(parts, best[1], float(np.mean(vecs[0] ** 2)), vecs[0], J, len(vecs[0]), hist)

@@ -1,0 +1,128 @@
+"""Rigid proxies of the measured hand: one collider shape per link, fitted to its particles.
+
+A measurement has the hand's surface particles per frame (`hand/particles`, from FK of the measured
+joints) and the link of each particle (`hand/link_ids`), not the hand's meshes. Each link is
+replaced by a box or a capsule in its principal frame at frame 0 (PCA of the link's particles: a
+capsule where one extent dominates, else a box), and moved rigidly with the link: the pose at frame
+t is the least-squares rigid transform (Kabsch) of the link's particles from frame 0 to frame t.
+Surface samples of a box or a capsule recover it exactly (extents are the samples' ranges); for a
+real hand's curved links the proxy is an approximation, and its error shows up as residual near the
+hand that no effect explains.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from crosshand.core.errors import SchemaError
+from crosshand.core.frames import matrix_to_quat, quat_to_matrix
+
+
+@dataclass
+class LinkProxy:
+    name: str
+    kind: str                    # "box" | "capsule"
+    half_extents: tuple[float, float, float]  # box [m]
+    radius: float                # capsule [m]
+    half_length: float           # capsule [m] (local z)
+    centre0: np.ndarray          # [3] world position at frame 0 [m]
+    rotation0: np.ndarray        # [3, 3] local -> world at frame 0
+
+
+def kabsch(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """R, t minimising sum |R a_i + t - b_i|^2 (a, b: [n, 3]); a proper rotation (det +1)."""
+    ca, cb = a.mean(axis=0), b.mean(axis=0)
+    H = (a - ca).T @ (b - cb)
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0
+    R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
+    return R, cb - R @ ca
+
+
+def fit_link(name: str, points: np.ndarray, capsule_ratio: float = 1.6) -> LinkProxy:
+    """A box or capsule around one link's frame-0 particles [n, 3]."""
+    if len(points) < 4:
+        raise SchemaError(f"hand link {name!r}: {len(points)} particles; a proxy needs at least 4")
+    c = points.mean(axis=0)
+    _, _, Vt = np.linalg.svd(points - c, full_matrices=False)
+    R = Vt.T  # columns: principal axes, largest first
+    if np.linalg.det(R) < 0:
+        R[:, 2] *= -1.0
+    local = (points - c) @ R
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    mid = 0.5 * (lo + hi)
+    c = c + R @ mid
+    half = 0.5 * (hi - lo)
+    if half[0] > capsule_ratio * half[1]:
+        # long axis first -> local z of the capsule: columns (a1, a2, a0)
+        Rc = np.stack([R[:, 1], R[:, 2], R[:, 0]], axis=1)
+        if np.linalg.det(Rc) < 0:
+            Rc[:, 0] *= -1.0
+        radius = float(0.5 * (half[1] + half[2]))
+        return LinkProxy(name, "capsule", (0.0, 0.0, 0.0), radius, float(max(half[0] - radius, 1e-4)), c, Rc)
+    return LinkProxy(name, "box", tuple(float(max(h, 1e-4)) for h in half), 0.0, 0.0, c, R)
+
+
+def fit_hand(particles0: np.ndarray, link_ids: np.ndarray, link_names: list[str]) -> list[LinkProxy]:
+    """One proxy per link that has particles (frame-0 hand particles [Ne, 3])."""
+    out = []
+    for k, name in enumerate(link_names):
+        sel = link_ids == k
+        if sel.sum() >= 4:
+            out.append(fit_link(name, particles0[sel]))
+    if not out:
+        raise SchemaError("hand: no link has 4 or more particles; nothing to replay")
+    return out
+
+
+def link_poses(proxies: list[LinkProxy], particles: np.ndarray, link_ids: np.ndarray,
+               link_names: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame and proxy: positions [T, S, 3] and quaternions wxyz [T, S, 4] (Kabsch from frame 0)."""
+    T = len(particles)
+    pos = np.zeros((T, len(proxies), 3))
+    quat = np.zeros((T, len(proxies), 4))
+    for s, pr in enumerate(proxies):
+        sel = link_ids == link_names.index(pr.name)
+        p0 = particles[0, sel].astype(np.float64)
+        for t in range(T):
+            R, tr = kabsch(p0, particles[t, sel].astype(np.float64))
+            pos[t, s] = R @ pr.centre0 + tr
+            quat[t, s] = matrix_to_quat(R @ pr.rotation0)
+    return pos, quat
+
+
+def shape_specs(proxies: list[LinkProxy], mu: float) -> list:
+    """Collider ShapeSpecs of the proxies (at their frame-0 poses)."""
+    from crosshand.sim.effects.colliders.shapes import ShapeSpec
+
+    specs = []
+    for pr in proxies:
+        q = tuple(float(x) for x in matrix_to_quat(pr.rotation0))
+        common = dict(name=pr.name, mu=float(mu), position=tuple(float(x) for x in pr.centre0), quaternion=q)
+        if pr.kind == "capsule":
+            specs.append(ShapeSpec(kind="capsule", radius=pr.radius, half_length=pr.half_length, **common))
+        else:
+            specs.append(ShapeSpec(kind="box", half_extents=pr.half_extents, **common))
+    return specs
+
+
+def proxy_surface_points(pr: LinkProxy, spacing: float) -> np.ndarray:
+    """Points on a proxy's surface in its local frame (for writing hand particles of synthetic data)."""
+    if pr.kind == "box":
+        h = np.asarray(pr.half_extents)
+        axes = [np.linspace(-h[d], h[d], max(2, int(np.ceil(2 * h[d] / spacing)) + 1)) for d in range(3)]
+        g = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+        on = np.any(np.isclose(np.abs(g), h, rtol=0, atol=1e-9), axis=1)
+        return g[on]
+    n_ring = max(6, int(np.ceil(2 * np.pi * pr.radius / spacing)))
+    zs = np.linspace(-pr.half_length, pr.half_length, max(2, int(np.ceil(2 * pr.half_length / spacing)) + 1))
+    ang = np.linspace(0, 2 * np.pi, n_ring, endpoint=False)
+    ring = np.stack([pr.radius * np.cos(ang), pr.radius * np.sin(ang)], -1)
+    side = np.concatenate([np.column_stack([ring, np.full(n_ring, z)]) for z in zs])
+    caps = np.array([[0.0, 0.0, pr.half_length + pr.radius], [0.0, 0.0, -pr.half_length - pr.radius]])
+    return np.concatenate([side, caps])
+
+
+def rotation_of(q: np.ndarray) -> np.ndarray:
+    return quat_to_matrix(np.asarray(q, np.float64))

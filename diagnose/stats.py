@@ -1,0 +1,153 @@
+"""Statistics of the decision: effective sample size, information criterion, gates.
+
+Residuals of one model are correlated in space (a misfit is a smooth field over the surface) and in
+time (it persists over frames), so n measured points carry fewer independent pieces of information.
+n_eff = sum over frames of M_t min(1, (d / l)^2) times (1 - rho) / (1 + rho): l the spatial
+correlation length (where the residual correlation of point pairs falls below 1/e), d the cloud's
+mean nearest-neighbour spacing, rho the lag-one correlation of residuals at matching points of
+consecutive frames (the AR(1) factor). The information criterion is BIC on n_eff:
+dBIC = n_eff ln(L_c / L_0) + k ln(n_eff), L the mean squared residual; the effect is supported when
+dBIC < 0.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+def correlation_length(frames: Sequence[tuple[np.ndarray, np.ndarray]], max_pairs: int = 20000,
+                       seed: int = 0) -> tuple[float, float]:
+    """(l, d): spatial correlation length of residuals and mean nearest-neighbour spacing [m].
+    frames: (points [M, 3], residual [M]) per frame."""
+    rng = np.random.default_rng(seed)
+    dists, prods, nn = [], [], []
+    for pts, r in frames:
+        if len(pts) < 4:
+            continue
+        rc = r - r.mean()
+        var = rc.var()
+        if var <= 0:
+            continue
+        d_nn, _ = cKDTree(pts).query(pts, k=2)
+        nn.append(np.mean(d_nn[:, 1]))
+        n = min(max_pairs // max(len(frames), 1), len(pts) * (len(pts) - 1) // 2)
+        i = rng.integers(0, len(pts), n)
+        j = rng.integers(0, len(pts), n)
+        keep = i != j
+        dists.append(np.linalg.norm(pts[i[keep]] - pts[j[keep]], axis=1))
+        prods.append(rc[i[keep]] * rc[j[keep]] / var)
+    if not dists:
+        return 0.0, 0.0
+    d = np.concatenate(dists)
+    p = np.concatenate(prods)
+    spacing = float(np.mean(nn))
+    edges = np.quantile(d, np.linspace(0, 1, 21))
+    centres, rho = [], []
+    for a, b in zip(edges[:-1], edges[1:]):
+        sel = (d >= a) & (d < b)
+        if sel.sum() > 20:
+            centres.append(0.5 * (a + b))
+            rho.append(float(np.mean(p[sel])))
+    centres, rho = np.array(centres), np.array(rho)
+    below = np.flatnonzero(rho < np.exp(-1.0))
+    if not below.size:
+        return float(centres[-1]), spacing
+    k = below[0]
+    if k == 0:
+        return float(min(centres[0], spacing)), spacing
+    # linear interpolation of the crossing
+    x0, x1, y0, y1 = centres[k - 1], centres[k], rho[k - 1], rho[k]
+    return float(x0 + (np.exp(-1.0) - y0) * (x1 - x0) / (y1 - y0)), spacing
+
+
+def lag_one_correlation(frames: Sequence[tuple[np.ndarray, np.ndarray]], radius: float) -> float:
+    """Correlation of residuals at points of consecutive frames within `radius` of each other."""
+    a, b = [], []
+    for (p0, r0), (p1, r1) in zip(frames[:-1], frames[1:]):
+        if len(p0) == 0 or len(p1) == 0:
+            continue
+        d, j = cKDTree(p0).query(p1)
+        sel = d < radius
+        a.append(r1[sel])
+        b.append(r0[j[sel]])
+    if not a:
+        return 0.0
+    a, b = np.concatenate(a), np.concatenate(b)
+    if len(a) < 10 or a.std() == 0 or b.std() == 0:
+        return 0.0
+    return float(np.clip(np.corrcoef(a, b)[0, 1], -0.99, 0.99))
+
+
+def effective_sample_size(episodes: Sequence[Sequence[tuple[np.ndarray, np.ndarray]]]) -> dict[str, float]:
+    """n, n_eff and the correlation figures behind it (frames of several episodes)."""
+    frames = [f for ep in episodes for f in ep]
+    n = int(sum(len(r) for _, r in frames))
+    ell, d = correlation_length(frames)
+    rho = float(np.mean([lag_one_correlation(list(ep), max(ell, d)) for ep in episodes]))
+    spatial = min(1.0, (d / ell) ** 2) if ell > 0 else 1.0
+    temporal = (1.0 - max(rho, 0.0)) / (1.0 + max(rho, 0.0))
+    return {"n": n, "n_eff": float(max(n * spatial * temporal, 1.0)), "correlation_length_m": ell,
+            "spacing_m": d, "lag1_correlation": rho}
+
+
+def delta_bic(loss_c: float, loss_0: float, k: int, n_eff: float) -> float:
+    return float(n_eff * np.log(max(loss_c, 1e-300) / max(loss_0, 1e-300)) + k * np.log(max(n_eff, 2.0)))
+
+
+def held_out_gain(loss_c: np.ndarray, loss_0: np.ndarray) -> tuple[float, float]:
+    """(gain, standard error): 1 - sum L_c / sum L_0 over held-out episodes, and the standard error
+    of the per-episode relative gains 1 - L_c,e / L_0,e."""
+    gain = 1.0 - float(np.sum(loss_c) / np.sum(loss_0))
+    rel = 1.0 - np.asarray(loss_c) / np.asarray(loss_0)
+    se = float(np.std(rel, ddof=1) / np.sqrt(len(rel))) if len(rel) > 1 else float("inf")
+    return gain, se
+
+
+@dataclass
+class GateConfig:
+    min_gain: float = 0.05        # held-out error must fall by at least this share
+    se_factor: float = 2.0        # ... and by this many standard errors
+    collinearity: float = 0.95    # |correlation| with a base parameter above this: not identifiable
+    bound_margin: float = 0.01    # within this share of the range of a bound: stuck at it
+    interval_z: float = 2.0       # interval = theta +- z se
+
+
+@dataclass
+class Decision:
+    candidate: str
+    accepted: bool
+    gates: dict[str, bool]
+    figures: dict[str, Any] = field(default_factory=dict)
+    reason: str = ""
+
+
+def decide(name: str, gain: float, se: float, dbic: float, theta: np.ndarray, cov: np.ndarray, eff_index: Sequence[int],
+           base_index: Sequence[int], off: np.ndarray, lo: np.ndarray, hi: np.ndarray, region_before: float | None,
+           region_after: float | None, cfg: GateConfig) -> Decision:
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    ei = list(eff_index)
+    th, s = theta[ei], sd[ei]
+    lo_i, hi_i = th - cfg.interval_z * s, th + cfg.interval_z * s
+    excludes_off = bool(np.any((off > hi_i) | (off < lo_i)))
+    rng = hi[ei] - lo[ei]
+    at_bound = bool(np.any((th - lo[ei] < cfg.bound_margin * rng) & (np.abs(off - lo[ei]) > cfg.bound_margin * rng)) or
+                    np.any(hi[ei] - th < cfg.bound_margin * rng))
+    corr = 0.0
+    for i in ei:
+        for j in base_index:
+            if sd[i] > 0 and sd[j] > 0:
+                corr = max(corr, abs(cov[i, j] / (sd[i] * sd[j])))
+    gates = {"held_out_gain": bool(gain >= max(cfg.min_gain, cfg.se_factor * se)),
+             "information_criterion": bool(dbic < 0.0),
+             "identifiable": bool(excludes_off and not at_bound and corr < cfg.collinearity),
+             "flagged_region_improves": bool(region_before is not None and region_after is not None
+                                             and region_after < region_before)}
+    failed = [k for k, v in gates.items() if not v]
+    figures = {"held_out_gain": gain, "gain_se": se, "delta_bic": dbic, "theta": th.tolist(),
+               "interval": [lo_i.tolist(), hi_i.tolist()], "off": np.asarray(off).tolist(),
+               "max_base_correlation": corr, "at_bound": at_bound, "region_before": region_before,
+               "region_after": region_after}
+    return Decision(name, not failed, gates, figures, "accepted" if not failed else "failed: " + ", ".join(failed))
