@@ -182,7 +182,8 @@ class EnvState:
                                                 # subset); push: [No, 3] float32 box-frame surface points
     mpm: Optional["MPMState"] = None            # plasticine
     coupling: Optional[CouplingState] = None    # plasticine
-    params: dict[str, np.ndarray] = field(default_factory=dict)  # solver parameters, "<inst>.<param>" -> [B] / [B, k]
+    params: dict[str, np.ndarray] = field(default_factory=dict)  # solver parameters "<inst>.<param>" and the
+                                                # env's own "env.<name>" (HandEnv.env_params) -> [B] / [B, k]
     box: Optional[RigidBodyState] = None        # push
     seeds: Optional[np.ndarray] = None          # [B] int64 seeds of the last reset
 

@@ -3,12 +3,16 @@ the drive targets over the physics steps, observations from FK of the measured j
 state, and the hand's motion primitives.
 
 A subclass adds its object: `_reset_objects`, `_physics_step`, `_object_particles`,
-`_contact_flags`, `_start_wrist`, `_get_object_state` / `_set_object_state`.
+`_contact_flags`, `_start_wrist`, `_get_object_state` / `_set_object_state`, `_env_param_table`.
+
+Wrappers and domain priors use public hooks only: `targets()` / `set_targets()` (the drive targets
+where the next ramp starts), `add_action_hook()` (rewrite every step's action), `env_params()` /
+`set_env_param()` (the env's own per-scene parameters, e.g. env.table_friction, env.box.mass).
 """
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Optional, Sequence
+from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
@@ -59,9 +63,11 @@ class HandEnv(Env):
         self.hand = load_hand(config.hand, config.n_hand_particles)
         self.n_physics = config.physics_steps()
         self.scenes, self.hands = [], []
-        table = sapien.physx.PhysxMaterial(config.table_friction, config.table_friction, 0.0)
+        self._table_materials = []  # one per scene, so env.table_friction can differ per scene
         for _ in range(self.B):
             scene = create_headless_scene(config.physics_dt)
+            table = sapien.physx.PhysxMaterial(config.table_friction, config.table_friction, 0.0)
+            self._table_materials.append(table)
             scene.add_ground(0.0, render=False, material=table)
             self.scenes.append(scene)
             self.hands.append(SapienHand(scene, self.hand, config.articulation))
@@ -83,6 +89,7 @@ class HandEnv(Env):
         self._obs: Optional[Observation] = None
         self._dof = dof
         self._start_particles_cache: dict[tuple, np.ndarray] = {}
+        self._action_hooks: list[Callable[["HandEnv", Action], Action]] = []
         self.start_quaternion()  # primitives disagreeing on start_pitch: refused here, not at the first reset
 
     # ---- subclass hooks ----------------------------------------------------------------------
@@ -111,6 +118,61 @@ class HandEnv(Env):
 
     def _after_hand_teleport(self) -> None:
         """Called after the articulations were teleported (reset, set_state)."""
+
+    def _env_param_table(self) -> dict[str, tuple[Callable[[int], float], Callable[[int, float], None]]]:
+        """'env.<name>' -> (get(scene), set(scene, value)) of the env's own per-scene parameters;
+        subclasses add theirs to this dict."""
+        def get_table(b: int) -> float:
+            return float(self._table_materials[b].static_friction)
+
+        def set_table(b: int, mu: float) -> None:
+            if not mu >= 0:
+                raise ConfigError(f"env.table_friction must be >= 0, got {mu}")
+            self._table_materials[b].static_friction = float(mu)
+            self._table_materials[b].dynamic_friction = float(mu)
+
+        return {"env.table_friction": (get_table, set_table)}
+
+    # ---- public hooks for wrappers and domain priors -----------------------------------------
+    def env_params(self) -> dict[str, np.ndarray]:
+        """'env.<name>' -> [B] per-scene values of the env's own run-time parameters (the table's
+        friction; push: the box's mass and friction). A domain prior draws them like solver
+        parameters (crosshand.sim.generate.envs.set_scene_params); they are part of the EnvState."""
+        return {k: np.array([get(b) for b in range(self.B)]) for k, (get, _) in self._env_param_table().items()}
+
+    def set_env_param(self, name: str, values: Any) -> None:
+        """Set 'env.<name>' per scene (a number or [B] numbers); ConfigError naming the known ones."""
+        from crosshand.core.registry import unknown_key_message
+
+        table = self._env_param_table()
+        if name not in table:
+            raise ConfigError(unknown_key_message(f"{self.task} env parameter", name, sorted(table)))
+        v = np.broadcast_to(np.asarray(values, np.float64), (self.B,))
+        if not np.all(np.isfinite(v)):
+            raise ConfigError(f"{name}: values must be finite, got {v.tolist()}")
+        for b in range(self.B):
+            table[name][1](b, float(v[b]))
+
+    def targets(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of the drive targets now, (joints [B, dof], wrist [B, 7]): where the next step's
+        ramp starts. What a wrapper reads instead of private state (e.g. to express actions as
+        offsets from the current targets)."""
+        return self._target_q.copy(), self._target_w.copy()
+
+    def set_targets(self, qpos: np.ndarray, wrist: np.ndarray) -> None:
+        """Move the ramp start of the next step without teleporting the hand (e.g. a wrapper that
+        models a controller latency); joints are clipped to the hand's limits."""
+        a = Action(qpos, wrist).checked(self.B, self._dof)
+        self._target_q = self.hand.clip(a.qpos.astype(np.float64))
+        self._target_w = a.wrist.astype(np.float64)
+
+    def add_action_hook(self, hook: Callable[["HandEnv", Action], Action]) -> None:
+        """hook(env, action) -> action, applied to every step's (checked) action before the ramp, in
+        the order added: action noise, delays, limits of a wrapper. The returned action is checked."""
+        self._action_hooks.append(hook)
+
+    def remove_action_hook(self, hook: Callable[["HandEnv", Action], Action]) -> None:
+        self._action_hooks.remove(hook)
 
     # ---- helpers for placing the hand --------------------------------------------------------
     def start_q(self) -> np.ndarray:
@@ -187,6 +249,8 @@ class HandEnv(Env):
         if self._obs is None:
             raise ConfigError("step() before reset(): call env.reset(seed) first")
         a = action.checked(self.B, self._dof)
+        for hook in self._action_hooks:
+            a = hook(self, a).checked(self.B, self._dof)
         q_new = self.hand.clip(a.qpos.astype(np.float64))
         w_new = a.wrist.astype(np.float64)
         q_old, w_old = self._target_q.copy(), self._target_w.copy()
@@ -256,6 +320,7 @@ class HandEnv(Env):
                       contact=self._contact.copy(), object_points=np.zeros(0), seeds=self._seeds.copy())
         for k, v in self._get_object_state().items():
             setattr(st, k, v)
+        st.params = {**st.params, **self.env_params()}
         return st
 
     def set_state(self, state: EnvState) -> None:
@@ -272,6 +337,9 @@ class HandEnv(Env):
         self._step, self._time = int(state.step), float(state.time)
         if state.seeds is not None:
             self._seeds = np.asarray(state.seeds, np.int64).copy()
+        for k, v in state.params.items():
+            if k.startswith("env."):
+                self.set_env_param(k, v)
         self._set_object_state(state)
         self._after_hand_teleport()
         self._obs = self._observe()

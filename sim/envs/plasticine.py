@@ -216,7 +216,7 @@ class PlasticineEnv(HandEnv):
         if state.object_points.shape != self._object_index.shape:
             raise SchemaError(f"set_state: object_points has shape {state.object_points.shape}, this env observes "
                               f"{self._object_index.shape}")
-        self.solver.set_params(state.params)
+        self.solver.set_params({k: v for k, v in state.params.items() if not k.startswith("env.")})
         self.solver.set_state(state.mpm)
         self._object_index = np.asarray(state.object_points, np.int64).copy()
         self._x_cache = self._active_cache = None

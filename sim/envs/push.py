@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from crosshand.core.errors import SchemaError
+from crosshand.core.errors import ConfigError, SchemaError
 from crosshand.core.frames import pose_to_matrix, quat_to_matrix
 from crosshand.sim.envs.base import EnvState, RigidBodyState
 from crosshand.sim.envs.config import PushConfig
@@ -44,9 +44,11 @@ class PushEnv(HandEnv):
         bc = config.box
         half = np.asarray(bc.size, float) / 2
         density = bc.mass / float(np.prod(bc.size))
-        mat = sapien.physx.PhysxMaterial(bc.friction, bc.friction, 0.0)
         self.boxes = []
+        self._box_materials = []  # one per scene: env.box.friction can differ per scene
         for scene in self.scenes:
+            mat = sapien.physx.PhysxMaterial(bc.friction, bc.friction, 0.0)
+            self._box_materials.append(mat)
             builder = scene.create_actor_builder()
             builder.add_box_collision(half_size=half.tolist(), material=mat, density=density)
             entity = builder.build(name="box")
@@ -55,6 +57,29 @@ class PushEnv(HandEnv):
                                              config.box_particle_seed)  # [No, 3] box frame
         self._link_of = [{id(c): i for i, c in enumerate(sh.link_order)} for sh in self.hands]
         self._contact_now = np.zeros((self.B, len(self.link_names)), bool)
+
+    def _env_param_table(self):
+        """Besides the table: the box's mass [kg] (inertia scaled with it, a uniform box) and its
+        Coulomb friction (box <-> table and box <-> hand; PhysX averages the two materials)."""
+        table = super()._env_param_table()
+        size = np.asarray(self.config.box.size, float)
+
+        def set_mass(b: int, m: float) -> None:
+            if not m > 0:
+                raise ConfigError(f"env.box.mass must be > 0 [kg], got {m}")
+            self.boxes[b].set_mass(float(m))
+            self.boxes[b].set_inertia((m / 12.0 * np.array([size[1] ** 2 + size[2] ** 2, size[0] ** 2 + size[2] ** 2,
+                                                            size[0] ** 2 + size[1] ** 2])).astype(np.float32))
+
+        def set_friction(b: int, mu: float) -> None:
+            if not mu >= 0:
+                raise ConfigError(f"env.box.friction must be >= 0, got {mu}")
+            self._box_materials[b].static_friction = float(mu)
+            self._box_materials[b].dynamic_friction = float(mu)
+
+        table["env.box.mass"] = (lambda b: float(self.boxes[b].mass), set_mass)
+        table["env.box.friction"] = (lambda b: float(self._box_materials[b].static_friction), set_friction)
+        return table
 
     def start_q(self) -> np.ndarray:
         """The Push primitive's start pose (e.g. a tucked thumb) where the hand has one: the reset

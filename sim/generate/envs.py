@@ -9,6 +9,8 @@ driver calls it before any work starts, so a typo fails at once, naming the key)
 
 Optional env capabilities the generator uses when present (and works around when not):
   env.solver.params() / set_param(name, [B])   per-scene material and effect parameters
+  env.env_params() / set_env_param(name, [B])  the env's own per-scene parameters ('env.table_friction',
+                                               'env.box.mass', 'env.box.friction')
   env.dough_particles(b) -> [n, 3]             every MPM particle of a scene (what cameras see)
   env.settle()                                 let the object come to rest again after parameters were
                                                set (the measured profile calls it after its prior's draws)
@@ -109,15 +111,21 @@ def load_factory(spec: str) -> tuple[Callable[..., Any], Callable[..., Any] | No
 
 # ---- optional capabilities ---------------------------------------------------------------------
 def scene_params(env: Any) -> dict[str, np.ndarray]:
-    """'<instance>.<param>' -> per-scene values [B] / [B, k] (empty if the env has none)."""
+    """'<instance>.<param>' (the solver's) and 'env.<name>' (the env's own, env.env_params()) ->
+    per-scene values [B] / [B, k] (empty if the env has none)."""
+    out: dict[str, np.ndarray] = {}
     solver = getattr(env, "solver", None)
-    if solver is None or not hasattr(solver, "params"):
-        return {}
-    return {k: np.asarray(v) for k, v in solver.params().items()}
+    if solver is not None and hasattr(solver, "params"):
+        out.update({k: np.asarray(v) for k, v in solver.params().items()})
+    own = getattr(env, "env_params", None)
+    if callable(own):
+        out.update({k: np.asarray(v) for k, v in own().items()})
+    return out
 
 
 def set_scene_params(env: Any, values: dict[str, np.ndarray]) -> None:
-    """Set per-scene parameters; ConfigError naming the unknown ones (with the known names)."""
+    """Set per-scene parameters (solver ones, and 'env.*' through env.set_env_param); ConfigError
+    naming the unknown ones (with the known names)."""
     if not values:
         return
     known = scene_params(env)
@@ -126,7 +134,10 @@ def set_scene_params(env: Any, values: dict[str, np.ndarray]) -> None:
         raise ConfigError(f"domain.prior: {unknown} are not parameters of the {env.spec.task} env; known: "
                           f"{', '.join(sorted(known)) or '(this env has no per-scene parameters)'}")
     for name, v in values.items():
-        env.solver.set_param(name, v)
+        if name.startswith("env."):
+            env.set_env_param(name, v)
+        else:
+            env.solver.set_param(name, v)
 
 
 def dense_object_points(env: Any, obs: Any, b: int) -> np.ndarray:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from support.tolerance import rounding_atol
+
 TINY = "configs/envs/push_tiny.yaml"
 
 
@@ -161,3 +163,61 @@ def test_push_start_pitch_tilts_the_reset_wrist_and_keeps_the_aim(env):
     H = obs.hand_particles[0].astype(np.float64)
     face = env.box_state().pose[0, 0] - env.config.box.size[0] / 2
     np.testing.assert_allclose(H[:, 0].max(), face - env.config.wrist_start[0], atol=2e-4)
+
+
+def test_env_parameters_per_scene_for_priors_and_state():
+    """The env's own parameters (not the solver's) per scene: read back, routed by the generator's
+    set_scene_params, saved in the state and restored; bad names and values are refused."""
+    from crosshand.core.errors import ConfigError
+    from crosshand.sim.generate.envs import scene_params, set_scene_params
+
+    env = make(["batch=2"])
+    try:
+        env.reset(0)
+        p = env.env_params()
+        assert set(p) == {"env.table_friction", "env.box.mass", "env.box.friction"}
+        np.testing.assert_allclose(p["env.box.mass"], [0.1, 0.1], rtol=1e-6)  # the preset's box (float32 in PhysX)
+        set_scene_params(env, {"env.box.mass": np.array([0.05, 0.4]), "env.box.friction": np.array([0.2, 1.1])})
+        got = scene_params(env)
+        np.testing.assert_allclose(got["env.box.mass"], [0.05, 0.4], rtol=1e-6)
+        np.testing.assert_allclose(got["env.box.friction"], [0.2, 1.1], rtol=1e-6)
+        # a uniform box: I_zz = m (a^2 + b^2) / 12
+        assert env.boxes[1].inertia[2] == pytest.approx(0.4 * (0.06 ** 2 * 2) / 12, rel=1e-5)
+        st = env.get_state()
+        env.set_env_param("env.box.mass", 1.0)
+        env.set_state(st)
+        np.testing.assert_allclose(env.env_params()["env.box.mass"], [0.05, 0.4], rtol=1e-6)
+        with pytest.raises(ConfigError, match="env.box.mass"):
+            env.set_env_param("env.box.mas", 1.0)
+        with pytest.raises(ConfigError, match="> 0"):
+            env.set_env_param("env.box.mass", [0.1, -1.0])
+        with pytest.raises(ConfigError, match="not parameters of the push env"):
+            set_scene_params(env, {"env.nothing": np.ones(2)})
+    finally:
+        env.close()
+
+
+def test_action_hooks_and_targets_are_public(env):
+    """A wrapper reads the drive targets and rewrites actions through public hooks: here one that
+    holds the wrist, so a push leaves the wrist target where it was."""
+    from crosshand.sim.envs.base import Action
+
+    env.reset(0)
+    q0, w0 = env.targets()
+    st = env.get_state()
+    np.testing.assert_array_equal(q0, st.target_qpos)
+    np.testing.assert_array_equal(w0, st.target_wrist)
+    seq = env.primitive_actions("Push", [{"dx": 0.05, "dy": 0.0, "n_fingers": 4.0}], 4)
+    def hold_wrist(e, a):
+        return Action(a.qpos, e.targets()[1])
+
+    env.add_action_hook(hold_wrist)
+    try:
+        for t in range(len(seq)):
+            env.step(seq[t])
+        # the held target went through one float32 action (Action.checked): 8 roundings of values <= 1
+        np.testing.assert_allclose(env.targets()[1], w0, atol=rounding_atol(np.float32, 1.0, 8))
+    finally:
+        env.remove_action_hook(hold_wrist)
+    env.set_targets(q0, w0 + np.array([0.0, 0.0, 0.01, 0, 0, 0, 0]))
+    assert env.targets()[1][0, 2] == pytest.approx(w0[0, 2] + 0.01, abs=1e-6)
