@@ -13,6 +13,7 @@ import hashlib
 import json
 import os
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Optional
 
 import numpy as np
@@ -83,14 +84,20 @@ def _load_parts(path) -> list[ConvexPart]:
 
 
 def convex_decomposition(vertices: np.ndarray, faces: np.ndarray, params: Optional[dict] = None,
-                         use_cache: bool = True) -> list[ConvexPart]:
+                         use_cache: bool = True, name: str = "") -> list[ConvexPart]:
     """CoACD parts of a triangle mesh (same frame and units as the input), cached by content."""
     params = dict(DEFAULT_COACD_PARAMS, **(params or {}))
     path = cache_dir() / "convex" / f"{convex_cache_key(vertices, faces, params)}.npz"
     if use_cache and path.is_file():
         return _load_parts(path)
+    import sys
+
     import coacd
 
+    # the first use of a hand decomposes each of its link meshes (seconds to minutes each): say so,
+    # one line per mesh as it starts, so a long first build does not look hung
+    print(f"crosshand: CoACD convex decomposition of a {len(faces)}-face mesh{f' ({name})' if name else ''} "
+          f"(first use; cached in {path.parent})", file=sys.stderr, flush=True)
     coacd.set_log_level("error")
     raw = coacd.run_coacd(coacd.Mesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int64)), **params)
     parts = [ConvexPart(np.asarray(v, np.float64), np.asarray(f, np.int64)) for v, f in raw]
@@ -122,7 +129,7 @@ def geometry_convex_parts(g: Geometry, method: str = "coacd", params: Optional[d
         import trimesh
 
         auto = {"preprocess_mode": "off"} if trimesh.Trimesh(v, f, process=False).is_watertight else {}
-        return convex_decomposition(v, f, dict(auto, **(params or {})))
+        return convex_decomposition(v, f, dict(auto, **(params or {})), name=Path(g.mesh_path).name)
     raise ValueError(f"convex method must be 'coacd' or 'hull', got {method!r}")
 
 

@@ -2,7 +2,9 @@
 # plasticine reshaping and box pushing.
 #   crosshand generate --config configs/data/paper.yaml            # local Ray, all cores
 #   crosshand generate --config configs/data/paper.yaml --ray-address auto arch=cuda gpus_per_worker=0.25
-out: runs/data/paper
+# Writes runs/data/sim/<hand>/<task>/, where configs/learn/push.yaml, configs/learn/cotrain.yaml and
+# configs/sweeps/*.yaml read the simulated data.
+out: runs/data/sim
 hands: [ability, allegro, xhand, leap, shadow, shadow_no_forearm]
 tasks: [plasticine, push]
 episodes: 100

@@ -3,7 +3,10 @@
 # 5e3 Pa, floor friction 0.5, no damping, gravity straight down), seen by four calibrated depth
 # cameras (D435-like) around the table. Hidden parameters go to <out>_labels/, never into the data.
 #   crosshand generate --config configs/data/real_standin.yaml
-out: runs/data/real_standin
+# Writes runs/data/real/human/plasticine/ (where configs/learn/cotrain.yaml and
+# configs/sweeps/cotrain_ratio.yaml read the measured domain); labels, the full config and the
+# secret of the hidden draws go to runs/data/real_labels/, outside the data root.
+out: runs/data/real
 hands: [human]
 tasks: [plasticine]
 episodes: 30
@@ -19,7 +22,7 @@ envs:
       damping: {type: damping, rate: 0.0}
 domain:
   profile: real
-  labels: runs/data/real_standin_labels
+  labels: runs/data/real_labels
   hide: [domain.prior]
   prior:
     plasticine.E: {dist: loguniform, low: 2.5e5, high: 5.0e5}   # <= 5e5: the elastic CFL of mpm.dt 1e-4 at dx 5 mm
