@@ -32,6 +32,8 @@ def test_camera_conventions_round_trip():
     pix = np.array([0, 641, 640 * 480 - 1])
     pts = cam.backproject(pix, np.array([0.3, 0.5, 0.9]))
     uv, z = cam.project(pts)
+    # back-projection then projection: ~10 float64 roundings of pixel coordinates <= 640 (1.4e-12
+    # px); 1e-6 px is loose on purpose: a convention error (half-pixel, row/column swap) is >= 0.5 px
     assert np.allclose(uv, np.stack([pix % 640 + 0.5, pix // 640 + 0.5], 1), atol=1e-6)
     assert np.allclose(z, [0.3, 0.5, 0.9])
     # image rows grow downwards: a point higher in the world projects to a smaller row
@@ -52,6 +54,8 @@ def test_sphere_depth_matches_brute_force_ray_casting():
     s = np.where(h2 <= r * r, a - np.sqrt(np.maximum(r * r - h2, 0)), np.inf)
     s_min = s.min(1)
     dz = 1.0 / np.linalg.norm(cam.pixel_directions_cam(hits.pix), axis=1)
+    # the two paths solve the ray-sphere root differently; a grazing ray's sqrt(r^2 - h^2) keeps only
+    # half the float64 digits, sqrt(eps) r = 1.5e-8 * 4e-3 m = 6e-11 m: 1e-9 m covers that 16 times
     assert np.allclose(hits.depth, s_min * dz, atol=1e-9)
     assert np.array_equal(hits.index, s.argmin(1))
     # and no pixel outside the hit list is hit by any ball
