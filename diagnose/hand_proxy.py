@@ -2,8 +2,8 @@
 
 A measurement has the hand's surface particles per frame (`hand/particles`, from FK of the measured
 joints) and the link of each particle (`hand/link_ids`), not the hand's meshes. Each link is
-replaced by a box or a capsule in its principal frame at frame 0 (PCA of the link's particles: a
-capsule where one extent dominates, else a box), and moved rigidly with the link: the pose at frame
+replaced by a box or a capsule in its principal frame at frame 0 (PCA of the link's particles;
+the shape whose surface the particles lie closer to), and moved rigidly with the link: the pose at frame
 t is the least-squares rigid transform (Kabsch) of the link's particles from frame 0 to frame t.
 Surface samples of a box or a capsule recover it exactly (extents are the samples' ranges); for a
 real hand's curved links the proxy is an approximation, and its error shows up as residual near the
@@ -40,8 +40,24 @@ def kabsch(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return R, cb - R @ ca
 
 
-def fit_link(name: str, points: np.ndarray, capsule_ratio: float = 1.6) -> LinkProxy:
-    """A box or capsule around one link's frame-0 particles [n, 3]."""
+def proxy_sdf(pr: LinkProxy, points: np.ndarray) -> np.ndarray:
+    """Signed distance of world points [n, 3] to a proxy at its frame-0 pose."""
+    local = (points - pr.centre0) @ pr.rotation0
+    if pr.kind == "capsule":
+        z = np.clip(local[:, 2], -pr.half_length, pr.half_length)
+        return np.linalg.norm(local - np.column_stack([np.zeros_like(z), np.zeros_like(z), z]), axis=1) - pr.radius
+    q = np.abs(local) - np.asarray(pr.half_extents)
+    return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
+
+
+def fit_link(name: str, points: np.ndarray) -> LinkProxy:
+    """A box or capsule around one link's frame-0 particles [n, 3]: both are fitted, the one whose
+    surface the particles lie closer to (mean |signed distance|) is kept."""
+    best = min(_fit_both(name, points), key=lambda pr: float(np.mean(np.abs(proxy_sdf(pr, points)))))
+    return best
+
+
+def _fit_both(name: str, points: np.ndarray) -> list[LinkProxy]:
     if len(points) < 4:
         raise SchemaError(f"hand link {name!r}: {len(points)} particles; a proxy needs at least 4")
     c = points.mean(axis=0)
@@ -51,17 +67,19 @@ def fit_link(name: str, points: np.ndarray, capsule_ratio: float = 1.6) -> LinkP
         R[:, 2] *= -1.0
     local = (points - c) @ R
     lo, hi = local.min(axis=0), local.max(axis=0)
-    mid = 0.5 * (lo + hi)
-    c = c + R @ mid
     half = 0.5 * (hi - lo)
-    if half[0] > capsule_ratio * half[1]:
-        # long axis first -> local z of the capsule: columns (a1, a2, a0)
+    out = [LinkProxy(name, "box", tuple(float(max(h, 1e-4)) for h in half), 0.0, 0.0, c + R @ (0.5 * (lo + hi)), R)]
+    if half[0] > half[1]:
+        # long axis first -> local z of the capsule: columns (a1, a2, a0); across the axis the
+        # centre is the mean (a ring's extents depend on its sampling, its mean does not), along
+        # it the middle of the extent; the radius is the largest distance from the axis
         Rc = np.stack([R[:, 1], R[:, 2], R[:, 0]], axis=1)
         if np.linalg.det(Rc) < 0:
             Rc[:, 0] *= -1.0
-        radius = float(0.5 * (half[1] + half[2]))
-        return LinkProxy(name, "capsule", (0.0, 0.0, 0.0), radius, float(max(half[0] - radius, 1e-4)), c, Rc)
-    return LinkProxy(name, "box", tuple(float(max(h, 1e-4)) for h in half), 0.0, 0.0, c, R)
+        c = c + R[:, 0] * 0.5 * (lo[0] + hi[0])
+        radius = float(np.max(np.linalg.norm(local[:, 1:], axis=1)))
+        out.append(LinkProxy(name, "capsule", (0.0, 0.0, 0.0), radius, float(max(half[0] - radius, 1e-4)), c, Rc))
+    return out
 
 
 def fit_hand(particles0: np.ndarray, link_ids: np.ndarray, link_names: list[str]) -> list[LinkProxy]:

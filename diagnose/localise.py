@@ -120,7 +120,9 @@ def localise(comparison: Any, floor_z: float = 0.0, cfg: LocaliseConfig | None =
     hz = np.full((len(horizon), T), np.nan)
     for i, x in enumerate(horizon):
         hz[i, :len(x)] = x
-    lag_mean = np.nanmean(np.stack([l for l in lags]), axis=0)
+    lag_stack = np.stack(lags)
+    with np.errstate(invalid="ignore"):
+        lag_mean = np.array([np.nanmean(c) if np.isfinite(c).any() else np.nan for c in lag_stack.T])
     top = top_cell(table)
     return {"table": table, "vs_horizon": np.nanmean(hz, axis=0).tolist(), "vs_contact_distance": vs_dist,
             "growth_exponent": float(np.nanmedian(growth)) if np.isfinite(growth).any() else None,

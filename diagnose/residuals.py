@@ -3,9 +3,11 @@
 Signed distance of a measured point to the predicted surface: the predicted body is the union of
 balls of radius r (the model's surface offset, by default half a particle spacing) about the
 particles. Outside (nearest particle farther than r): d = |x - nearest particle| - r > 0. Inside: minus
-the depth below the surface, d = -(|x - nearest surface particle| - r), with surface particles the
-ones with fewer than 15 of the 18 face and edge neighbours a lattice interior has within 1.5
-spacings. Positive: the measurement lies outside the prediction (the model is too small there).
+the depth below the surface: r - |x - p| within the ball of a surface particle p, r + |x - nearest
+surface particle| where the nearest particle is interior (exact for lattice points; off by up to
+half a spacing in the band just below the surface particles' centres, where measured points are
+rare); surface particles are the ones with fewer than 15 of the 18 face and edge neighbours a
+lattice interior has within 1.5 spacings. Positive: the measurement lies outside the prediction.
 """
 from __future__ import annotations
 
@@ -24,14 +26,20 @@ def surface_mask(particles: np.ndarray, spacing: float) -> np.ndarray:
 def signed_distance(points: np.ndarray, particles: np.ndarray, spacing: float, r: float | None = None) -> np.ndarray:
     """[m] signed distance of each point [M, 3] to the surface of particles [n, 3] (offset r)."""
     r = 0.5 * spacing if r is None else float(r)
-    d_all, _ = cKDTree(particles).query(points)
+    d_all, nearest = cKDTree(particles).query(points)
     out = d_all - r
     inside = out < 0.0
     if inside.any():
-        surf = particles[surface_mask(particles, spacing)]
-        if len(surf):
-            d_s, _ = cKDTree(surf).query(points[inside])
-            out[inside] = -np.maximum(d_s - r, 0.0)
+        on_surface = surface_mask(particles, spacing)
+        surf = particles[on_surface]
+        # within a surface particle's ball: depth r - |x - p| (0 on the surface, r at its centre);
+        # nearest to an interior particle: depth r + distance to the nearest surface particle
+        layer = inside & on_surface[nearest]
+        out[layer] = d_all[layer] - r
+        deep = inside & ~on_surface[nearest]
+        if deep.any() and len(surf):
+            d_s, _ = cKDTree(surf).query(points[deep])
+            out[deep] = -(d_s + r)
     return out
 
 

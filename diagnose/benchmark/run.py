@@ -1,0 +1,243 @@
+"""The hidden-effect benchmark: build sealed datasets, run the whole loop blind, score with labels.
+
+Sizes (datasets; each 4 episodes of mixed action families, 2 calibration + 2 held-out):
+    tiny   floor friction, damping, hardening, gravity tilt at 10x, one null, one out-of-library
+    small  every library effect at 1x, 3x and 10x (one seed), 3 null, 1 two-effect, 2 out-of-library
+    full   small with 3 seeds, 9 null, 3 two-effect, 6 out-of-library
+The diagnosis sees only the data folder; labels (`<out>/labels`) are read after it answered.
+Prints one `name=value` line per figure of DIAGNOSE.md's table, with the benchmark's size.
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+
+from crosshand.diagnose import library as lib
+from crosshand.diagnose.benchmark import generate as G
+
+LIBRARY_EFFECTS = ("floor_friction", "damping", "gravity_tilt", "gravity_scale", "hardening",
+                   "rate_dependent_yield", "floor_adhesion", "hand_friction", "time_offset")
+FRAME_DT = 0.02
+
+
+def specs(size: str) -> list[G.DatasetSpec]:
+    out: list[G.DatasetSpec] = []
+    fam = ["press", "push_slide", "pinch", "lift_release"]
+    if size == "tiny":
+        for i, e in enumerate(("floor_friction", "damping", "hardening", "gravity_tilt")):
+            out.append(G.DatasetSpec(f"{e}_10x_s0", 100 + i, hidden=[(e, 10.0)], families=fam, n_frames=12))
+        out.append(G.DatasetSpec("null_s0", 200, families=fam, n_frames=12))
+        out.append(G.DatasetSpec("outside_swelling_10x_s0", 300, outside="swelling", outside_level=10.0,
+                                 families=fam, n_frames=12))
+        return out
+    seeds = 1 if size == "small" else 3
+    for s in range(seeds):
+        for i, e in enumerate(LIBRARY_EFFECTS):
+            for lv in (1.0, 3.0, 10.0):
+                out.append(G.DatasetSpec(f"{e}_{int(lv)}x_s{s}", 1000 * s + 10 * i + int(lv), hidden=[(e, lv)],
+                                         families=list(np.roll(G.probe.FAMILIES, s + i)[:4]), n_frames=14))
+        for k in range(3):
+            out.append(G.DatasetSpec(f"null_s{s}_{k}", 5000 + 10 * s + k, families=list(np.roll(G.probe.FAMILIES, k)[:4]),
+                                     n_frames=14))
+        out.append(G.DatasetSpec(f"two_damping_floor_friction_s{s}", 6000 + s,
+                                 hidden=[("floor_friction", 3.0), ("damping", 3.0)], families=fam, n_frames=14))
+        for k, lv in enumerate((3.0, 10.0)):
+            out.append(G.DatasetSpec(f"outside_swelling_{int(lv)}x_s{s}", 7000 + 10 * s + k, outside="swelling",
+                                     outside_level=lv, families=fam, n_frames=14))
+    return out
+
+
+def _strengths(model, spec_list: list[G.DatasetSpec], rig: G.RigConfig, cache: Path) -> dict:
+    """Strength per (effect, level), calibrated once on reference worlds at the nominal base."""
+    known = json.loads(cache.read_text()) if cache.is_file() else {}
+    need: dict[str, set] = {}
+    for sp in spec_list:
+        for name, lv in sp.hidden:
+            need.setdefault(name, set()).add(lv)
+        if sp.outside:
+            need.setdefault(sp.outside, set()).add(sp.outside_level)
+    rng = np.random.default_rng(0)
+    worlds = G.episode_worlds(G.DatasetSpec("reference", 0, families=list(G.probe.FAMILIES[:4]),
+                                            n_frames=spec_list[0].n_frames), rng)
+    m = model.solver.materials[model.material_name]
+    base = {f"{model.material_name}.E": float(m.E), f"{model.material_name}.yield_stress": float(m.yield_stress)}
+    for name, levels in need.items():
+        missing = [lv for lv in sorted(levels) if f"{name}@{lv}" not in known]
+        if missing:
+            got = G.calibrate(model, name, worlds, FRAME_DT, rig.sigma, missing, base)
+            known.update({f"{name}@{lv}": v for lv, v in got.items()})
+            from crosshand.diagnose.session import write_json
+
+            write_json(cache, known)
+    return {(k.split("@")[0], float(k.split("@")[1])): v for k, v in known.items()}
+
+
+def _diagnose(model, files: list[Path]) -> tuple[Any, Any, float]:
+    from crosshand.diagnose import noise_floor as nf
+    from crosshand.diagnose.attribute import attribute
+    from crosshand.diagnose.measured import read_measurement
+    from crosshand.diagnose.replay import Replay
+
+    t0 = time.time()
+    ms = [read_measurement(f) for f in files]
+    rp = Replay(model, ms)
+    floor = nf.pooled([nf.estimate(m) for m in ms])
+    att = attribute(rp, floor)
+    return att, rp, time.time() - t0
+
+
+def score(results: list[dict[str, Any]]) -> dict[str, Any]:
+    def frac(xs: list[bool]) -> str:
+        return f"{np.mean(xs):.2f} ({sum(xs)}/{len(xs)})" if xs else "n/a (0 datasets)"
+
+    single = [r for r in results if len(r["label"]["hidden"]) == 1 and not r["label"]["outside"]]
+    by_level = {lv: [r for r in single if r["label"]["hidden"][0][1] == lv] for lv in (1.0, 3.0, 10.0)}
+    top1 = {lv: [r["top1"] == r["label"]["hidden"][0][0] for r in rs] for lv, rs in by_level.items()}
+    lowest = [r["top1_accepted"] in (None, r["label"]["hidden"][0][0]) for r in by_level[1.0]]
+    nulls = [not r["accepted"] for r in results if not r["label"]["hidden"] and not r["label"]["outside"]]
+    outside = [(not r["accepted"]) and "unexplained" in r["answer"] for r in results if r["label"]["outside"]]
+    falls = [r["error_fall"] for r in single if r["correct_accepted"] and r["error_fall"] is not None]
+    ratio = [r["true_ratio"] for r in single if r["correct_accepted"] and r["true_ratio"] is not None]
+    rec3 = [r["recovery"] <= 0.10 for r in by_level[3.0] if r["recovery"] is not None]
+    rec10 = [r["recovery"] <= 0.05 for r in by_level[10.0] if r["recovery"] is not None]
+    loc = [r["localised"] for r in single if r["localised"] is not None]
+    two = [set(x[0] for x in r["label"]["hidden"]) <= set(r["accepted"]) for r in results if len(r["label"]["hidden"]) == 2]
+    return {
+        "attribution_top1_10x": frac(top1[10.0]), "attribution_top1_3x": frac(top1[3.0]),
+        "attribution_1x_correct_or_no_answer": frac(lowest),
+        "null_no_effect_accepted": frac(nulls), "outside_library_unexplained": frac(outside),
+        "two_effect_both_accepted": frac(two),
+        "error_fall_after_adding_median": f"{np.median(falls):.2f} (n={len(falls)})" if falls else "n/a (none accepted)",
+        "error_fall_at_least_50pct": frac([f >= 0.5 for f in falls]),
+        "error_vs_true_model_ratio_median": f"{np.median(ratio):.3f} (n={len(ratio)})" if ratio else "n/a",
+        "error_within_1.25x_true": frac([x <= 1.25 for x in ratio]),
+        "parameter_within_10pct_3x": frac(rec3), "parameter_within_5pct_10x": frac(rec10),
+        "localisation_top_region_overlaps": frac(loc),
+        "world_model_error_fall": "not run (world-model leg not implemented)",
+    }
+
+
+def _score_one(rp, att, label: dict, sigma: float, model) -> dict[str, Any]:
+    hidden = [h[0] for h in label["hidden"]]
+    accepted = [a["candidate"] for a in att.accepted]
+    top1 = att.ranking[0]["candidate"] if att.ranking and (att.ranking[0]["held_out_gain"] or 0) > 0 else None
+    out = {"label": label, "answer": att.answer, "accepted": accepted, "top1": top1,
+           "top1_accepted": accepted[0] if accepted else None,
+           "correct_accepted": bool(hidden) and accepted[:1] == hidden[:1], "error_fall": None,
+           "true_ratio": None, "recovery": None, "localised": None, "cost_s": None}
+    from crosshand.diagnose.attribute import split
+    from crosshand.diagnose.evaluate import Evaluator
+
+    ev = Evaluator(rp, sigma)
+    _, held = split(len(rp.measurements))
+    if out["correct_accepted"]:
+        before, after = att.held_out_before, att.held_out_after
+        n_held = len(held)
+        rms = lambda L: np.sqrt(max(L / n_held - 1.0, 0.0))  # excess over the floor, in floors
+        if not label["outside"]:
+            params = dict(label["true_params"])
+            if label["time_offset"]:
+                params["observe.time_offset"] = label["time_offset"]
+            true = float(np.sum(ev.episode_losses(ev.per_frame([params], held)[0])))
+            out["true_ratio"] = float(np.sqrt(after / true))
+            gap = rms(before) - rms(true)
+            out["error_fall"] = float((rms(before) - rms(after)) / gap) if gap > 0 else None
+        fitted = np.array(att.accepted[0]["theta"], float)
+        truth = np.array(label["values"][hidden[0]], float)
+        off = np.array(att.accepted[0]["off"], float)
+        out["recovery"] = float(np.linalg.norm(fitted - truth) / max(np.linalg.norm(truth - off), 1e-12))
+    if len(hidden) == 1:
+        out["localised"] = _localised(rp, att, label, sigma)
+    return out
+
+
+def _localised(rp, att, label: dict, sigma: float) -> bool | None:
+    """Does the top flagged region hold >= 20% of the particles the hidden effect moved by > sigma?"""
+    from crosshand.diagnose.attribute import split
+    from crosshand.diagnose.localise import LocaliseConfig, regions
+    from crosshand.diagnose.replay import Job
+    from scipy.spatial import cKDTree
+
+    top = att.localisation_before.get("top")
+    if top is None or label["time_offset"]:
+        return None
+    name = label["hidden"][0][0]
+    c = {x.name: x for x in lib.library(rp.model)}[name]
+    without = dict(label["true_params"])
+    without.update(c.apply(c.off.astype(float), without))
+    _, held = split(len(rp.measurements))
+    # from the measured initial states: a model run, with and without the hidden effect
+    jobs = [Job(e, 0, rp.measurements[e].n_frames, p) for p in (label["true_params"], without) for e in held]
+    preds = rp.run(jobs)
+    n = len(held)
+    counts = {"near hand": 0, "near floor": 0, "free surface": 0}
+    cfg = LocaliseConfig()
+    for k, e in enumerate(held):
+        a, b = preds[k], preds[n + k]
+        m = rp.measurements[e]
+        for t in range(1, len(a)):
+            moved = np.linalg.norm(a[t] - b[t], axis=1) > sigma
+            if not moved.any():
+                continue
+            hd, _ = cKDTree(m.hand[t]).query(a[t][moved])
+            lab = regions(a[t][moved], hd, rp.floor_z, cfg)
+            for i, r in enumerate(("near hand", "near floor", "free surface")):
+                counts[r] += int(np.sum(lab == i))
+    total = sum(counts.values())
+    if total == 0:
+        return None
+    return bool(counts.get(top["region"], 0) >= 0.2 * total)
+
+
+def run_benchmark(size: str, out: Path, model_path: str | None = None) -> Iterator[str]:
+    from crosshand.core.progress import progress_bar
+    from crosshand.diagnose.model import load_model
+    from crosshand.diagnose.session import write_json
+
+    model = load_model(model_path or Path(__file__).resolve().parents[2] / "configs" / "diagnose" / "tiny.yaml")
+    rig = G.RigConfig()
+    spec_list = specs(size)
+    data, labels = out / "data", out / "labels"
+    G.check_sealed(data, labels)
+    t_start = time.time()
+    strengths = _strengths(model, spec_list, rig, labels / "strengths.json")
+    results = []
+    done_path = out / "results.json"
+    done = json.loads(done_path.read_text()) if done_path.is_file() else {}
+    with progress_bar() as bar:
+        task = bar.add_task("diagnose bench", total=len(spec_list))
+        for sp in spec_list:
+            if sp.name in done:          # resumable: a finished dataset is not rerun
+                results.append(done[sp.name])
+                bar.advance(task)
+                continue
+            truth_file = labels / f"{sp.name}.truth.json"
+            if not truth_file.is_file():
+                G.write_dataset(model, sp, strengths, data / sp.name, labels, rig, FRAME_DT, G.BenchPrior())
+            files = sorted((data / sp.name).glob("*.h5"))
+            att, rp, cost = _diagnose(model, files)
+            label = json.loads(truth_file.read_text())     # read only now, after the answer
+            from crosshand.diagnose import noise_floor as nf
+
+            sigma = nf.pooled([nf.estimate(m) for m in rp.measurements]).sigma
+            r = _score_one(rp, att, label, sigma, model)
+            r["cost_s"] = cost
+            r["cost_scene_frames"] = att.cost["scene_frames"]
+            rp.close()
+            results.append(r)
+            done[sp.name] = r
+            write_json(done_path, done)
+            bar.advance(task)
+    figures = score(results)
+    costs = [r["cost_s"] for r in results if r["cost_s"] is not None]
+    figures["cost_seconds_per_dataset_median"] = f"{np.median(costs):.1f} (CPU, {model.scenes} scenes per solve)"
+    figures["benchmark_size"] = (f"{size}: {len(results)} datasets x 4 episodes x {spec_list[0].n_frames} frames, "
+                                 f"grid {list(model.solver.grid.res)} at dx {model.solver.grid.dx} m, "
+                                 f"particle spacing {model.particle_spacing} m; wall {time.time() - t_start:.0f} s")
+    write_json(out / "figures.json", figures)
+    for k, v in figures.items():
+        yield f"{k}={v}"

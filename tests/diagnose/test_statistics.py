@@ -1,0 +1,84 @@
+"""Noise floor, effective sample size and the decision gates: closed forms and error paths."""
+import numpy as np
+import pytest
+
+from crosshand.core.errors import SchemaError
+from crosshand.diagnose import noise_floor as nf
+from crosshand.diagnose import stats
+from crosshand.diagnose.measured import Measurement
+
+
+def _static_plane_measurement(sigma, T=4, M=400, seed=0):
+    rng = np.random.default_rng(seed)
+    clouds = np.zeros((T, M, 3))
+    for t in range(T):
+        clouds[t, :, :2] = rng.uniform(-0.02, 0.02, (M, 2))
+        clouds[t, :, 2] = 0.02 + rng.normal(0, sigma, M)
+    hand = np.tile(np.array([[0.0, 0.0, 0.3]]), (T, 10, 1)) + rng.normal(0, 1e-3, (T, 10, 3))
+    return Measurement("plane", 0.02, clouds, np.ones((T, M), bool), hand, np.zeros(10, int), ["h"], False, {},
+                       np.zeros((0, 3)))
+
+
+def test_noise_floor_of_a_noisy_plane():
+    sigma = 5e-4
+    m = _static_plane_measurement(sigma)
+    f = nf.estimate(m)
+    assert f.source.startswith("static frames")
+    # the MAD estimate of a Gaussian scale from n = 1200 points has a relative standard error of
+    # about 1.17 / sqrt(n) = 3.4%; the plane through 12 noisy neighbours is accounted for in the
+    # sqrt(1 + 1/k) factor; 15% covers 4 standard errors
+    assert f.sigma == pytest.approx(sigma, rel=0.15)
+
+
+def test_noise_floor_without_static_frames_or_sensor_is_an_error():
+    m = _static_plane_measurement(5e-4)
+    m.hand[:] = m.clouds[:, :10]          # the hand touches the object from the first frame
+    with pytest.raises(SchemaError, match="noise floor"):
+        nf.estimate(m)
+    m.sensor = {"sigma_a": 1e-3, "sigma_b": 0.0}
+    m.camera_eyes = np.array([[0.3, 0.0, 0.3]])
+    assert nf.estimate(m).sigma == pytest.approx(1e-3)
+
+
+def test_held_out_gain_and_its_standard_error():
+    g, se = stats.held_out_gain(np.array([1.0, 2.0]), np.array([2.0, 2.0]))
+    assert g == pytest.approx(1 - 3 / 4)
+    rel = np.array([0.5, 0.0])
+    assert se == pytest.approx(np.std(rel, ddof=1) / np.sqrt(2))
+
+
+def test_delta_bic_penalises_a_parameter():
+    assert stats.delta_bic(1.0, 1.0, 1, 100.0) == pytest.approx(np.log(100.0))
+    assert stats.delta_bic(0.5, 1.0, 1, 100.0) == pytest.approx(100 * np.log(0.5) + np.log(100))
+
+
+def test_effective_sample_size_of_white_and_smooth_residuals():
+    rng = np.random.default_rng(1)
+    pts = [rng.uniform(0, 0.04, (300, 3)) for _ in range(6)]
+    white = [[(p, rng.normal(size=len(p))) for p in pts]]
+    smooth = [[(p, np.sin(p[:, 0] / 0.01)) for p in pts]]   # one field, the same in every frame
+    w = stats.effective_sample_size(white)
+    s = stats.effective_sample_size(smooth)
+    assert w["n"] == s["n"] == 1800
+    assert w["n_eff"] > 0.5 * w["n"]                # white noise: nearly every point counts
+    assert s["n_eff"] < 0.1 * s["n"]                # a smooth persistent field: few independent pieces
+    assert s["lag1_correlation"] > 0.9
+
+
+def test_gates():
+    cfg = stats.GateConfig()
+    cov = np.diag([1e-4, 1e-4, 1e-4])
+    args = dict(theta=np.array([0.0, 0.0, 0.5]), cov=cov, eff_index=[2], base_index=[0, 1], off=np.array([0.0]),
+                lo=np.array([-1, -1, 0.0]), hi=np.array([1, 1, 3.0]), region_before=3.0, region_after=1.5, cfg=cfg)
+    ok = stats.decide("x", 0.3, 0.05, -10.0, **args)
+    assert ok.accepted and all(ok.gates.values())
+    assert not stats.decide("x", 0.04, 0.0, -10.0, **args).gates["held_out_gain"]        # < 5%
+    assert not stats.decide("x", 0.2, 0.15, -10.0, **args).gates["held_out_gain"]        # < 2 s.e.
+    assert not stats.decide("x", 0.3, 0.05, 1.0, **args).gates["information_criterion"]
+    wide = dict(args, cov=np.diag([1e-4, 1e-4, 1.0]))
+    assert not stats.decide("x", 0.3, 0.05, -10.0, **wide).gates["identifiable"]          # interval holds off
+    stuck = dict(args, theta=np.array([0.0, 0.0, 3.0]))
+    assert not stats.decide("x", 0.3, 0.05, -10.0, **stuck).gates["identifiable"]         # at the bound
+    c = np.array([[1e-4, 0, 0.99e-4], [0, 1e-4, 0], [0.99e-4, 0, 1e-4]])
+    assert not stats.decide("x", 0.3, 0.05, -10.0, **dict(args, cov=c)).gates["identifiable"]  # collinear
+    assert not stats.decide("x", 0.3, 0.05, -10.0, **dict(args, region_after=3.5)).gates["flagged_region_improves"]
