@@ -2,13 +2,13 @@
 (`bench/mpm_reference.py`) on the same particles, grid, material and dt, measured in the same run.
 
     python bench/mpm.py                      # CPU, reduced sizes (this machine)
-    python bench/mpm.py --arch cuda          # the cases: (a) 1 scene x 1M particles, 128^3
+    python bench/mpm.py --arch cuda          # the reference cases: (a) 1 scene x 1M particles, 128^3
                                              # grid; (b) 256 scenes x 4k particles, 32^3 grids each
 
 One line per case, ending in `ratio=<solver/reference> rate=<particle-substeps/s> device=<name>`.
 Each side is timed in alternation (best of `--repeats` rounds) because these machines are noisy.
 
-    --layouts "default;packed:packed_grid=1;bd64:block_dim=64"   one line per solver layout
+    --layouts "default;tb:touched_block=4"   one line per solver layout
                                              (crosshand.sim.mpm.solver.Layout fields), all against the same
                                              reference run
     --stages                                 also time each stage kernel of the solver (ms/call)
@@ -64,11 +64,7 @@ def parse_layouts(text: str | None) -> list[tuple[str, dict]]:
         kw = {}
         for kv in filter(None, opts.split(",")):
             k, _, v = kv.partition("=")
-            kw[k.strip()] = None if v.strip().lower() == "none" else int(v)  # block_dim, touched_block
-        if "scene_fastest" in kw and kw["scene_fastest"] is not None:
-            kw["scene_fastest"] = bool(kw["scene_fastest"])
-        if "packed_grid" in kw:
-            kw["packed_grid"] = bool(kw["packed_grid"])
+            kw[k.strip()] = int(v)  # touched_block
         out.append((name, kw))
     return out
 

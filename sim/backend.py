@@ -75,3 +75,87 @@ def _cuda_available() -> bool:
         return torch.cuda.is_available()
     except Exception:  # no torch: probe taichi's own cuda support lazily
         return False
+
+
+# ---- taichi, imported on first use ---------------------------------------------------------------
+# Materials, effects and the SDF helpers write their kernel hooks as `@ti.func` methods on config
+# dataclasses. Importing them (to decode a YAML config, list parameters, check bounds) must not
+# import taichi, so those modules take `ti` from here: a stand-in for the taichi module whose
+# `ti.func` records the Python function and hands it to the real `taichi.func` the first time a
+# kernel reaches it (`ti.template()` in a signature is a marker replaced then), and whose every
+# other attribute is the real taichi attribute, imported on first access. Inside a kernel body the
+# names resolve to taichi's own objects, so Taichi's AST transformer sees what it always sees.
+
+
+class _TemplateMarker:
+    """`ti.template()` written in a signature before taichi is imported."""
+
+
+class LazyFunc:
+    """A `@ti.func` whose taichi.func wrapping waits for the first kernel that calls it.
+
+    As a class attribute it is a descriptor: `obj.hook` is the real Taichi function bound to obj
+    (the first parameter, `self`, is passed as a template, as taichi.func does for methods)."""
+
+    def __init__(self, fn: Any):
+        self.fn = fn
+        self._real: Any = None
+        self.__name__ = getattr(fn, "__name__", "ti_func")
+        self.__qualname__ = getattr(fn, "__qualname__", self.__name__)
+        self.__doc__ = getattr(fn, "__doc__", None)
+        self.__module__ = getattr(fn, "__module__", None)
+        self.__wrapped__ = fn
+
+    def real(self) -> Any:
+        if self._real is None:
+            import inspect
+
+            import taichi
+
+            ann = self.fn.__annotations__
+            for k, v in list(ann.items()):
+                if isinstance(v, _TemplateMarker):
+                    ann[k] = taichi.template()
+            params = list(inspect.signature(self.fn).parameters)
+            if params and params[0] == "self" and "self" not in ann:
+                ann["self"] = taichi.template()  # what taichi.func gives a method's self
+            self._real = taichi.func(self.fn)
+        return self._real
+
+    def __get__(self, obj: Any, owner: Any = None) -> Any:
+        if obj is None:
+            return self
+        import types
+
+        return types.MethodType(self.real(), obj)
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        return self.real()(*args, **kwargs)
+
+    def __getattr__(self, name: str) -> Any:  # _is_taichi_function, func: what taichi asks a ti.func
+        if name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(self.real(), name)
+
+
+class _LazyTaichi:
+    """`from crosshand.sim.backend import ti`: taichi, imported when first used (see above)."""
+
+    @staticmethod
+    def func(fn: Any) -> LazyFunc:
+        return LazyFunc(fn)
+
+    @staticmethod
+    def template() -> _TemplateMarker:
+        return _TemplateMarker()
+
+    def __getattr__(self, name: str) -> Any:
+        import taichi
+
+        return getattr(taichi, name)
+
+    def __repr__(self) -> str:
+        return "<taichi, imported on first use>"
+
+
+ti: Any = _LazyTaichi()

@@ -1,4 +1,13 @@
-"""Per-scene parameters: the run-time side shared by materials and effects.
+"""Per-scene parameters: declared once, the run-time side shared by materials and effects.
+
+A run-time parameter is a dataclass field declared with `param` (its default, unit, validity
+interval and, for effects, the value that turns the effect off):
+
+    E: float = param(1.0e5, "Pa", bounds=(0.0, 1e12))                 # Young's modulus
+    rate: float = param(1.0, "1/s", bounds=(0.0, 1e9), off=0.0)      # damping rate
+
+`PARAMS`, `UNITS`, `BOUNDS` and `OFF` of the class are read from that field metadata (a class may
+still assign them by hand; the metadata is then ignored for that name).
 
 Every float parameter named in a class's `PARAMS` lives, once the solver builds the object, in a
 Taichi field with one value per scene (shape [B] for a scalar, [B, k] for a k-vector). Kernels read
@@ -13,6 +22,7 @@ kernel reads one value per scene instead of recomputing it for every particle or
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any, ClassVar, Sequence
@@ -47,19 +57,92 @@ class ModelInfo:
         return tuple(self.lo[d] + (self.res[d] - 1 - self.padding) * self.dx for d in range(3))  # type: ignore[return-value]
 
 
-class ParamHost:
-    """Mixin: per-scene Taichi fields for the parameters listed in PARAMS.
+PARAM_KEY = "crosshand.param"  # the dataclass field metadata key that marks a run-time parameter
 
-    Subclasses declare
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """What `param` records about one run-time parameter."""
+
+    unit: str                                  # SI unit ("-" for dimensionless)
+    bounds: tuple[float, float] | None = None  # validity interval, checked on every set
+    off: Any = None                            # value that makes an effect a no-op (None: none)
+    doc: str = ""
+
+
+def param(default: Any, unit: str, *, bounds: tuple[float, float] | None = None, off: Any = None,
+          doc: str = "") -> Any:
+    """A dataclass field that is a per-scene run-time parameter (a float or a float k-vector).
+
+    default: the initial value for every scene (a tuple for a vector; None where `resolve` fills
+    it from the model); unit: its SI unit; bounds: (lo, hi) checked on every set; off: the value
+    at which the effect does nothing (effects' `off_values()` collects them)."""
+    spec = ParamSpec(unit=unit, bounds=None if bounds is None else (float(bounds[0]), float(bounds[1])),
+                     off=off, doc=doc)
+    if isinstance(default, list):
+        value = list(default)
+        return dataclasses.field(default_factory=lambda: list(value), metadata={PARAM_KEY: spec})
+    return dataclasses.field(default=default, metadata={PARAM_KEY: spec})
+
+
+_SPECS: dict[type, dict[str, ParamSpec]] = {}
+
+
+def param_specs(cls: type) -> dict[str, ParamSpec]:
+    """{name: ParamSpec} of the `param` fields of a dataclass, in field order (cached per class)."""
+    cached = _SPECS.get(cls)
+    if cached is not None:
+        return cached
+    specs: dict[str, ParamSpec] = {}
+    if dataclasses.is_dataclass(cls):
+        for f in dataclasses.fields(cls):
+            spec = f.metadata.get(PARAM_KEY)
+            if spec is not None:
+                specs[f.name] = spec
+    if "__dataclass_fields__" in cls.__dict__:  # the class's own @dataclass ran: final
+        _SPECS[cls] = specs
+    return specs
+
+
+class _FromFields:
+    """A class attribute read from the `param` metadata (PARAMS, UNITS, BOUNDS, OFF)."""
+
+    def __init__(self, what: str):
+        self.what = what
+
+    def __get__(self, obj: Any, owner: type) -> Any:
+        specs = param_specs(owner)
+        if self.what == "PARAMS":
+            return tuple(specs)
+        if self.what == "UNITS":
+            return {k: s.unit for k, s in specs.items()}
+        if self.what == "BOUNDS":
+            return {k: s.bounds for k, s in specs.items() if s.bounds is not None}
+        return {k: s.off for k, s in specs.items() if s.off is not None}
+
+
+class ParamHost:
+    """Mixin: per-scene Taichi fields for the run-time parameters (the `param` fields).
+
+    Derived from the field metadata (one declaration per parameter):
         PARAMS: names of float (or float-vector) dataclass fields that are run-time parameters
         UNITS:  unit of each parameter (documentation and reports)
-        BOUNDS: optional (lo, hi) validity interval of a parameter, checked on every set
+        BOUNDS: (lo, hi) validity interval of a parameter, checked on every set
+        OFF:    the value of a parameter that turns an effect off
     """
 
-    PARAMS: ClassVar[tuple[str, ...]] = ()
-    UNITS: ClassVar[dict[str, str]] = {}
-    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {}
+    PARAMS: ClassVar[tuple[str, ...]] = _FromFields("PARAMS")  # type: ignore[assignment]
+    UNITS: ClassVar[dict[str, str]] = _FromFields("UNITS")  # type: ignore[assignment]
+    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = _FromFields("BOUNDS")  # type: ignore[assignment]
+    OFF: ClassVar[dict[str, Any]] = _FromFields("OFF")  # type: ignore[assignment]
     DERIVED: ClassVar[tuple[str, ...]] = ()
+
+    @classmethod
+    def example(cls) -> "ParamHost":
+        """A valid instance for the contract tests (every registered class is checked with it).
+        Default: the class's defaults; a class whose defaults are not a usable config (a collider
+        set needs shapes) overrides this."""
+        return cls()
 
     def derive(self, values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Per-scene derived quantities from the current parameter values ({param: [B] or [B, k]

@@ -19,14 +19,17 @@ from typing import Any, Callable, Optional, Sequence
 import draccus
 import numpy as np
 
+from draccus.choice_types import ChoiceType
+
 from crosshand.core.errors import ConfigError
+from crosshand.core.registry import Registry, RegistryChoice
 from crosshand.sim.mpm.config import SolverConfig
 from crosshand.sim.mpm.particles import ParticleSet, assemble_state, from_points, sample_box, sample_cylinder, sample_sphere
 from crosshand.sim.mpm.state import MPMState
 
 
 @dataclass
-class Body(draccus.ChoiceRegistry):
+class Body(RegistryChoice, ChoiceType, registry=Registry("body")):
     """A volume of particles of one material (YAML: `type: box`)."""
 
     material: str = "plasticine"                        # material instance name
@@ -41,7 +44,7 @@ class Body(draccus.ChoiceRegistry):
         return self.spacing if self.spacing else dx / 2
 
 
-@Body.register_subclass("box")
+@Body.register("box")
 @dataclass
 class BoxBody(Body):
     center: tuple[float, float, float] = (0.0, 0.0, 0.0)   # [m]
@@ -51,7 +54,7 @@ class BoxBody(Body):
         return sample_box(self.center, self.size, self._s(dx), self.jitter, rng)
 
 
-@Body.register_subclass("sphere")
+@Body.register("sphere")
 @dataclass
 class SphereBody(Body):
     center: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -61,7 +64,7 @@ class SphereBody(Body):
         return sample_sphere(self.center, self.radius, self._s(dx), self.jitter, rng)
 
 
-@Body.register_subclass("cylinder")
+@Body.register("cylinder")
 @dataclass
 class CylinderBody(Body):
     center: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -73,7 +76,7 @@ class CylinderBody(Body):
         return sample_cylinder(self.center, self.radius, self.height, self._s(dx), self.axis, self.jitter, rng)
 
 
-@Body.register_subclass("points")
+@Body.register("points")
 @dataclass
 class PointsBody(Body):
     path: str = ""        # .npy file of [n, 3] positions [m]; each point represents spacing^3
@@ -179,7 +182,9 @@ def load_scene_config(path: str | Path | None = None, overrides: Sequence[str] =
     source = (str(path) if path else "defaults") + (" + overrides" if overrides else "")
     try:
         return decode_config(SceneConfig, data, source)
-    except (draccus.utils.DraccusException, ConfigError) as e:
+    except ConfigError:
+        raise  # already names the source
+    except draccus.utils.DraccusException as e:
         raise ConfigError(f"{source}: {e}{_root_cause(e)}") from None
 
 

@@ -17,7 +17,7 @@ from typing import Any, Sequence, TypeVar
 
 import yaml
 
-from crosshand.core.errors import ConfigError
+from crosshand.core.errors import ConfigError, CrosshandError
 
 C = TypeVar("C")
 
@@ -79,9 +79,11 @@ def decode_config(cls: type[C], data: dict[str, Any], source: str = "config") ->
         cfg = draccus.decode(cls, data)
     except (DecodingError, ParsingError) as e:
         # a config class's own validation error (raised inside draccus) is the clearer message
+        # (an unknown `type:` is the registry's RegistryError, which lists the known keys)
         cause = e.__cause__ or e.__context__
-        if isinstance(cause, ConfigError):
-            raise ConfigError(f"{source}: {cause}") from None
+        if isinstance(cause, CrosshandError):
+            where = ".".join(str(k) for k in getattr(e, "key_path", ()) or ())
+            raise ConfigError(f"{source}: {where + ': ' if where else ''}{cause}") from None
         raise ConfigError(f"{source}: {e}") from None
     except (TypeError, ValueError) as e:
         raise ConfigError(f"{source}: {e}") from None

@@ -1,34 +1,33 @@
 """Template for a new effect: copy to sim/effects/<your_effect>.py (or your own package), rename,
 fill in the physics, register, and ship the tests listed in sim/effects/README.md.
+The numbered comments are the README's steps.
 
 This example is a constant horizontal wind drag on the grid: dv/dt = k (u_wind - v).
 """
 from dataclasses import dataclass  # no "from __future__ import annotations": taichi reads annotations
-from typing import Any, ClassVar
+from typing import ClassVar
 
-import taichi as ti
-
+from crosshand.sim.backend import ti  # taichi, imported when a solver first compiles the hook
 from crosshand.sim.effects.base import Effect
+from crosshand.sim.params import param
 
 
-# @Effect.register_subclass("wind")      # 1. pick a registry key (YAML: `type: wind`); uncomment
+# 4. register: under a key (YAML: `type: wind`); uncomment in your copy
+# @Effect.register("wind")
 @dataclass
 class WindTemplate(Effect):
-    # 2. parameters in SI units: floats or float 3-vectors become per-scene run-time parameters
-    #    when listed in PARAMS; anything else (str, int, list of str) is static (compiled in)
-    coefficient: float = 1.0                                # k [1/s]
-    wind: tuple[float, float, float] = (1.0, 0.0, 0.0)      # u_wind [m/s]
+    # 2. parameters: each run-time parameter once, default, SI unit, validity interval, the value
+    #    that turns the effect off (floats or float 3-vectors, per scene once built); other fields (str, int,
+    #    lists of str) are static options, compiled in
+    coefficient: float = param(1.0, "1/s", bounds=(0.0, 1e9), off=0.0, doc="drag coefficient k")
+    wind: tuple[float, float, float] = param((1.0, 0.0, 0.0), "m/s", doc="wind velocity u_wind")
 
-    STAGE: ClassVar[str] = "grid"        # 3. "grid" (node velocities) or "particle" (particle x, v)
-    ORDER: ClassVar[int] = 0             #    0: a force; 100: a boundary / collider (runs after forces)
-    PARAMS: ClassVar[tuple[str, ...]] = ("coefficient", "wind")
-    UNITS: ClassVar[dict[str, str]] = {"coefficient": "1/s", "wind": "m/s"}
-    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {"coefficient": (0.0, 1e9)}
+    # 2. parameters: also the stage and the order within it
+    STAGE: ClassVar[str] = "grid"        # "grid" (node velocities) or "particle" (particle x, v)
+    ORDER: ClassVar[int] = 0             # 0: a force; 100: a boundary / collider (runs after forces)
 
-    def off_values(self) -> dict[str, Any]:   # 4. the parameter values that make it a no-op
-        return {"coefficient": 0.0}
-
-    @ti.func                                  # 5. the kernel hook (inlined into the substep kernel)
+    # 3. hooks: the kernel hook (inlined into the substep kernel); off_values() comes from `off=`
+    @ti.func
     def apply_grid(self, b, I, x, v, m, dt, t, alpha):
         k = self.prm.coefficient[b]
         u = self.prm.wind[b]

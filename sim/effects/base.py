@@ -1,15 +1,19 @@
 """The effect contract: gravity, walls, damping, adhesion, colliders and an author's new effect are
 all the same kind of object.
 
-An effect is a config dataclass (a draccus choice: YAML `type: gravity`) with
+An effect is a config dataclass (a registry choice: YAML `type: gravity`) with
   STAGE           "grid" (acts on grid-node velocities after P2G), "particle" (acts on particle
                   x, v after G2P) or "both" (both hooks run: e.g. a collider's grid projection and
                   its particle-level correction)
   ORDER           position within its stage: forces (0) before boundaries and colliders (100);
                   equal ORDERs keep the scene's config order
-  PARAMS          float (or float-vector) run-time parameters, one value per scene once built
-                  (`self.prm.<param>[b]`), settable with `solver.set_param("<name>.<param>", [B])`
-  off_values()    parameter values that make the effect a no-op (diagnosis fits from there)
+  param fields    float (or float-vector) run-time parameters declared with
+                  `crosshand.sim.params.param(default, unit, bounds=..., off=...)`, one value per
+                  scene once built (`self.prm.<param>[b]`), settable with
+                  `solver.set_param("<name>.<param>", [B])`; PARAMS / UNITS / BOUNDS / OFF are read
+                  from that declaration
+  off_values()    parameter values that make the effect a no-op (diagnosis fits from there);
+                  default: the declared `off` values
   active          initial value of the per-scene run-time flag `self.active_flag[b]` (a Taichi
                   field: `solver.set_active(name, mask)` toggles it without recompiling; an inactive
                   effect costs the kernel one branch)
@@ -38,22 +42,28 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-import draccus
 import numpy as np
-import taichi as ti
+from draccus.choice_types import ChoiceType
 
 from crosshand.core.errors import ConfigError
+from crosshand.core.registry import Registry, RegistryChoice
+from crosshand.sim.backend import ti
 from crosshand.sim.params import ModelInfo, ParamHost
+
+EFFECTS: Registry[type] = Registry("effect", entry_point_group="crosshand.effects")
 
 
 @dataclass
-class Effect(ParamHost, draccus.ChoiceRegistry):
-    """Base of all effects. Subclasses: register with `@Effect.register_subclass("key")`."""
+class Effect(ParamHost, RegistryChoice, ChoiceType, registry=EFFECTS):
+    """Base of all effects. Subclasses: register with `@Effect.register("key")`."""
 
     active: bool = True  # initial run-time flag for every scene
 
     STAGE: ClassVar[str] = "grid"
     ORDER: ClassVar[int] = 0
+    # True: at off_values() the effect does nothing (a force at zero strength). False: the off values
+    # only switch off one ingredient (a wall at friction 0 is still a wall); say so in the class doc.
+    OFF_IS_NO_OP: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
         if self.STAGE not in ("grid", "particle", "both"):
@@ -68,13 +78,10 @@ class Effect(ParamHost, draccus.ChoiceRegistry):
                 raise ConfigError(f"{type(self).__name__}.{p} [{self.UNITS.get(p, '')}] must lie in "
                                   f"[{lo}, {hi}], got {v}")
 
-    @property
-    def key(self) -> str:
-        return Effect.get_choice_name(type(self))
-
     def off_values(self) -> dict[str, Any]:
-        """Parameter values that make this effect a no-op. {} if only the active flag turns it off."""
-        return {}
+        """Parameter values that make this effect a no-op (the declared `off` values). {} if only
+        the active flag turns it off."""
+        return dict(self.OFF)
 
     def max_speed(self) -> float:
         """Fastest speed [m/s] this effect imposes on the material (a moving collider), for the CFL check."""

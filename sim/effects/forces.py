@@ -2,27 +2,26 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
-import taichi as ti
 
 from crosshand.core.errors import ConfigError
+from crosshand.sim.backend import ti
 from crosshand.sim.effects.base import Effect
+from crosshand.sim.params import param
 
 
-@Effect.register_subclass("gravity")
+@Effect.register("gravity")
 @dataclass
 class Gravity(Effect):
     """v += dt g d / |d|: magnitude g [m/s^2] along direction d (any length, normalised, so a fitted
     tilt stays a direction). Off: g = 0. The acceleration vector g d / |d| is derived per scene on the
     host (`drv.accel`), not per grid node."""
 
-    g: float = 9.81
-    direction: tuple[float, float, float] = (0.0, 0.0, -1.0)
+    g: float = param(9.81, "m/s^2", off=0.0, doc="magnitude of the acceleration")
+    direction: tuple[float, float, float] = param((0.0, 0.0, -1.0), "-", doc="direction (any length)")
 
-    PARAMS: ClassVar[tuple[str, ...]] = ("g", "direction")
-    UNITS: ClassVar[dict[str, str]] = {"g": "m/s^2", "direction": "-"}
     DERIVED: ClassVar[tuple[str, ...]] = ("accel",)
 
     def derive(self, values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -37,28 +36,18 @@ class Gravity(Effect):
         if len(self.direction) != 3 or float(np.linalg.norm(self.direction)) == 0.0:
             raise ConfigError(f"gravity.direction must be a non-zero 3-vector, got {list(self.direction)}")
 
-    def off_values(self) -> dict[str, Any]:
-        return {"g": 0.0}
-
     @ti.func
     def apply_grid(self, b, I, x, v, m, dt, t, alpha):
         return v + dt * self.drv.accel[b]
 
 
-@Effect.register_subclass("damping")
+@Effect.register("damping")
 @dataclass
 class Damping(Effect):
     """Viscous (linear drag) damping of the material's velocity, dv/dt = -rate v, integrated exactly:
     v *= exp(-rate dt). Off: rate = 0."""
 
-    rate: float = 1.0
-
-    PARAMS: ClassVar[tuple[str, ...]] = ("rate",)
-    UNITS: ClassVar[dict[str, str]] = {"rate": "1/s"}
-    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {"rate": (0.0, 1e9)}
-
-    def off_values(self) -> dict[str, Any]:
-        return {"rate": 0.0}
+    rate: float = param(1.0, "1/s", bounds=(0.0, 1e9), off=0.0, doc="drag rate")
 
     @ti.func
     def apply_grid(self, b, I, x, v, m, dt, t, alpha):

@@ -9,11 +9,10 @@ beyond a face (x_d < lo_d, or x_d > hi_d) belongs to that wall.
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Optional  # no "from __future__ import annotations": taichi reads ti.template() annotations
 
-import taichi as ti
-
 from crosshand.core.errors import ConfigError
+from crosshand.sim.backend import ti
 from crosshand.sim.effects.base import Effect
-from crosshand.sim.params import ModelInfo
+from crosshand.sim.params import ModelInfo, param
 
 FACES = ("x-", "x+", "y-", "y+", "z-", "z+")
 MODES = ("sticky", "slip", "friction")
@@ -22,8 +21,8 @@ MODES = ("sticky", "slip", "friction")
 @dataclass
 class WallGeometry(Effect):
     faces: list[str] = field(default_factory=lambda: list(FACES))
-    lo: Optional[tuple[float, float, float]] = None   # [m]; None: grid wall cells
-    hi: Optional[tuple[float, float, float]] = None   # [m]; None: grid wall cells
+    lo: Optional[tuple[float, float, float]] = param(None, "m", doc="box corner; None: the grid's wall cells")
+    hi: Optional[tuple[float, float, float]] = param(None, "m", doc="box corner; None: the grid's wall cells")
 
     ORDER: ClassVar[int] = 100
 
@@ -48,7 +47,7 @@ class WallGeometry(Effect):
         return f"{'xyz'[d]}{'-' if side < 0 else '+'}" in self.faces
 
 
-@Effect.register_subclass("boundary")
+@Effect.register("boundary")
 @dataclass
 class Boundary(WallGeometry):
     """Walls that stop the material. mode:
@@ -58,12 +57,14 @@ class Boundary(WallGeometry):
                   to zero if that is more (static friction)
     Off values: friction = 0 (a frictionless wall; only the active flag removes the wall itself)."""
 
+    OFF_IS_NO_OP: ClassVar[bool] = False
     mode: str = "slip"
-    friction: float = 0.5              # Coulomb coefficient mu [-], used when mode = friction
+    friction: float = param(0.5, "-", bounds=(0.0, 1e6), doc="Coulomb coefficient mu, used when mode = friction")
 
-    PARAMS: ClassVar[tuple[str, ...]] = ("lo", "hi", "friction")
-    UNITS: ClassVar[dict[str, str]] = {"lo": "m", "hi": "m", "friction": "-"}
-    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {"friction": (0.0, 1e6)}
+    @classmethod
+    def example(cls) -> "Boundary":
+        """Coulomb walls on every face (the mode with an off value: friction 0)."""
+        return cls(mode="friction")
 
     def validate(self) -> None:
         super().validate()
@@ -105,7 +106,7 @@ class Boundary(WallGeometry):
         return v
 
 
-@Effect.register_subclass("adhesion")
+@Effect.register("adhesion")
 @dataclass
 class Adhesion(WallGeometry):
     """Stickiness to the walls: a tensile traction limit before separation (particle stage).
@@ -119,15 +120,9 @@ class Adhesion(WallGeometry):
     traction = 0. Use together with a boundary on the same faces (that one stops motion into the wall)."""
 
     faces: list[str] = field(default_factory=lambda: ["z-"])
-    traction: float = 100.0            # tensile strength of the bond [Pa]
+    traction: float = param(100.0, "Pa", bounds=(0.0, 1e12), off=0.0, doc="tensile strength of the bond")
 
     STAGE: ClassVar[str] = "particle"
-    PARAMS: ClassVar[tuple[str, ...]] = ("lo", "hi", "traction")
-    UNITS: ClassVar[dict[str, str]] = {"lo": "m", "hi": "m", "traction": "Pa"}
-    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {"traction": (0.0, 1e12)}
-
-    def off_values(self) -> dict[str, Any]:
-        return {"traction": 0.0}
 
     @ti.func
     def _hold(self, v, d: ti.template(), sign: ti.template(), dv_max):

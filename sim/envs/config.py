@@ -11,9 +11,11 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Optional, Sequence
 
-import draccus
+
+from draccus.choice_types import ChoiceType
 
 from crosshand.core.errors import ConfigError
+from crosshand.core.registry import Registry, RegistryChoice
 from crosshand.robots.sapien_hand import SapienHandConfig
 from crosshand.sim.coupling.config import CouplingConfig
 from crosshand.sim.effects import Effect
@@ -33,8 +35,11 @@ def _articulation_default() -> SapienHandConfig:
     return SapienHandConfig()
 
 
+ENVS: Registry[type] = Registry("env", entry_point_group="crosshand.envs")
+
+
 @dataclass
-class EnvConfig(draccus.ChoiceRegistry):
+class EnvConfig(RegistryChoice, ChoiceType, registry=ENVS):
     """What both tasks share: the hand, batching, time steps, observation sizes, the table."""
 
     hand: str = "ability"                   # any robots registry uid (ability, allegro, ..., human, procedural/<seed>)

@@ -1,5 +1,6 @@
 """Template for a new material: copy to sim/materials/<your_material>.py (or your own package),
 rename, write the physics, register, and ship the tests listed in sim/materials/README.md.
+The numbered comments are the README's steps.
 
 This example is compressible neo-Hookean elasticity:
     tau = mu (F F^T - I) + lambda log(J) I
@@ -8,24 +9,23 @@ from dataclasses import dataclass  # no "from __future__ import annotations": ta
 from typing import ClassVar
 
 import numpy as np
-import taichi as ti
 
-from crosshand.sim.materials.base import Material, lame, p_wave_speed
+from crosshand.sim.backend import ti  # taichi, imported when a solver first compiles the hooks
+from crosshand.sim.materials.base import DENSITY_BOUNDS, E_BOUNDS, NU_BOUNDS, Material, lame, p_wave_speed
+from crosshand.sim.params import param
 
 
-# @Material.register_subclass("neo_hookean")      # 1. a registry key (YAML: `type: neo_hookean`); uncomment
+# 4. register: under a key (YAML: `type: neo_hookean`); uncomment in your copy
+# @Material.register("neo_hookean")
 @dataclass
 class NeoHookeanTemplate(Material):
-    # 2. parameters in SI units; the ones in PARAMS become per-scene run-time parameters
-    density: float = 1000.0          # [kg/m^3]
-    E: float = 1.0e5                 # Young's modulus [Pa]
-    nu: float = 0.3                  # Poisson ratio [-]
+    # 2. parameters: each run-time parameter once, default, SI unit, validity interval (per scene)
+    density: float = param(1000.0, "kg/m^3", bounds=DENSITY_BOUNDS)
+    E: float = param(1.0e5, "Pa", bounds=E_BOUNDS, doc="Young's modulus")
+    nu: float = param(0.3, "-", bounds=NU_BOUNDS, doc="Poisson ratio")
 
-    PARAMS: ClassVar[tuple[str, ...]] = ("density", "E", "nu")
-    UNITS: ClassVar[dict[str, str]] = {"density": "kg/m^3", "E": "Pa", "nu": "-"}
-    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {"density": (1e-6, 1e6), "E": (0.0, 1e12),
-                                                        "nu": (-0.99, 0.499)}
-    INITIAL_JP: ClassVar[float] = 1.0            # 3. the scalar plastic state at rest, and its meaning
+    # 2. parameters: the scalar plastic state Jp of a new particle, and its meaning
+    INITIAL_JP: ClassVar[float] = 1.0
     JP_MEANING: ClassVar[str] = "unused (1)"
     # optional: per-scene values the kernel needs, computed on the host whenever a parameter is set
     # (read as self.drv.<name>[b]; cheaper than recomputing them for every particle)
@@ -35,10 +35,13 @@ class NeoHookeanTemplate(Material):
         mu, la = lame(values["E"], values["nu"])
         return {"mu": mu, "la": la}
 
-    def wave_speed(self) -> np.ndarray:          # 4. the fastest elastic wave [m/s] per scene
+    # 2. parameters: the fastest elastic wave [m/s] per scene (the solver's time-step limit)
+    def wave_speed(self) -> np.ndarray:
+        # the small-strain P-wave speed sqrt((lambda + 2 mu) / rho) of neo-Hookean at rest
         return p_wave_speed(self.value("E"), self.value("nu"), self.value("density"))
 
-    @ti.func                                     # 5. the hooks: return mapping (none here) and stress
+    # 3. hooks: the return mapping (none for an elastic model) and the Kirchhoff stress
+    @ti.func
     def project(self, F_trial, Jp, b):
         return F_trial, Jp
 

@@ -1,7 +1,7 @@
 """The material contract: one dataclass per constitutive model, dispatched at compile time.
 
-A material is a config dataclass (a draccus choice: YAML `type: von_mises`) whose float parameters in
-`PARAMS` become per-scene Taichi fields once the solver builds it (`self.prm.<param>[b]`), plus two
+A material is a config dataclass (a registry choice: YAML `type: von_mises`) whose `param` fields
+(unit, bounds, declared once; see crosshand.sim.params) become per-scene Taichi fields once the solver builds it (`self.prm.<param>[b]`), plus two
 `@ti.func` hooks that the P2G kernel inlines for the particles of this material:
 
     project(F_trial, Jp, b) -> (F, Jp)     plastic return mapping of the trial deformation gradient
@@ -20,23 +20,28 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-import draccus
 import numpy as np
-import taichi as ti
+from draccus.choice_types import ChoiceType
 
 from crosshand.core.errors import ConfigError
-from crosshand.sim.params import ParamHost
+from crosshand.core.registry import Registry, RegistryChoice
+from crosshand.sim.backend import ti
+from crosshand.sim.params import ParamHost, param
+
+MATERIALS: Registry[type] = Registry("material", entry_point_group="crosshand.materials")
+
+DENSITY_BOUNDS = (1e-6, 1e6)  # [kg/m^3]
+E_BOUNDS = (0.0, 1e12)        # Young's modulus [Pa]
+NU_BOUNDS = (-0.99, 0.499)    # Poisson ratio [-] (0.5 is incompressible: lambda infinite)
 
 
 @dataclass
-class Material(ParamHost, draccus.ChoiceRegistry):
-    """Base of all materials. Subclasses: register with `@Material.register_subclass("key")`."""
+class Material(ParamHost, RegistryChoice, ChoiceType, registry=MATERIALS):
+    """Base of all materials. Subclasses: register with `@Material.register("key")`."""
 
-    density: float = 1000.0  # rest mass density rho [kg/m^3]; particle mass = rho * V0
+    # rest mass density rho; particle mass = rho * V0
+    density: float = param(1000.0, "kg/m^3", bounds=DENSITY_BOUNDS)
 
-    PARAMS: ClassVar[tuple[str, ...]] = ("density",)
-    UNITS: ClassVar[dict[str, str]] = {"density": "kg/m^3"}
-    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {"density": (1e-6, 1e6)}
     # initial value of the scalar plastic state Jp for new particles
     INITIAL_JP: ClassVar[float] = 1.0
     # what Jp means for this material (reports, docs)
@@ -53,10 +58,6 @@ class Material(ParamHost, draccus.ChoiceRegistry):
                 if np.any(v < lo) or np.any(v > hi):
                     raise ConfigError(f"{type(self).__name__}.{p} [{self.UNITS.get(p, '')}] must lie in "
                                       f"[{lo}, {hi}], got {getattr(self, p)}")
-
-    @property
-    def key(self) -> str:
-        return Material.get_choice_name(type(self))
 
     # ---- host side --------------------------------------------------------------------------
     def wave_speed(self) -> np.ndarray:

@@ -16,25 +16,21 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
-import taichi as ti
 
-from crosshand.sim.materials.base import Material, lame, p_wave_speed
+from crosshand.sim.backend import ti
+from crosshand.sim.materials.base import DENSITY_BOUNDS, E_BOUNDS, NU_BOUNDS, Material, lame, p_wave_speed
 from crosshand.sim.materials.hencky import HenckyPlastic
+from crosshand.sim.params import param
 
 
-@Material.register_subclass("drucker_prager")
+@Material.register("drucker_prager")
 @dataclass
 class DruckerPrager(HenckyPlastic):
     # Klar et al. 2016 sand: rho 2200 kg/m^3, E 3.537e5 Pa, nu 0.3 (soft, for a usable dt)
-    density: float = 2200.0          # [kg/m^3]
-    E: float = 3.537e5               # Young's modulus [Pa]
-    nu: float = 0.3                  # Poisson ratio [-]
-    friction_angle: float = 30.0     # internal friction angle phi [deg]
-
-    PARAMS: ClassVar[tuple[str, ...]] = ("density", "E", "nu", "friction_angle")
-    UNITS: ClassVar[dict[str, str]] = {"density": "kg/m^3", "E": "Pa", "nu": "-", "friction_angle": "deg"}
-    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {"density": (1e-6, 1e6), "E": (0.0, 1e12),
-                                                        "nu": (-0.99, 0.499), "friction_angle": (0.0, 89.0)}
+    density: float = param(2200.0, "kg/m^3", bounds=DENSITY_BOUNDS)
+    E: float = param(3.537e5, "Pa", bounds=E_BOUNDS, doc="Young's modulus")
+    nu: float = param(0.3, "-", bounds=NU_BOUNDS, doc="Poisson ratio")
+    friction_angle: float = param(30.0, "deg", bounds=(0.0, 89.0), doc="internal friction angle phi")
     JP_MEANING: ClassVar[str] = "accumulated plastic volume ratio (1 at rest)"
     # per scene (host side, once per set_param): Lame mu, lambda [Pa] and the cone coefficient
     # (3 lambda + 2 mu) / (2 mu) alpha of dgamma = ||eps_hat|| + cone tr(eps)

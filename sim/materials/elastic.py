@@ -8,22 +8,18 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
-import taichi as ti
 
-from crosshand.sim.materials.base import Material, lame, p_wave_speed
+from crosshand.sim.backend import ti
+from crosshand.sim.materials.base import DENSITY_BOUNDS, E_BOUNDS, NU_BOUNDS, Material, lame, p_wave_speed
+from crosshand.sim.params import param
 
 
-@Material.register_subclass("fixed_corotated")
+@Material.register("fixed_corotated")
 @dataclass
 class FixedCorotated(Material):
-    density: float = 1000.0          # [kg/m^3]
-    E: float = 1.0e5                 # Young's modulus [Pa]
-    nu: float = 0.3                  # Poisson ratio [-]
-
-    PARAMS: ClassVar[tuple[str, ...]] = ("density", "E", "nu")
-    UNITS: ClassVar[dict[str, str]] = {"density": "kg/m^3", "E": "Pa", "nu": "-"}
-    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {"density": (1e-6, 1e6), "E": (0.0, 1e12),
-                                                        "nu": (-0.99, 0.499)}
+    density: float = param(1000.0, "kg/m^3", bounds=DENSITY_BOUNDS)
+    E: float = param(1.0e5, "Pa", bounds=E_BOUNDS, doc="Young's modulus")
+    nu: float = param(0.3, "-", bounds=NU_BOUNDS, doc="Poisson ratio")
     DERIVED: ClassVar[tuple[str, ...]] = ("mu", "la")  # Lame parameters per scene [Pa], host side
 
     def derive(self, values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

@@ -8,25 +8,20 @@ Limits: wave speed c = sqrt(K / rho); explicit viscosity needs dt < rho dx^2 / (
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
-
 import numpy as np
-import taichi as ti
 
-from crosshand.sim.materials.base import Material
+from crosshand.sim.backend import ti
+from crosshand.sim.materials.base import DENSITY_BOUNDS, Material
+from crosshand.sim.params import param
 
 
-@Material.register_subclass("fluid")
+@Material.register("fluid")
 @dataclass
 class WeaklyCompressibleFluid(Material):
-    density: float = 1000.0          # [kg/m^3]
-    bulk_modulus: float = 2.0e5      # K [Pa] (water's 2.2e9 would need a tiny dt; weakly compressible)
-    viscosity: float = 0.0           # dynamic viscosity mu_v [Pa s]
-
-    PARAMS: ClassVar[tuple[str, ...]] = ("density", "bulk_modulus", "viscosity")
-    UNITS: ClassVar[dict[str, str]] = {"density": "kg/m^3", "bulk_modulus": "Pa", "viscosity": "Pa s"}
-    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {"density": (1e-6, 1e6), "bulk_modulus": (0.0, 1e12),
-                                                        "viscosity": (0.0, 1e9)}
+    density: float = param(1000.0, "kg/m^3", bounds=DENSITY_BOUNDS)
+    # K (water's 2.2e9 would need a tiny dt; weakly compressible)
+    bulk_modulus: float = param(2.0e5, "Pa", bounds=(0.0, 1e12), doc="bulk modulus K")
+    viscosity: float = param(0.0, "Pa s", bounds=(0.0, 1e9), doc="dynamic viscosity mu_v")
 
     def wave_speed(self) -> np.ndarray:
         return np.sqrt(self.value("bulk_modulus") / self.value("density"))

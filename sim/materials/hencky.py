@@ -9,8 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import taichi as ti
-
+from crosshand.sim.backend import ti
 from crosshand.sim.materials.base import Material, compose, hencky_stress, svd_log_strain
 
 

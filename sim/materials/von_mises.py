@@ -30,30 +30,25 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
-import taichi as ti
 
-from crosshand.sim.materials.base import Material, lame, p_wave_speed
+from crosshand.sim.backend import ti
+from crosshand.sim.materials.base import DENSITY_BOUNDS, E_BOUNDS, NU_BOUNDS, Material, lame, p_wave_speed
 from crosshand.sim.materials.hencky import HenckyPlastic
+from crosshand.sim.params import param
 
 SQRT_2_3 = float(np.sqrt(2.0 / 3.0))
 
 
-@Material.register_subclass("von_mises")
+@Material.register("von_mises")
 @dataclass
 class VonMises(HenckyPlastic):
-    density: float = 1500.0          # [kg/m^3]
-    E: float = 2.0e5                 # Young's modulus [Pa]
-    nu: float = 0.3                  # Poisson ratio [-]
-    yield_stress: float = 5.0e3      # uniaxial initial yield stress sigma_y [Pa]
-    hardening: float = 0.0           # linear hardening modulus d sigma_y / d eps_p [Pa]
-    viscosity: float = 0.0           # rate-dependent yield: d sigma_y / d(eps_p rate) [Pa s]; 0 = off
-
-    PARAMS: ClassVar[tuple[str, ...]] = ("density", "E", "nu", "yield_stress", "hardening", "viscosity")
-    UNITS: ClassVar[dict[str, str]] = {"density": "kg/m^3", "E": "Pa", "nu": "-", "yield_stress": "Pa",
-                                       "hardening": "Pa", "viscosity": "Pa s"}
-    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {"density": (1e-6, 1e6), "E": (0.0, 1e12),
-                                                        "nu": (-0.99, 0.499), "yield_stress": (0.0, 1e12),
-                                                        "hardening": (0.0, 1e12), "viscosity": (0.0, 1e12)}
+    density: float = param(1500.0, "kg/m^3", bounds=DENSITY_BOUNDS)
+    E: float = param(2.0e5, "Pa", bounds=E_BOUNDS, doc="Young's modulus")
+    nu: float = param(0.3, "-", bounds=NU_BOUNDS, doc="Poisson ratio")
+    yield_stress: float = param(5.0e3, "Pa", bounds=(0.0, 1e12), doc="uniaxial initial yield stress sigma_y")
+    hardening: float = param(0.0, "Pa", bounds=(0.0, 1e12), doc="linear hardening modulus d sigma_y / d eps_p")
+    viscosity: float = param(0.0, "Pa s", bounds=(0.0, 1e12),
+                             doc="rate-dependent yield d sigma_y / d(eps_p rate); 0 = off")
     INITIAL_JP: ClassVar[float] = 0.0
     JP_MEANING: ClassVar[str] = "accumulated equivalent plastic strain eps_p (0 at rest)"
     # per scene, from E, nu, hardening, viscosity and the substep dt (host side, once per set_param):

@@ -6,16 +6,13 @@ substep costs one launch.
 
 Layout (B scenes, N padded particles per scene, grid res = (R0, R1, R2)):
     particles P.x, P.v [B, N] 3-vectors; P.C, P.F [B, N] 3x3; P.Jp, P.vol [B, N] f32;
-              P.mat, P.active [B, N] i32 (memory order: see solver.Layout.scene_fastest);
+              P.mat, P.active [B, N] i32;
               P.hi [] i32: 1 + the highest active particle index over the scenes (particle loops
               run over [0, hi) only, see particle_at)
-    grid      G.packed False: G.v [B, R0, R1, R2] 3-vectors (momentum after P2G, velocity after the
-              grid stage), G.m [B, R0, R1, R2] f32;  G.packed True: G.vm [B, R0, R1, R2] 4-vectors
-              (v, m) in one 16-byte record per node. G.loop is the field the grid loops run over.
-              G.tb > 0: G.touched [B, ceil(R / tb)...] i32 stamps of the tb^3-node blocks P2G wrote
-              in, G.stamp [] i32 the current stamp (see _advance_stamp).
-`geo` carries compile-time constants: dx, inv_dx, lo (3 floats), res (3 ints), block_dim (GPU
-threads per block of the particle loops, 0: Taichi's default).
+    grid      G.v [B, R0, R1, R2] 3-vectors (momentum after P2G, velocity after the grid stage),
+              G.m [B, R0, R1, R2] f32. G.tb > 0: G.touched [B, ceil(R / tb)...] i32 stamps of the
+              tb^3-node blocks P2G wrote in, G.stamp [] i32 the current stamp (see _advance_stamp).
+`geo` carries compile-time constants: dx, inv_dx, lo (3 floats), res (3 ints).
 """
 
 import taichi as ti
@@ -40,40 +37,8 @@ def particle_at(P: ti.template(), i):
     """Scene and particle of flat index i of a particle loop `for i in range(P.B * P.hi[None])`.
     Why not `for b, p in P.x`: a struct-for covers all N padded slots, and Taichi's CPU backend
     splits it into contiguous chunks, so when the active particles are a prefix (an env padded
-    for its largest object) one thread gets them all (a toy kernel over 1854 active of 28358
-    slots on 2 threads: 78.8 ms as a struct-for, 38.8 ms as this range-for)."""
-    b, p = 0, 0
-    if ti.static(P.scene_fastest):  # consecutive i: the same particle of consecutive scenes
-        b, p = i % P.B, i // P.B
-    else:
-        b, p = i // P.hi[None], i % P.hi[None]
-    return b, p
-
-
-@ti.func
-def _particle_loop_config(geo: ti.template()):
-    if ti.static(geo.block_dim > 0):
-        ti.loop_config(block_dim=geo.block_dim)
-
-
-@ti.func
-def _scatter(G: ti.template(), b, node, mv, m):
-    if ti.static(G.packed):
-        G.vm[b, node[0], node[1], node[2]] += ti.Vector([mv[0], mv[1], mv[2], m])
-    else:
-        G.v[b, node[0], node[1], node[2]] += mv
-        G.m[b, node[0], node[1], node[2]] += m
-
-
-@ti.func
-def _node_velocity(G: ti.template(), b, i, j, k):
-    v = ti.Vector([0.0, 0.0, 0.0])
-    if ti.static(G.packed):
-        vm = G.vm[b, i, j, k]
-        v = ti.Vector([vm[0], vm[1], vm[2]])
-    else:
-        v = G.v[b, i, j, k]
-    return v
+    for its largest object) one thread gets them all (docs/benchmarks.md, "particle loops")."""
+    return i // P.hi[None], i % P.hi[None]
 
 
 @ti.func
@@ -82,8 +47,7 @@ def _block_live(G: ti.template(), b, i, j, k, stamp):
     whose stamp is the current one (every P2G write stamps its block). Each clear first advances
     the stamp, zeroes the blocks stamped with the previous value and leaves every other block (all
     zero already) alone; the grid stage visits only blocks stamped now. So the full-grid passes
-    read one cached i32 per block instead of every node's 16 bytes (batch b of the benchmark has
-    ~5% of its 256 x 32^3 nodes in use)."""
+    read one cached i32 per block instead of every node's 16 bytes where most blocks are empty."""
     live = True
     if ti.static(G.tb > 0):
         live = G.touched[b, i // G.tb, j // G.tb, k // G.tb] == stamp
@@ -107,20 +71,16 @@ def _advance_stamp(G: ti.template()):
 @ti.func
 def clear_grid(G: ti.template()):
     _advance_stamp(G)
-    for b, i, j, k in G.loop:
+    for b, i, j, k in G.m:
         if _block_live(G, b, i, j, k, _stamp(G) - 1):
-            if ti.static(G.packed):
-                G.vm[b, i, j, k] = ti.Vector([0.0, 0.0, 0.0, 0.0])
-            else:
-                G.v[b, i, j, k] = ti.Vector([0.0, 0.0, 0.0])
-                G.m[b, i, j, k] = 0.0
+            G.v[b, i, j, k] = ti.Vector([0.0, 0.0, 0.0])
+            G.m[b, i, j, k] = 0.0
 
 
 @ti.func
 def p2g(P: ti.template(), G: ti.template(), materials: ti.template(), geo: ti.template(), dt):
     """Particle to grid: F_trial = (I + dt C) F, material update (return mapping + Kirchhoff stress
     tau), then scatter mass and MLS momentum m v + (m C - dt V0 4/dx^2 tau) (x_i - x_p)."""
-    _particle_loop_config(geo)
     for i in range(P.B * P.hi[None]):
         b, p = particle_at(P, i)
         if P.active[b, p] != 0:
@@ -157,32 +117,27 @@ def p2g(P: ti.template(), G: ti.template(), materials: ti.template(), geo: ti.te
                 offset = ti.Vector([i, j, k])
                 dpos = (ti.cast(offset, ti.f32) - fr) * geo.dx
                 weight = w[i][0] * w[j][1] * w[k][2]
-                _scatter(G, b, base + offset, weight * (mv + affine @ dpos), weight * mass)
+                node = base + offset
+                G.v[b, node[0], node[1], node[2]] += weight * (mv + affine @ dpos)
+                G.m[b, node[0], node[1], node[2]] += weight * mass
 
 
 @ti.func
 def grid_update(G: ti.template(), effects: ti.template(), geo: ti.template(), dt, t, alpha):
     """Momentum -> velocity, then the grid-stage effects in order (forces, then walls/colliders).
     An effect whose per-scene flag is off costs one branch."""
-    for b, i, j, k in G.loop:
+    for b, i, j, k in G.m:
         m = 0.0
         if _block_live(G, b, i, j, k, _stamp(G)):
-            if ti.static(G.packed):
-                m = G.vm[b, i, j, k][3]
-            else:
-                m = G.m[b, i, j, k]
+            m = G.m[b, i, j, k]
         if m > 0.0:
-            v = _node_velocity(G, b, i, j, k) / m
+            v = G.v[b, i, j, k] / m
             I = ti.Vector([i, j, k])
             x = ti.Vector(geo.lo) + ti.cast(I, ti.f32) * geo.dx
             for e in ti.static(effects):
                 if e.active_flag[b] != 0:
                     v = e.apply_grid(b, I, x, v, m, dt, t, alpha)
-            if ti.static(G.packed):
-                for d in ti.static(range(3)):  # the mass stays
-                    G.vm[b, i, j, k][d] = v[d]
-            else:
-                G.v[b, i, j, k] = v
+            G.v[b, i, j, k] = v
 
 
 @ti.func
@@ -204,7 +159,6 @@ def g2p(P: ti.template(), G: ti.template(), materials: ti.template(), effects: t
         geo: ti.template(), dt, t, alpha):
     """Grid to particle: v = sum w v_i, C = 4/dx^2 sum w v_i (x_i - x_p)^T, x += dt v, then the
     particle-stage effects."""
-    _particle_loop_config(geo)
     for i in range(P.B * P.hi[None]):
         b, p = particle_at(P, i)
         if P.active[b, p] != 0:
@@ -216,7 +170,7 @@ def g2p(P: ti.template(), G: ti.template(), materials: ti.template(), effects: t
                 offset = ti.Vector([i, j, k])
                 dpos = ti.cast(offset, ti.f32) - fr
                 weight = w[i][0] * w[j][1] * w[k][2]
-                g_v = _node_velocity(G, b, base[0] + i, base[1] + j, base[2] + k)
+                g_v = G.v[b, base[0] + i, base[1] + j, base[2] + k]
                 new_v += weight * g_v
                 new_C += (4.0 * geo.inv_dx * weight) * g_v.outer_product(dpos)
             new_x = xp + dt * new_v

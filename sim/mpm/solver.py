@@ -32,43 +32,17 @@ from crosshand.sim.mpm.state import MPMState
 
 @dataclass(frozen=True)
 class Layout:
-    """Memory layout and launch shape of an engine's fields (no effect on results beyond the order
-    of float atomics). See sim/mpm/README.md, "Layout", for the measurements behind the defaults.
+    """Grid-pass option of an engine (no effect on results beyond the order of float atomics).
 
-    scene_fastest  particle fields stored particle-major, scene index fastest: consecutive GPU
-                   threads then take the same particle slot of consecutive scenes, so a warp's P2G
-                   atomics go to different grids instead of colliding on shared nodes. None: on
-                   CUDA when B > 1. False (default): dense [B, N], scene-major.
-    packed_grid    grid momentum and mass in one 4-vector per node (one 16-byte record) instead of
-                   a 3-vector field and a scalar field.
-    block_dim      GPU threads per block of the particle loops (0: Taichi's default).
     touched_block  edge (nodes) of the grid blocks P2G stamps, so the clear and the grid stage skip
-                   blocks no particle wrote in (0: every node every substep)."""
+                   blocks no particle wrote in (0: every node every substep). Its measured effect
+                   is in docs/benchmarks.md (MLS-MPM solver)."""
 
-    scene_fastest: bool | None = False
-    packed_grid: bool = False
-    block_dim: int = 0
     touched_block: int = 0
 
-    def resolved(self, arch_is_cuda: bool, batch: int) -> "Layout":
-        sf = self.scene_fastest
-        if sf is None:
-            sf = bool(arch_is_cuda and batch > 1)
-        return Layout(scene_fastest=sf, packed_grid=bool(self.packed_grid), block_dim=int(self.block_dim),
-                      touched_block=int(self.touched_block))
 
-
-# the layout new engines get; bench/mpm.py swaps it to measure alternatives. The defaults are the
-# measured-safe layout (the one the reference uses): the alternatives are tested for equal results
-# on CPU but their GPU speed is not yet measured (see sim/mpm/README.md, "Layout").
+# the layout new engines get; bench/mpm.py swaps it to measure alternatives
 LAYOUT = Layout()
-
-
-def _arch_is_cuda() -> bool:
-    from crosshand.sim import backend
-
-    ti = backend.require()
-    return ti.lang.impl.current_cfg().arch == ti.cuda
 
 
 def engine_key(config: SolverConfig, batch: int, n_particles: int, layout: Layout | None = None) -> tuple:
@@ -81,25 +55,21 @@ def engine_key(config: SolverConfig, batch: int, n_particles: int, layout: Layou
             tuple((n, e.static_signature()) for n, e in config.effects.items()))
 
 
-def _particle_fields(ti, B: int, N: int, scene_fastest: bool) -> SimpleNamespace:
+def _particle_fields(ti, B: int, N: int) -> SimpleNamespace:
     """x, v [B, N] 3-vectors; C, F [B, N] 3x3; Jp, vol f32; mat, active i32. Each field is its own
-    array (structure of arrays); scene_fastest places each as dense(N) -> dense(B)."""
+    array (structure of arrays), scene-major."""
 
     def make(kind: str, dtype):
         if kind == "s":
-            f = ti.field(dtype) if scene_fastest else ti.field(dtype, shape=(B, N))
-        elif kind == "v":
-            f = ti.Vector.field(3, dtype) if scene_fastest else ti.Vector.field(3, dtype, shape=(B, N))
-        else:
-            f = ti.Matrix.field(3, 3, dtype) if scene_fastest else ti.Matrix.field(3, 3, dtype, shape=(B, N))
-        if scene_fastest:
-            ti.root.dense(ti.j, N).dense(ti.i, B).place(f)
-        return f
+            return ti.field(dtype, shape=(B, N))
+        if kind == "v":
+            return ti.Vector.field(3, dtype, shape=(B, N))
+        return ti.Matrix.field(3, 3, dtype, shape=(B, N))
 
     hi = ti.field(ti.i32, shape=())  # particle loop bound (kernels.particle_at), set by set_state
     return SimpleNamespace(x=make("v", ti.f32), v=make("v", ti.f32), C=make("m", ti.f32), F=make("m", ti.f32),
                            Jp=make("s", ti.f32), vol=make("s", ti.f32), mat=make("s", ti.i32),
-                           active=make("s", ti.i32), hi=hi, B=B, scene_fastest=scene_fastest)
+                           active=make("s", ti.i32), hi=hi, B=B)
 
 
 class _Engine:
@@ -128,21 +98,15 @@ class _Engine:
         self.particle_effects = sorted((e for e in self.effects.values() if e.STAGE in ("particle", "both")),
                                        key=lambda e: (e.ORDER, order[e.name]))
         B, N, res = info.batch, n_particles, info.res
-        self.P = _particle_fields(ti, B, N, bool(layout.scene_fastest))
-        if layout.packed_grid:
-            vm = ti.Vector.field(4, ti.f32, shape=(B,) + res)
-            self.G = SimpleNamespace(packed=True, vm=vm, loop=vm)
-        else:
-            m = ti.field(ti.f32, shape=(B,) + res)
-            self.G = SimpleNamespace(packed=False, v=ti.Vector.field(3, ti.f32, shape=(B,) + res), m=m, loop=m)
+        self.P = _particle_fields(ti, B, N)
+        self.G = SimpleNamespace(v=ti.Vector.field(3, ti.f32, shape=(B,) + res), m=ti.field(ti.f32, shape=(B,) + res))
         tb = int(layout.touched_block)
         self.G.tb = tb
         if tb > 0:
             self.G.touched = ti.field(ti.i32, shape=(B,) + tuple(-(-r // tb) for r in res))
             self.G.touched.fill(-1)
             self.G.stamp = ti.field(ti.i32, shape=())
-        self.geo = SimpleNamespace(dx=info.dx, inv_dx=1.0 / info.dx, lo=info.lo, res=res,
-                                   block_dim=int(layout.block_dim))
+        self.geo = SimpleNamespace(dx=info.dx, inv_dx=1.0 / info.dx, lo=info.lo, res=res)
         for e in self.effects.values():
             e.bind_particles(self.P)
         self.report = ti.field(ti.i32, shape=(B, 9))  # see kernels.build_check
@@ -167,7 +131,7 @@ _POOL: dict[tuple, list[_Engine]] = {}
 
 
 def _acquire_engine(config: SolverConfig, info: ModelInfo, n_particles: int, owner: Any) -> tuple[_Engine, bool]:
-    layout = LAYOUT.resolved(_arch_is_cuda(), info.batch)
+    layout = LAYOUT
     key = engine_key(config, info.batch, n_particles, layout)
     for engine in _POOL.get(key, []):
         if engine.free():
@@ -366,13 +330,9 @@ class Solver:
 
     def grid_mass(self) -> np.ndarray:
         """[B, R0, R1, R2] node masses of the last P2G [kg]."""
-        if self.G.packed:
-            return np.ascontiguousarray(self.G.vm.to_numpy()[..., 3])
         return self.G.m.to_numpy()
 
     def grid_velocity(self) -> np.ndarray:
         """[B, R0, R1, R2, 3] node velocities after the last grid stage [m/s] (momenta between P2G
         and the grid stage when the stages run separately)."""
-        if self.G.packed:
-            return np.ascontiguousarray(self.G.vm.to_numpy()[..., :3])
         return self.G.v.to_numpy()

@@ -101,14 +101,13 @@ class MPMState:
         return MPMState(**out, time=states[0].time, substep=states[0].substep)
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Write an npz atomically (temporary file in the same folder, then rename)."""
+        """Write an npz atomically (crosshand.core.atomic: temporary file, fsync, rename)."""
+        from crosshand.core.atomic import atomic_path
+
         p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
-        with open(tmp, "wb") as f:
+        with atomic_path(p) as tmp, open(tmp, "wb") as f:
             np.savez(f, version=np.int64(STATE_VERSION), time=np.float64(self.time),
                      substep=np.int64(self.substep), **{n: getattr(self, n) for n in _LAYOUT})
-        os.replace(tmp, p)
         return p
 
     @staticmethod

@@ -284,10 +284,11 @@ def _cache_path(key: str, root: os.PathLike | None) -> Path:
 
 
 def _save(path: Path, baked: BakedSDF) -> None:
-    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
-    np.savez(tmp, values=baked.values, origin=baked.origin, spacing=np.float64(baked.spacing),
-             version=np.array(BAKE_VERSION))
-    os.replace(tmp, path)  # atomic: a reader never sees half a file
+    from crosshand.core.atomic import atomic_path
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:  # a reader never sees half a file
+        np.savez(f, values=baked.values, origin=baked.origin, spacing=np.float64(baked.spacing),
+                 version=np.array(BAKE_VERSION))
 
 
 def _load(path: Path, key: str) -> BakedSDF | None:

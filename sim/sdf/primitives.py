@@ -13,9 +13,8 @@ Parameters (metres), the shape's origin at its centre:
   cylinder  prm.x = radius, prm.y = half height along local z (flat caps)
 """
 
-import taichi as ti  # (no `from __future__ import annotations`: taichi reads ti.template() annotations)
+from crosshand.sim.backend import ti  # (no `from __future__ import annotations`: taichi reads ti.template() annotations)
 
-vec3 = ti.types.vector(3, ti.f32)
 
 PLANE, BOX, SPHERE, CAPSULE, CYLINDER, MESH = 0, 1, 2, 3, 4, 5
 SHAPE_NAMES = {PLANE: "plane", BOX: "box", SPHERE: "sphere", CAPSULE: "capsule",
@@ -24,7 +23,7 @@ SHAPE_NAMES = {PLANE: "plane", BOX: "box", SPHERE: "sphere", CAPSULE: "capsule",
 
 @ti.func
 def _unit_or_z(v):
-    n = vec3(0.0, 0.0, 1.0)
+    n = ti.math.vec3(0.0, 0.0, 1.0)
     len_v = v.norm()
     if len_v > 1e-12:
         n = v / len_v
@@ -33,16 +32,16 @@ def _unit_or_z(v):
 
 @ti.func
 def sdf_plane(p, prm):
-    return p[2], vec3(0.0, 0.0, 1.0)
+    return p[2], ti.math.vec3(0.0, 0.0, 1.0)
 
 
 @ti.func
 def sdf_box(p, prm):
-    h = vec3(prm[0], prm[1], prm[2])
+    h = ti.math.vec3(prm[0], prm[1], prm[2])
     q = ti.abs(p) - h
     outside = ti.max(q, 0.0)
     phi = 0.0
-    n = vec3(0.0, 0.0, 1.0)
+    n = ti.math.vec3(0.0, 0.0, 1.0)
     if q.max() > 0:
         phi = outside.norm()
         # d/dp |max(|p|-h, 0)| = sign(p) * max(q, 0) / |max(q, 0)|
@@ -56,7 +55,7 @@ def sdf_box(p, prm):
             k = 1
         if q[2] > q[k]:
             k = 2
-        n = vec3(0.0, 0.0, 0.0)
+        n = ti.math.vec3(0.0, 0.0, 0.0)
         n[k] = 1.0 if p[k] >= 0 else -1.0
     return phi, n
 
@@ -68,7 +67,7 @@ def sdf_sphere(p, prm):
 
 @ti.func
 def sdf_capsule(p, prm):
-    c = vec3(0.0, 0.0, ti.min(ti.max(p[2], -prm[1]), prm[1]))
+    c = ti.math.vec3(0.0, 0.0, ti.min(ti.max(p[2], -prm[1]), prm[1]))
     d = p - c
     return d.norm() - prm[0], _unit_or_z(d)
 
@@ -80,10 +79,10 @@ def sdf_cylinder(p, prm):
     dr = rho - r          # radial distance to the side (negative inside)
     dz = ti.abs(p[2]) - h  # axial distance to the caps
     # radial unit vector; on the axis any direction is as good
-    er = vec3(1.0, 0.0, 0.0)
+    er = ti.math.vec3(1.0, 0.0, 0.0)
     if rho > 1e-12:
-        er = vec3(p[0] / rho, p[1] / rho, 0.0)
-    ez = vec3(0.0, 0.0, 1.0 if p[2] >= 0 else -1.0)
+        er = ti.math.vec3(p[0] / rho, p[1] / rho, 0.0)
+    ez = ti.math.vec3(0.0, 0.0, 1.0 if p[2] >= 0 else -1.0)
     phi = 0.0
     n = er
     if dr > 0 and dz > 0:  # nearest point on the rim circle
@@ -109,7 +108,7 @@ def sdf_cylinder(p, prm):
 def sdf_analytic(kind: ti.template(), p, prm):
     """Compile-time dispatch over the analytic kinds (kind is a Python int)."""
     phi = 0.0
-    n = vec3(0.0, 0.0, 1.0)
+    n = ti.math.vec3(0.0, 0.0, 1.0)
     if ti.static(kind == PLANE):
         phi, n = sdf_plane(p, prm)
     elif ti.static(kind == BOX):

@@ -6,24 +6,21 @@ rounds) and slerp returns q1 itself at lam >= 1.
 """
 from __future__ import annotations
 
-import taichi as ti
+from crosshand.sim.backend import ti
 
-vec3 = ti.types.vector(3, ti.f32)
-vec4 = ti.types.vector(4, ti.f32)
-mat3 = ti.types.matrix(3, 3, ti.f32)
 
 
 @ti.func
 def quat_to_mat(q):
     w, x, y, z = q[0], q[1], q[2], q[3]
-    return mat3([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+    return ti.math.mat3([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 @ti.func
 def quat_mul(a, b):
-    return vec4(a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+    return ti.math.vec4(a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
                 a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
                 a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
                 a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0])
@@ -33,12 +30,12 @@ def quat_mul(a, b):
 def quat_from_rotvec(w):
     """exp map: rotation vector (axis * angle) -> unit quaternion."""
     angle = w.norm()
-    q = vec4(1.0, 0.0, 0.0, 0.0)
+    q = ti.math.vec4(1.0, 0.0, 0.0, 0.0)
     if angle > 1e-12:
         s = ti.sin(0.5 * angle) / angle
-        q = vec4(ti.cos(0.5 * angle), w[0] * s, w[1] * s, w[2] * s)
+        q = ti.math.vec4(ti.cos(0.5 * angle), w[0] * s, w[1] * s, w[2] * s)
     else:  # second-order series keeps the small-angle motion instead of rounding it to identity
-        q = vec4(1.0 - angle * angle / 8.0, 0.5 * w[0], 0.5 * w[1], 0.5 * w[2])
+        q = ti.math.vec4(1.0 - angle * angle / 8.0, 0.5 * w[0], 0.5 * w[1], 0.5 * w[2])
     return q.normalized()
 
 

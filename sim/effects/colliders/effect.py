@@ -26,17 +26,16 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar, Optional
 
 import numpy as np
-import taichi as ti
 
 from crosshand.core.errors import ConfigError, StabilityError
+from crosshand.sim.backend import ti
 from crosshand.sim.effects.base import Effect
 from crosshand.sim.effects.colliders import motion as M
 from crosshand.sim.effects.colliders.shapes import KINDS, ShapeSpec, load_mesh_arrays
-from crosshand.sim.params import ModelInfo
+from crosshand.sim.params import ModelInfo, param
 from crosshand.sim.sdf import primitives as prim
 from crosshand.sim.sdf.rigid import quat_from_rotvec, quat_mul, quat_to_mat, slerp
 
-vec3 = ti.types.vector(3, ti.f32)
 KIND_IDS = {"plane": prim.PLANE, "box": prim.BOX, "sphere": prim.SPHERE, "capsule": prim.CAPSULE,
             "cylinder": prim.CYLINDER, "mesh": prim.MESH}
 STICKY_MU = 1e30  # mu above this is treated as infinite (no slip)
@@ -59,14 +58,14 @@ def project_velocity(v, vc, n, mu):
             vt = vr - vn * n
             vt_norm = vt.norm()
             if vt_norm <= -mu * vn:
-                vt = vec3(0.0, 0.0, 0.0)
+                vt = ti.math.vec3(0.0, 0.0, 0.0)
             else:
                 vt = vt * (1.0 + mu * vn / vt_norm)
             out = vc + vt
     return out
 
 
-@Effect.register_subclass("colliders")
+@Effect.register("colliders")
 @dataclass
 class Colliders(Effect):
     """Rigid collider shapes (analytic or mesh SDFs), moving, with friction and reaction readout.
@@ -77,15 +76,17 @@ class Colliders(Effect):
     skin: Optional[float] = None      # contact layer [m]; None: dx / 2 (see module doc)
     max_cfl: float = 0.5              # refuse a shape point speed with v dt > max_cfl dx
     guard: bool = True                # particle-stage correction (no tunnelling); False: grid only
-    friction_scale: float = 1.0       # per-scene run-time factor on every shape's mu (diagnosis fits
-                                      # hand-object friction with it; 0: frictionless, sticky stays sticky)
-
-    PARAMS: ClassVar[tuple[str, ...]] = ("friction_scale",)
-    UNITS: ClassVar[dict[str, str]] = {"friction_scale": "-"}
-    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {"friction_scale": (0.0, 1e6)}
+    # per-scene run-time factor on every shape's mu (diagnosis fits hand-object friction with it;
+    # 0: frictionless, sticky stays sticky)
+    friction_scale: float = param(1.0, "-", bounds=(0.0, 1e6), doc="factor on every shape's friction")
 
     STAGE: ClassVar[str] = "both"     # grid projection + particle-stage guard
     ORDER: ClassVar[int] = 100        # with the walls, after the forces
+
+    @classmethod
+    def example(cls) -> "Colliders":
+        """A 2 cm box near the grid's lower corner (the contract tests' instance)."""
+        return cls(shapes=[ShapeSpec(kind="box", half_extents=(0.01, 0.01, 0.01), position=(0.11, 0.11, 0.04))])
 
     def validate(self) -> None:
         super().validate()
@@ -337,8 +338,8 @@ class Colliders(Effect):
             raw = self.motion[b, s, M.LAM0] + alpha * self.motion[b, s, M.RATE]
             q = slerp(q0, self._vec(b, s, M.Q1, 4), ti.min(raw, 1.0))
             if raw > 1.0 + 1e-6:  # the window is over: the end pose holds still
-                v = vec3(0.0, 0.0, 0.0)
-                w = vec3(0.0, 0.0, 0.0)
+                v = ti.math.vec3(0.0, 0.0, 0.0)
+                w = ti.math.vec3(0.0, 0.0, 0.0)
         else:
             q = quat_mul(quat_from_rotvec((alpha * self.motion[b, s, M.TSTEP]) * w), q0)
         return quat_to_mat(q), v, w
@@ -347,7 +348,7 @@ class Colliders(Effect):
     def shape_sdf(self, s, xl):
         """(phi, outward normal) of shape s at local point xl; only the kinds present are compiled."""
         phi = 1e30
-        n = vec3(0.0, 0.0, 1.0)
+        n = ti.math.vec3(0.0, 0.0, 1.0)
         kind = self.kind[s]
         for k in ti.static(self._analytic_present):
             if kind == k:
@@ -375,10 +376,10 @@ class Colliders(Effect):
         p = self._position(b, s, alpha)
         d = x - p
         R = ti.Matrix.identity(ti.f32, 3)
-        vl = vec3(0.0, 0.0, 0.0)
-        w = vec3(0.0, 0.0, 0.0)
+        vl = ti.math.vec3(0.0, 0.0, 0.0)
+        w = ti.math.vec3(0.0, 0.0, 0.0)
         phi = 1e30
-        nl = vec3(0.0, 0.0, 1.0)
+        nl = ti.math.vec3(0.0, 0.0, 1.0)
         if d.norm() < self.bound[s]:
             R, vl, w = self._frame(b, s, alpha)
             phi, nl = self.shape_sdf(s, R.transpose() @ d)

@@ -114,9 +114,10 @@ class ShapeSpec:
         folder.mkdir(parents=True, exist_ok=True)
         path = folder / f"{digest}.npz"
         if not path.exists():
-            tmp = folder / f"{digest}.tmp.npz"
-            np.savez(tmp, vertices=v, faces=f)
-            tmp.replace(path)
+            from crosshand.core.atomic import atomic_path
+
+            with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+                np.savez(fh, vertices=v, faces=f)
         return cls(kind="mesh", name=name, mesh=str(path), **kwargs)
 
 

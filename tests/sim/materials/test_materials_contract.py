@@ -1,25 +1,27 @@
-"""Every registered material passes the contract (sim/materials/contract.py); closed forms of each
-model: small-strain Hooke's law, the von Mises yield surface (uniaxial convention), Drucker-Prager's
-cone and tip, the fluid's equation of state and viscosity; registry, plug-in entry points, template."""
-import importlib.util
-from pathlib import Path
-
+"""Every registered material (plug-ins installed in the environment included) passes the contract
+(sim/materials/contract.py); closed forms of each model: small-strain Hooke's law, the von Mises
+yield surface (uniaxial convention), Drucker-Prager's cone and tip, the fluid's equation of state
+and viscosity; the registry's errors and the parameter declarations."""
 import numpy as np
 import pytest
 
 from crosshand.core.errors import ConfigError, RegistryError
-from crosshand.sim.materials import DruckerPrager, FixedCorotated, Material, VonMises, WeaklyCompressibleFluid, lame, material_class
+from crosshand.sim.materials import (MATERIALS, DruckerPrager, FixedCorotated, VonMises, WeaklyCompressibleFluid, lame,
+                                     material_class)
 from crosshand.sim.materials.contract import check_material_contract, evaluate_update, random_rotations, random_strains
-from crosshand.core.paths import REPO_ROOT
 
 SOLIDS = [FixedCorotated(E=1e5, nu=0.3), VonMises(E=2e5, nu=0.3, yield_stress=5e3, hardening=1e4),
           DruckerPrager(E=3.5e5, nu=0.3, friction_angle=30.0)]
 
 
-@pytest.mark.parametrize("material", SOLIDS + [WeaklyCompressibleFluid(bulk_modulus=1e5, viscosity=0.5)],
-                         ids=lambda m: type(m).__name__)
-def test_contract(ti_backend, material):
-    check_material_contract(material)
+@pytest.mark.parametrize("key", MATERIALS.keys())
+def test_every_registered_material_passes_the_contract(ti_backend, key):
+    check_material_contract(MATERIALS.get(key).example())
+
+
+def test_contract_with_non_default_parameters(ti_backend):
+    for m in SOLIDS + [WeaklyCompressibleFluid(bulk_modulus=1e5, viscosity=0.5)]:
+        check_material_contract(m, n=16)
 
 
 def _hooke(eps, E, nu):
@@ -126,33 +128,27 @@ def test_fluid_equation_of_state_and_viscosity(ti_backend):
     assert tv[0, 0, 1] == pytest.approx(0.5 * 2.0, rel=1e-5) and abs(tv[0, 0, 0]) < 1e-6
 
 
-def test_registry_config_errors_plugins_and_template(monkeypatch):
+def test_registry_errors_and_declared_parameters():
+    from crosshand.sim.mpm.contract import check_declarations
+
     assert material_class("von_mises") is VonMises
-    with pytest.raises(RegistryError, match="known materials: drucker_prager, fixed_corotated, fluid, von_mises"):
+    with pytest.raises(RegistryError, match="unknown material 'clay'; known materials: drucker_prager, fixed_corotated, fluid, von_mises"):
         material_class("clay")
     with pytest.raises(ConfigError, match="nu"):
         VonMises(nu=0.5)
-    # an out-of-tree plug-in registers through the entry point group crosshand.materials
-    import crosshand.core.registry as reg
+    # one declaration per parameter: PARAMS, UNITS, BOUNDS come from the field metadata
+    assert VonMises.PARAMS == ("density", "E", "nu", "yield_stress", "hardening", "viscosity")
+    assert VonMises.UNITS["viscosity"] == "Pa s" and VonMises.BOUNDS["nu"] == (-0.99, 0.499)
+    for key in MATERIALS.keys():
+        check_declarations(MATERIALS.get(key).example())
 
-    loaded = []
 
-    class EP:
-        name = "my_clay"
+def test_unknown_material_type_in_yaml_lists_the_valid_names(tmp_path):
+    from crosshand.sim.scene import load_scene_config
+    from crosshand.core.paths import REPO_ROOT
 
-        def load(self):
-            @Material.register_subclass("test_plugin_clay")
-            class PluginClay(FixedCorotated):
-                pass
-
-            loaded.append(PluginClay)
-
-    monkeypatch.setattr(reg.metadata, "entry_points", lambda group: [EP()] if group == "crosshand.materials" else [])
-    assert material_class("test_plugin_clay") is loaded[0]
-    Material._choice_registry.pop("test_plugin_clay")
-    # the template is a working material once registered
-    path = REPO_ROOT / "sim" / "materials" / "_template.py"
-    spec = importlib.util.spec_from_file_location("material_template", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    assert issubclass(mod.NeoHookeanTemplate, Material) and mod.NeoHookeanTemplate().PARAMS
+    with pytest.raises(ConfigError, match=r"materials\.jelly: unknown material 'von_mises2'; known materials: "
+                                          r"drucker_prager, fixed_corotated, fluid, von_mises"):
+        load_scene_config(REPO_ROOT / "configs" / "sim" / "elastic_drop.yaml", ["materials.jelly.type=von_mises2"])
+    with pytest.raises(ConfigError, match=r"effects\.floor: unknown effect 'bondary'; known effects: .*boundary"):
+        load_scene_config(REPO_ROOT / "configs" / "sim" / "elastic_drop.yaml", ["effects.floor.type=bondary"])

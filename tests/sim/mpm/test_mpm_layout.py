@@ -1,7 +1,7 @@
-"""The memory layouts of crosshand.sim.mpm.solver.Layout change speed, not results: a batched run with the
-particles stored scene-fastest and the grid packed (v, m) per node gives what the default layout
-gives (up to the order of float atomics), the state round-trips exactly, and the grid accessors and
-the NaN / out-of-domain check read the packed grid and the one-transfer check report correctly.
+"""The grid-pass option of crosshand.sim.mpm.solver.Layout changes speed, not results: a batched run
+that skips untouched grid blocks gives what the default layout gives (up to the order of float
+atomics), the state round-trips exactly, and the grid accessors and the NaN / out-of-domain check
+(one-transfer report) read correctly.
 Also: per-scene derived values (Lame parameters, gravity vector) follow set_param."""
 import numpy as np
 import pytest
@@ -21,13 +21,13 @@ def pair(ti_backend):
 
     default = solver_mod.Solver(lab_config(), batch=2, n_particles=LAB_N)
     old = solver_mod.LAYOUT
-    solver_mod.LAYOUT = solver_mod.Layout(scene_fastest=True, packed_grid=True, touched_block=4)
+    solver_mod.LAYOUT = solver_mod.Layout(touched_block=4)
     try:
         other = solver_mod.Solver(lab_config(), batch=2, n_particles=LAB_N)
     finally:
         solver_mod.LAYOUT = old
-    assert other._engine is not default._engine and other._engine.layout.packed_grid
-    assert default._engine.layout == solver_mod.LAYOUT.resolved(solver_mod._arch_is_cuda(), 2)
+    assert other._engine is not default._engine and other._engine.layout.touched_block == 4
+    assert default._engine.layout == solver_mod.LAYOUT
     return default, other
 
 
