@@ -1,5 +1,19 @@
 """Checkpoints that describe themselves: a world model loads from the file alone.
 
+Planning with a checkpoint (the API the planner uses; stable):
+
+    model = load_world_model("runs/push/checkpoints/best.pt", device="cuda")   # eval mode
+    pred = model.rollout_samples(obj_pos, hand_pos, hand_disps, obj_hist=None)
+        obj_pos    [No, 3] m           object particles now
+        hand_pos   [Nh, 3] m           hand particles now (forward kinematics of q_t)
+        hand_disps [S, H, Nh, 3] m     per candidate sequence and step: Phi(q_{t+k+1}) - Phi(q_{t+k})
+        obj_hist   [No, k, 3] m        the last k object displacements, newest first (k =
+                                       model.cfg.history; zeros when omitted)
+        -> pred    [S, H, No, 3] m     object particles after each step of each candidate
+
+All S candidates are one flat graph (one network call per step, H calls in all); a candidate whose
+prediction turns non-finite is NaN from then on while the others go on.
+
 Payload (plain dicts, lists, numbers, strings and tensors, so ``torch.load(weights_only=True)``
 reads it without executing code):
 

@@ -4,6 +4,7 @@ data:
     - {path: runs/data/push/sim, domain: sim, weight: 1.0}
   val_fraction: 0.2
   rotate_z: true
+  history: 1
 model:
   radius_object: 0.02
   radius_hand: 0.025
@@ -13,6 +14,7 @@ model:
   pre_steps: 3
   cluster_steps: 2
   post_steps: 2
+  history: 1        # the last object displacement as input (velocity): see docs/results.md
 optim:
   lr: 0.001
   batch_size: 32

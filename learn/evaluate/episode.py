@@ -79,8 +79,7 @@ def _model_one_step(model: ParticleWorldModel, ws: WindowSet, opts: SampleOption
 def _model_rollouts(model: ParticleWorldModel, ep: Episode, ws: WindowSet, opts: SampleOptions, starts: list[int],
                     length: int, device) -> np.ndarray:
     """[S, length, No, 3]: the model's rollouts from every start frame, as one batch of S scenes."""
-    hist = model.cfg.history
-    b = collate([ws.sample(s - hist, opts) for s in starts]).to(device)
+    b = collate([ws.sample(s - ws.history, opts) for s in starts]).to(device)
     disps = np.stack([np.concatenate([ep.hand_disp[s + k] for s in starts]) for k in range(length)])
     traj = model.rollout(b, torch.from_numpy(disps).to(device, b.hand_pos.dtype)).float().cpu()  # [L, S*No, 3]
     No = ep.obj.shape[1]
@@ -89,12 +88,16 @@ def _model_rollouts(model: ParticleWorldModel, ep: Episode, ws: WindowSet, opts:
 
 def episode_errors(model: ParticleWorldModel, ep: Episode, horizons: Sequence[int] = (5, 10),
                    device: torch.device | str = "cpu", emd: bool = True, contact_distance: float = CONTACT_DISTANCE,
-                   batch_size: int = 64) -> dict:
-    """{"values": {predictor: {metric: value}}, "starts": {label: frame}, "rollout_length": L} of one episode."""
-    hist = model.cfg.history
+                   batch_size: int = 64, first_frame: int = 0) -> dict:
+    """{"values": {predictor: {metric: value}}, "starts": {label: frame}, "rollout_length": L} of one episode.
+
+    Windows and rollouts start at max(model history, first_frame): models with different history
+    lengths are compared on the same frames by passing the largest history as first_frame.
+    """
+    hist = max(model.cfg.history, int(first_frame))
     corr = ep.has_correspondence
-    ws = WindowSet([ep], history=hist)
-    opts = SampleOptions(history=hist, n_clusters=model.cfg.n_clusters if model.cfg.hierarchical else 0)
+    ws = WindowSet([ep], history=hist)  # windows t >= hist; samples carry the model's own history length
+    opts = SampleOptions(history=model.cfg.history, n_clusters=model.cfg.n_clusters if model.cfg.hierarchical else 0)
     names = ("model",) + BASELINES
     per_window = {p: {m: [] for m in SET_METRICS} for p in names}
     rigid = ep.task in RIGID_TASKS

@@ -39,7 +39,8 @@ def verdict(summary: dict, metrics: Sequence[str]) -> dict:
 
 def evaluate_episodes(model: ParticleWorldModel, episodes: Sequence[Episode],
                       horizons: Sequence[int] = DEFAULT_HORIZONS, device: torch.device | str = "cpu",
-                      emd: bool = True, contact_distance: float = CONTACT_DISTANCE, progress: bool = False) -> dict:
+                      emd: bool = True, contact_distance: float = CONTACT_DISTANCE, progress: bool = False,
+                      first_frame: int = 0) -> dict:
     """{"groups": {"<embodiment>/<domain>": {predictor: {metric: stats}}}, "all": ..., "verdict": {group: ...},
     "episodes": [per-episode rows], "horizons": [...], "metrics": [...], "contact_distance": m}."""
     horizons = sorted(set(int(h) for h in horizons))
@@ -57,7 +58,7 @@ def evaluate_episodes(model: ParticleWorldModel, episodes: Sequence[Episode],
         task = bar.add_task("evaluate", total=len(episodes))
     try:
         for ep in episodes:
-            r = episode_errors(model, ep, horizons, device, emd, contact_distance)
+            r = episode_errors(model, ep, horizons, device, emd, contact_distance, first_frame=first_frame)
             r.update({"episode": ep.name, "embodiment": ep.embodiment, "domain": ep.domain, "task": ep.task})
             rows.append(r)
             if bar is not None:

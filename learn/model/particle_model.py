@@ -15,6 +15,21 @@ this along z only: height above a known floor plane). Rotation equivariance abou
 through augmentation. Node features carry no particle index, so permuting particles permutes the
 prediction.
 
+Relation design against DPI-Net (Li et al., ICLR 2019, the network the paper uses): the same
+three-stage hierarchical propagation (leaf relations, leaf -> cluster, cluster <-> cluster, cluster
+-> leaf, leaf relations again; graph_net.py) with residual effects; two relation types (object-object,
+hand-object) where DPI-Net has particle-particle and shape-particle relations. Differences, each a
+choice: (1) relations are capped at the max_neighbors nearest within the radius (DPI-Net keeps every
+pair within its radius), which bounds the graph where the hand's 600 particles crowd the object;
+(2) hand-object relations are found from the hand's *next* position and carry both offsets, so the
+displacement that will penetrate the object is what acts; (3) the driven hand nodes receive nothing
+and skip the node update (DPI-Net updates every particle); (4) clusters are FPS centres on the object
+(DPI-Net: one root per rigid instance, or clusters for deformables); (5) the last object
+displacement is an input by default (history: 1; DPI-Net uses none for rigid bodies and 3 frames for
+its deformable task). configs/learn/dpi_net_<task>.yaml sets this network up as DPI-Net does
+(every pair within ~2.7 particle spacings, 2 steps per stage, 200 hidden units, lr 1e-4), the
+comparison of docs/results.md.
+
 Normalisation: displacements are divided by RMS statistics of the training data (hand
 displacement s_e, object displacement s_o), computed once and stored as buffers (and therefore in
 the checkpoint); relative positions by the relation radius.

@@ -193,3 +193,31 @@ def test_rollout_integrates_predictions():
     torch.testing.assert_close(traj[0], step1)
     step2 = m.step(b.replace(obj_pos=step1, hand_pos=b.hand_pos + disps[0], hand_disp=disps[1], obj_cluster=cl))
     torch.testing.assert_close(traj[1], step2)
+
+
+def test_batched_rollout_of_candidate_sequences_equals_one_by_one():
+    m = _model(history=1)
+    b = _scene(B=1)
+    S, H, Nh = 4, 3, b.hand_pos.shape[0]
+    g = torch.Generator().manual_seed(3)
+    disps = torch.randn(S, H, Nh, 3, generator=g, dtype=torch.float64) * 0.004
+    hist = torch.randn(b.obj_pos.shape[0], 1, 3, generator=g, dtype=torch.float64) * 0.002
+    pred = m.rollout_samples(b.obj_pos, b.hand_pos, disps, hist)
+    assert pred.shape == (S, H, b.obj_pos.shape[0], 3)
+    for s in range(S):
+        one = m.rollout(b.replace(obj_hist=hist), disps[s])
+        # float64, the same operations on a batch of S scenes vs one: sums of at most ~100 terms of
+        # size ~1 per output, rounded in another order
+        torch.testing.assert_close(pred[s], one, rtol=0, atol=100 * torch.finfo(torch.float64).eps * 0.1)
+    assert not torch.allclose(pred[0], pred[1])  # the candidates differ
+
+
+def test_hand_nodes_skip_the_node_update():
+    m = _model()
+    b = _scene()
+    rows = []
+    hook = m.net.pre.node.register_forward_hook(lambda mod, inp, out: rows.append(inp[0].shape[0]))
+    with torch.no_grad():
+        m(b)
+    hook.remove()
+    assert rows and set(rows) == {b.obj_pos.shape[0]}  # object nodes only, every step

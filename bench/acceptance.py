@@ -1,0 +1,210 @@
+"""World-model acceptance, end to end: train on some hands, evaluate on a hand never seen, write the table.
+
+Per task and held-out hand: our model (configs/learn/<task>.yaml), the same without history
+features (the velocity-input measurement) and the DPI-Net configuration
+(configs/learn/dpi_net_<task>.yaml) are trained on the other hands' episodes with the same
+budget (optimiser steps x batch), then every episode of the held-out hand is evaluated with the
+three baselines (crosshand.learn.evaluate). All predictors are scored on the same frames (windows
+and rollouts start at the largest history of the compared models).
+
+    .venv/bin/python bench/acceptance.py --data runs/acceptance/data --tasks push plasticine \\
+        --hands ability xhand allegro --held-out allegro --steps 1500 --batch 32 --device auto \\
+        --out docs/results.md --json runs/acceptance/results.json
+
+--data is a `crosshand generate` output root (<data>/<hand>/<task>/*.h5). The table, the command
+that made it, the device and the wall times go to --out; every number with its interval to --json.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from crosshand.core.config import load_config
+from crosshand.core.paths import REPO_ROOT
+
+COLUMNS = (("one_step_mse", "one-step MSE [m²]"), ("rollout10_mse", "10-step MSE [m²]"),
+           ("one_step_chamfer", "one-step Chamfer [m]"), ("rollout10_chamfer", "10-step Chamfer [m]"),
+           ("rollout10_emd", "10-step EMD [m]"))
+MODELS = {  # label -> (preset, extra overrides)
+    "ours": ("configs/learn/{task}.yaml", []),
+    "ours, no history": ("configs/learn/{task}.yaml", ["model.history=0", "data.history=0"]),
+    "DPI-Net config": ("configs/learn/dpi_net_{task}.yaml", []),
+}
+BASELINE_LABELS = {"nothing_moves": "nothing moves", "constant_velocity": "constant velocity",
+                   "follows_hand": "follows the hand in contact"}
+
+
+def load_episodes(a, hand: str, task: str) -> list:
+    """The episodes of one hand and task; with --hand-points N, each keeps N of its hand particles
+    (farthest point sampling on the first frame, the same particles in every frame): the reduced
+    size for CPUs, applied alike to training and evaluation."""
+    from crosshand.learn.data.episodes import Episode, expand_paths, load_episode
+    from crosshand.learn.model.clusters import fps_numpy
+
+    eps = [load_episode(f) for f in expand_paths(str(Path(a.data) / hand / task))]
+    if not a.hand_points:
+        return eps
+    out = []
+    for e in eps:
+        keep = np.sort(fps_numpy(e.hand[0], a.hand_points))
+        out.append(Episode(hand=e.hand[:, keep], obj=e.obj, hand_disp=e.hand_disp[:, keep], domain=e.domain,
+                           embodiment=e.embodiment, task=e.task, has_correspondence=e.has_correspondence, name=e.name,
+                           dt=e.dt, schema_version=e.schema_version))
+    return out
+
+
+def train_one(task: str, label: str, train_hands: list[str], a, work: Path):
+    from crosshand.learn.train.config import TrainConfig
+    from crosshand.learn.train.trainer import train
+
+    preset, extra = MODELS[label]
+    sources = ", ".join(f"{{path: {Path(a.data) / h / task}, domain: sim, name: {h}}}" for h in train_hands)
+    run = work / task / f"{label.replace(' ', '_').replace(',', '')}__{'+'.join(train_hands)}"
+    overrides = [f"data.sources=[{sources}]", f"run_dir={run}", f"device={a.device}", f"optim.batch_size={a.batch}",
+                 f"optim.epochs={a.epochs}", f"optim.steps_per_epoch={max(1, a.steps // a.epochs)}",
+                 "early_stopping_patience=0", "final_eval=false", "progress=false", f"seed={a.seed}", *extra]
+    cfg = load_config(TrainConfig, str(REPO_ROOT / preset.format(task=task)), overrides)
+    t0 = time.perf_counter()
+    res = train(cfg, episodes_by_source=[load_episodes(a, h, task) for h in train_hands])
+    return res, time.perf_counter() - t0, cfg
+
+
+def evaluate_models(task: str, held_out: str, trained: dict, a) -> dict:
+    from crosshand.learn.checkpoint import load_world_model, resolve_device
+    from crosshand.learn.evaluate import evaluate_episodes
+
+    device = resolve_device(a.device)
+    episodes = load_episodes(a, held_out, task)
+    if not episodes:
+        raise SystemExit(f"no episodes of {held_out}/{task} under {a.data}")
+    models = {label: load_world_model(res.best_checkpoint, device) for label, (res, _, _) in trained.items()}
+    first = max(m.cfg.history for m in models.values())
+    out = {"episodes": len(episodes), "first_frame": first, "predictors": {}}
+    baselines = {}
+    for label, m in models.items():
+        t0 = time.perf_counter()
+        ev = evaluate_episodes(m, episodes, horizons=(5, 10), device=device, emd=True, first_frame=first)
+        print(f"  evaluated {label} in {time.perf_counter() - t0:.0f} s", flush=True)
+        out["predictors"][label] = ev["all"]["model"]
+        for b, name in BASELINE_LABELS.items():
+            baselines[name] = ev["all"][b]  # the same frames for every model: the same values
+    out["predictors"].update(baselines)
+    return out
+
+
+def _cell(s: dict) -> str:
+    if not s["applicable"]:
+        return "n/a"
+    if s["nonfinite"]:
+        return f"NaN/inf in {s['nonfinite']}/{s['applicable']}"
+    return f"{s['mean']:.2e} ± {s['ci95']:.0e}"
+
+
+def wins(preds: dict, label: str, against: list[str]) -> list[str]:
+    """Columns where `label` has a lower mean than every predictor in `against`."""
+    won = []
+    for key, _ in COLUMNS:
+        mine = preds[label][key]
+        if mine["n"] and not mine["nonfinite"] and all(preds[o][key]["n"] and mine["mean"] < preds[o][key]["mean"]
+                                                       for o in against):
+            won.append(key)
+    return won
+
+
+def markdown(results: dict, a, argv: list[str]) -> str:
+    lines = ["# World-model acceptance", "",
+             "Per task, models trained on the other hands' simulated episodes and evaluated on **every episode of "
+             "a hand never seen in training**. Means over episodes ± the 95% confidence interval; rollouts are "
+             "open loop under the recorded hand motion from the first frame, the contact onset and the middle "
+             "of each episode (averaged). **Bold**: the lowest value of the column.", "",
+             f"Command: `{' '.join(shlex.quote(x) for x in argv)}`", "",
+             f"Machine: {results['machine']}. Budget per model: {a.steps} optimiser steps of batch {a.batch} "
+             f"({a.epochs} epochs), the same for every model of a task. Particles: "
+             + (f"**reduced size**, {a.hand_points} of each hand's particles (farthest point sampling), all "
+                f"object particles." if a.hand_points else "as generated.") , ""]
+    for key, r in results["runs"].items():
+        task, held = key.split("/")
+        preds = r["eval"]["predictors"]
+        lines += [f"## {task}: held-out {held} ({r['eval']['episodes']} episodes; trained on "
+                  f"{', '.join(r['train_hands'])}; frames from t = {r['eval']['first_frame']})", "",
+                  "| predictor | " + " | ".join(c for _, c in COLUMNS) + " | train time |",
+                  "|---" * (len(COLUMNS) + 2) + "|"]
+        best = {k: min((p[k]["mean"] for p in preds.values() if p[k]["n"] and not p[k]["nonfinite"]), default=None)
+                for k, _ in COLUMNS}
+        for label, p in preds.items():
+            cells = [(f"**{_cell(p[k])}**" if best[k] is not None and p[k]["n"] and p[k]["mean"] == best[k]
+                      else _cell(p[k])) for k, _ in COLUMNS]
+            t = r["train_s"].get(label)
+            lines.append(f"| {label} | " + " | ".join(cells) + f" | {'' if t is None else f'{t:.0f} s'} |")
+        others = [x for x in preds if x != "ours"]
+        won = wins(preds, "ours", others)
+        lines += ["", f"ours beats every other row on {len(won)} of {len(COLUMNS)} columns"
+                  + ("" if len(won) == len(COLUMNS) else
+                     f" (not on: {', '.join(k for k, _ in COLUMNS if k not in won)})") + ".", ""]
+        hist = wins(preds, "ours", ["ours, no history"])
+        lines += [f"History (velocity) input: ours with history beats ours without on {len(hist)} of {len(COLUMNS)} "
+                  f"columns.", ""]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--data", required=True, help="crosshand generate output root: <data>/<hand>/<task>/*.h5")
+    p.add_argument("--tasks", nargs="+", default=["push", "plasticine"])
+    p.add_argument("--hands", nargs="+", required=True, help="all hands of the data")
+    p.add_argument("--held-out", nargs="+", required=True, help="each one in turn is held out (trained on the others)")
+    p.add_argument("--models", nargs="+", default=list(MODELS), choices=list(MODELS))
+    p.add_argument("--steps", type=int, default=1500, help="optimiser steps per model")
+    p.add_argument("--epochs", type=int, default=15)
+    p.add_argument("--batch", type=int, default=32)
+    p.add_argument("--device", default="auto")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--hand-points", type=int, default=0,
+                   help="keep this many hand particles per episode (reduced size for CPUs; 0: all)")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    p.add_argument("--work", default="runs/acceptance/work", help="run folders of the trainings")
+    p.add_argument("--out", default="docs/results.md")
+    p.add_argument("--json", default="runs/acceptance/results.json")
+    a = p.parse_args(argv)
+    import torch
+
+    from crosshand.learn.checkpoint import resolve_device
+
+    if a.threads:
+        torch.set_num_threads(a.threads)
+    dev = resolve_device(a.device)
+    machine = (f"{torch.cuda.get_device_name(dev)} (CUDA)" if dev.type == "cuda"
+               else f"CPU, {torch.get_num_threads()} threads ({platform.processor() or platform.machine()})")
+    results = {"machine": machine, "args": vars(a), "runs": {}}
+    work = Path(a.work)
+    for task in a.tasks:
+        for held in a.held_out:
+            train_hands = [h for h in a.hands if h != held]
+            trained, times = {}, {}
+            for label in a.models:
+                print(f"[{task} / held-out {held}] training {label} on {', '.join(train_hands)}", flush=True)
+                res, secs, _ = train_one(task, label, train_hands, a, work)
+                trained[label] = (res, secs, None)
+                times[label] = secs
+                print(f"  {secs:.0f} s, best validation {res.selection} {res.best_val_loss:.4g}", flush=True)
+            ev = evaluate_models(task, held, trained, a)
+            results["runs"][f"{task}/{held}"] = {"train_hands": train_hands, "train_s": times, "eval": ev}
+            Path(a.json).parent.mkdir(parents=True, exist_ok=True)
+            Path(a.json).write_text(json.dumps(results, indent=1))
+    md = markdown(results, a, ["bench/acceptance.py", *argv])
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.out).write_text(md)
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,27 @@
+# Plasticine reshaping (the paper's Plasticine Reshaping), simulated hands only.
+data:
+  sources:
+    - {path: runs/data/plasticine/sim, domain: sim, weight: 1.0}
+  val_fraction: 0.2
+  rotate_z: true
+  history: 1
+model:
+  radius_object: 0.015
+  radius_hand: 0.02
+  max_neighbors: 16
+  n_clusters: 8
+  hidden: 128
+  pre_steps: 3
+  cluster_steps: 2
+  post_steps: 2
+  history: 1
+  floor_feature: true
+optim:
+  lr: 0.001
+  batch_size: 32
+  epochs: 100
+  lr_decay: 0.98
+eval:
+  horizons: [5, 10]
+run_dir: runs/plasticine
+early_stopping_patience: 15
