@@ -54,18 +54,38 @@ class WorldModelDynamics:
     The S samples become S scenes of one ParticleBatch per model step: the observed object copied S
     times, each sample's hand particles Phi(q_0) and displacement fields a_t (motion.py); clusters
     of the hierarchical stage are chosen once on the observed object and shared (every sample
-    starts from the same object). `chunk` samples per batch bound the memory."""
+    starts from the same object). `chunk` samples per batch bound the memory.
 
-    def __init__(self, model: "ParticleWorldModel", device: str | torch.device = "cpu", chunk: int = 300):
+    Hand particles that stay away from the object are left out of the graph (`prune_margin`): a
+    hand particle acts only through hand -> object relations, which exist where its next position
+    is within radius_hand of an object particle. Kept: the particles of a sample that come within
+    radius_hand + prune_margin of the observed object's bounding box at some step of the motion,
+    so the prediction is unchanged while the object moves less than prune_margin (most of a
+    hand's 600 particles are its back and far fingers; None keeps every particle)."""
+
+    def __init__(self, model: "ParticleWorldModel", device: str | torch.device = "cpu", chunk: int = 300,
+                 prune_margin: Optional[float] = 0.03):
         self.model = model.to(device).eval()
         self.device = torch.device(device)
         self.chunk = int(chunk)
+        self.prune_margin = prune_margin
 
     @staticmethod
-    def from_checkpoint(path: str, device: str = "cpu", chunk: int = 300) -> "WorldModelDynamics":
+    def from_checkpoint(path: str, device: str = "cpu", chunk: int = 300,
+                        prune_margin: Optional[float] = 0.03) -> "WorldModelDynamics":
         from crosshand.learn.checkpoint import load_world_model
 
-        return WorldModelDynamics(load_world_model(path, device), device, chunk)
+        return WorldModelDynamics(load_world_model(path, device), device, chunk, prune_margin)
+
+    def kept_hand_particles(self, obj: torch.Tensor, hand: torch.Tensor) -> torch.Tensor:
+        """[S, Ne] bool: the hand particles that can touch the object during the motion (class doc)."""
+        if self.prune_margin is None:
+            return torch.ones(hand.shape[0], hand.shape[2], dtype=torch.bool, device=hand.device)
+        grow = self.model.cfg.radius_hand + float(self.prune_margin)
+        lo, hi = obj.min(0).values - grow, obj.max(0).values + grow
+        near = ((hand >= lo) & (hand <= hi)).all(-1).any(1)  # [S, Ne]
+        near[:, 0] |= ~near.any(1)  # a sample far from everything keeps one particle (no relation)
+        return near
 
     @torch.no_grad()
     def __call__(self, state: PlanState, motion: "HandMotion") -> torch.Tensor:
@@ -83,12 +103,14 @@ class WorldModelDynamics:
         out = []
         for s0 in range(0, motion.samples, self.chunk):
             hand = hand_all[s0:s0 + self.chunk]
-            S, N1, Ne = hand.shape[:3]
-            disps = (hand[:, 1:] - hand[:, :-1]).permute(1, 0, 2, 3).reshape(N1 - 1, S * Ne, 3)
+            S, N1 = hand.shape[:2]
+            keep = self.kept_hand_particles(obj, hand)  # [S, Ne]
+            disps = (hand[:, 1:] - hand[:, :-1]).permute(1, 0, 2, 3)[:, keep]  # [N, K, 3], sample-major
+            K = disps.shape[1]
             b = ParticleBatch(
                 obj_pos=obj.repeat(S, 1), obj_batch=torch.arange(S, device=self.device).repeat_interleave(No),
-                hand_pos=hand[:, 0].reshape(S * Ne, 3), hand_disp=torch.zeros(S * Ne, 3, device=self.device),
-                hand_batch=torch.arange(S, device=self.device).repeat_interleave(Ne), num_graphs=S,
+                hand_pos=hand[:, 0][keep], hand_disp=torch.zeros(K, 3, device=self.device),
+                hand_batch=torch.arange(S, device=self.device).repeat_interleave(keep.sum(1)), num_graphs=S,
                 obj_hist=torch.zeros(S * No, cfg.history, 3, device=self.device) if cfg.history else None,
                 obj_cluster=None if cluster is None else cluster.repeat(S))
             pred = self.model.rollout(b, disps)  # [N, S No, 3]

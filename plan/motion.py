@@ -100,20 +100,6 @@ class ActionSpaceConfig:
                               f"{self.horizon}, {self.steps}, {self.return_steps}")
 
 
-def _translation(p: np.ndarray) -> np.ndarray:
-    T = np.zeros(p.shape[:-1] + (4, 4))
-    T[..., :3, :3] = np.eye(3)
-    T[..., :3, 3] = p
-    T[..., 3, 3] = 1.0
-    return T
-
-
-def _rotation(W: np.ndarray) -> np.ndarray:
-    R = np.array(W, dtype=np.float64, copy=True)
-    R[..., :3, 3] = 0.0
-    return R
-
-
 class ActionSpace:
     """The primitives of one hand and task as a search space over H plan steps (module doc)."""
 
@@ -201,16 +187,14 @@ class ActionSpace:
                 m = np.nonzero(choice[:, h] == k)[0]
                 if len(m) == 0:
                     continue
-                tr = prim.trajectory(params[m, h, :prim.dim], T)  # identity start: [m, T, ...]
+                tr = prim.trajectory(params[m, h, :prim.dim], T, start_wrist=start[m])  # [m, T, ...]
                 qk, Wk = tr.q, tr.wrist
                 if R > 0:  # back along the path: s = (R-1)/R ... 0 of a trajectory of R + 1 samples
-                    back = prim.trajectory(params[m, h, :prim.dim], R + 1)
+                    back = prim.trajectory(params[m, h, :prim.dim], R + 1, start_wrist=start[m])
                     qk = np.concatenate([qk, back.q[:, -2::-1]], 1)
                     Wk = np.concatenate([Wk, back.wrist[:, -2::-1]], 1)
-                # W(s) = Trans(p0) @ W_identity(s) @ Rot(R0): the primitive relative to its start
-                W0 = start[m]
                 q[m, rows] = qk
-                W[m, rows] = _translation(W0[:, None, :3, 3]) @ Wk @ _rotation(W0)[:, None]
+                W[m, rows] = Wk
             start = W[:, 1 + (h + 1) * n - 1].copy()
         return HandMotion(q=q, wrist=W, choice=choice, params=params, names=self.names,
                           steps_per_primitive=n)

@@ -90,15 +90,18 @@ class PrimitiveSpec:
     """Map from a primitive's low-dimensional parameters to joint and wrist trajectories.
 
     bounds: parameter name -> [low, high]; the names are fixed per primitive (robots/primitives.py):
-        FingersPinch: yaw [rad], close [0..1]        ThumbPinch: yaw [rad], close [0..1]
-        PalmPress:    yaw [rad], dz [m]              Push:       dx [m], dy [m], n_fingers [count]
+        FingersPinch: yaw [rad], close [0..1], dz [m]   ThumbPinch: yaw [rad], close [0..1], dz [m]
+        PalmPress:    yaw [rad], dz [m]                 Push:       dx [m], dy [m], n_fingers [count]
+        (the pinches' dz is the descent of their approach phase, PalmPress's the press)
     start: joint -> value at the start of the primitive (joints not listed: the hand's rest pose).
     groups: group name -> {joint: closed value}. A group's joints move linearly from their start
         value toward the closed value by the closing amount (FingersPinch/ThumbPinch: `close`;
         Push: groups are the fingers in contact order, the first n_fingers stay at start, the
         others close fully so only n_fingers touch).
-    rotate_fraction: share of the trajectory spent turning the wrist to `yaw` before the
-        fingers/palm act (the rest of the steps).
+    rotate_fraction: share of the trajectory spent on the approach, turning the wrist to `yaw`
+        (and lowering it by a pinch's dz), before the fingers/palm act (the rest of the steps).
+    yaw_pivot: [m] the point (wrist frame) the yaw turns the hand about; null: the centre of the
+        palm's and fingers' particles in the start pose (robots/primitives.py), [0, 0]: the wrist.
     start_pitch: [rad] tilt of the wrist about its own y axis in the primitive's start pose
         (positive: fingers down), which the task env resets the hand to (a task's primitives share
         one value). Shadow uses it: level, its forearm holds the palm over the dough and the
@@ -109,11 +112,12 @@ class PrimitiveSpec:
     groups: dict[str, dict[str, float]] = field(default_factory=dict)
     rotate_fraction: float = 0.3
     start_pitch: float = 0.0
+    yaw_pivot: Optional[list[float]] = None  # [m] wrist frame (x, y[, z]); None: the palm+fingers centre
 
 
 PRIMITIVE_PARAMS = {
-    "FingersPinch": ("yaw", "close"),
-    "ThumbPinch": ("yaw", "close"),
+    "FingersPinch": ("yaw", "close", "dz"),
+    "ThumbPinch": ("yaw", "close", "dz"),
     "PalmPress": ("yaw", "dz"),
     "Push": ("dx", "dy", "n_fingers"),
 }
@@ -195,6 +199,8 @@ class HandDescription:
                     raise bad(f"primitives.{pname}: {j!r} is not an actuated joint")
             if not 0.0 <= spec.rotate_fraction < 1.0:
                 raise bad(f"primitives.{pname}.rotate_fraction must be in [0, 1), got {spec.rotate_fraction}")
+            if spec.yaw_pivot is not None and len(spec.yaw_pivot) not in (2, 3):
+                raise bad(f"primitives.{pname}.yaw_pivot must be [x, y] or [x, y, z] in metres, got {spec.yaw_pivot}")
             if not abs(spec.start_pitch) <= 1.2:
                 raise bad(f"primitives.{pname}.start_pitch must be an angle within +-1.2 rad, got {spec.start_pitch}")
             if pname == "Push":

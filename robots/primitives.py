@@ -7,16 +7,25 @@ translation + the number of fingers that make contact). Sampling the parameters 
 their bounds gives the random interaction data.
 
 Parameters (names fixed, bounds per hand in the description's `primitives` map):
-    FingersPinch (yaw, close)   ThumbPinch (yaw, close)   PalmPress (yaw, dz)   Push (dx, dy, n_fingers)
+    FingersPinch (yaw, close, dz)   ThumbPinch (yaw, close, dz)   PalmPress (yaw, dz)   Push (dx, dy, n_fingers)
+The pinches' dz (<= 0) is a descent: the wrist lowers by |dz| while it turns (the approach phase),
+so the fingers close around the dough instead of above it. Without it every pinch closed at the
+reset height, the lowest hand particle 1 cm over the dough: many closed in the air, and LEAP's
+and Shadow-without-forearm's ThumbPinch never reached the dough (bench/plan.py reach).
 Push's dx is forward only (towards the object the push env places in front of the hand, +x) and
 dy within +-3 cm (the paper-scale box is 6 cm wide): the earlier +-5 cm in both sent half of the
 random pushes away from the box and many past it, so most episodes never touched it (measured
 with the tiny push preset, 8 episodes per hand: 1-3 of 8 before, see the generate summary).
 Timing with phase s = t / (T - 1) and r = rotate_fraction:
-    a(s) = min(1, s / r)                    wrist yaw progress (Push: curling of the idle fingers)
+    a(s) = min(1, s / r)                    approach: wrist yaw and the pinches' descent (Push: curling of the idle fingers)
     b(s) = clip((s - r) / (1 - r), 0, 1)    finger closing / pressing / pushing progress
     q(s) = q0 + b(s) * close * (q_closed - q0) on the primitive's groups, q0 elsewhere
-    W(s) = Trans(p0 + b(s) * dp) @ Rz(a(s) * yaw) @ R0      (yaw about the world z axis)
+    W(s) = Trans(p0 + a(s) * descent + b(s) * dp + (I - Rz(a(s) yaw)) R0 c) @ Rz(a(s) * yaw) @ R0
+The yaw turns the hand about the vertical line through its pivot c (wrist frame; W0 = (R0, p0)),
+not about the wrist: `yaw_pivot` in the description, by default the centre of the palm's and
+fingers' particles in the start pose. Turning about the flange swung the fingers of hands whose
+flange sits far behind them (Shadow's forearm, the human wrist) off a 3-6 cm dough: with the
+pivot at the wrist, 55-62 % of their random pinches reached it.
 Every joint value is a convex combination of q0 and a closed value, both checked against the
 hand's effective limits when the primitive is built, so trajectories never leave the limits.
 
@@ -69,6 +78,7 @@ class Primitive:
                                   f"[{hand.lower[i]:.4f}, {hand.upper[i]:.4f}]")
             return float(np.clip(v, hand.lower[i], hand.upper[i]))
 
+        self._pivot: Optional[np.ndarray] = None
         self.q0 = hand.rest_q.copy()
         for j, v in spec.start.items():
             self.q0[idx[j]] = in_limits(j, v, "start")
@@ -80,6 +90,16 @@ class Primitive:
                 self.group_delta[g, idx[j]] = in_limits(j, v, f"groups.{gname}") - self.q0[idx[j]]
         if name == "Push" and len(self.group_names) == 0:
             raise ConfigError(f"{where}: Push needs one group per finger (the fingers that can curl away)")
+
+    @property
+    def pivot(self) -> np.ndarray:
+        """[3] the yaw pivot c in the wrist frame (module doc), computed once."""
+        if self._pivot is None:
+            if self.spec.yaw_pivot is not None:
+                self._pivot = np.array(list(self.spec.yaw_pivot) + [0.0] * (3 - len(self.spec.yaw_pivot)), np.float64)
+            else:
+                self._pivot = working_centre(self.hand, self.q0)
+        return self._pivot
 
     @property
     def dim(self) -> int:
@@ -107,10 +127,13 @@ class Primitive:
         if steps < 2:
             raise ValueError("a trajectory needs at least 2 steps")
         W0 = np.eye(4) if start_wrist is None else np.asarray(start_wrist, dtype=np.float64)
-        if W0.shape == (7,):
+        if W0.shape[-1] == 7:
             from crosshand.core.frames import pose_to_matrix
 
-            W0 = pose_to_matrix(W0[:3], W0[3:])
+            W0 = pose_to_matrix(W0[..., :3], W0[..., 3:])
+        if W0.shape not in ((4, 4), (len(P), 4, 4)):
+            raise ValueError(f"start_wrist must be [4, 4], [7] or one per parameter row [{len(P)}, 4, 4], got {W0.shape}")
+        W0 = np.broadcast_to(W0, (len(P), 4, 4))  # [N, 4, 4]
         s = np.linspace(0.0, 1.0, steps)
         r = self.spec.rotate_fraction
         a = np.minimum(1.0, s / r) if r > 0 else np.ones_like(s)  # [T]
@@ -119,10 +142,12 @@ class Primitive:
         N = len(P)
         yaw = get.get("yaw", np.zeros(N))
         dp = np.zeros((N, 3))
+        descent = np.zeros((N, 3))  # moved with a(s): the approach
         amount = np.zeros((N, len(self.group_names)))  # closing amount per group, [N, G]
         progress = b  # which phase moves the groups
         if self.name in ("FingersPinch", "ThumbPinch"):
             amount[:] = get["close"][:, None]
+            descent[:, 2] = get["dz"]
         elif self.name == "PalmPress":
             dp[:, 2] = get["dz"]
         elif self.name == "Push":
@@ -133,9 +158,47 @@ class Primitive:
         q = self.q0 + progress[None, :, None] * (amount @ self.group_delta)[:, None, :]  # [N, T, dof]
         q = np.clip(q, self.hand.lower, self.hand.upper)  # round-off only: values are convex combinations
         R = _rz(a[None, :] * yaw[:, None])  # [N, T, 4, 4]
-        W = R @ np.concatenate([np.concatenate([W0[:3, :3], np.zeros((3, 1))], 1), [[0, 0, 0, 1]]])
-        W[..., :3, 3] = W0[:3, 3] + b[None, :, None] * dp[:, None, :]
+        R0 = np.zeros((N, 1, 4, 4))
+        R0[:, 0, :3, :3], R0[:, 0, 3, 3] = W0[:, :3, :3], 1.0
+        W = R @ R0
+        # the pivot's offset from the wrist in world axes [N, 3] (no yaw, no swing: Push skips the FK)
+        c = W0[:, :3, :3] @ self.pivot if np.any(yaw != 0) else np.zeros((N, 3))
+        swing = c[:, None, :] - np.einsum("ntij,nj->nti", R[..., :3, :3], c)  # (I - Rz) R0 c, [N, T, 3]
+        W[..., :3, 3] = (W0[:, None, :3, 3] + a[None, :, None] * descent[:, None, :] + b[None, :, None] * dp[:, None, :]
+                         + swing)
         return Trajectory(q[0], W[0]) if single else Trajectory(q, W)
+
+
+def working_links(hand: "Hand") -> list[str]:
+    """The palm and the fingers: the parent link of each finger's first joint and every link below
+    it (all links of a hand without finger semantics)."""
+    urdf, fingers = hand.urdf, hand.description.fingers
+    palms = {urdf.joints[f.joints[0]].parent for f in fingers.values() if f.joints}
+    if not palms:
+        return list(hand.link_names)
+
+    def below_a_palm(link: str) -> bool:
+        while link not in palms:
+            j = urdf.parent_joint(link)
+            if j is None:
+                return False
+            link = j.parent
+        return True
+
+    return [n for n in hand.link_names if below_a_palm(n)]
+
+
+def working_centre(hand: "Hand", q: np.ndarray) -> np.ndarray:
+    """[3] centre of the bounding box of the palm's and fingers' particles at joints q, identity
+    wrist (so: in the wrist frame)."""
+    import torch
+
+    kin = hand.kinematics("cpu", "float64")
+    with torch.no_grad():
+        X = kin.particles(torch.as_tensor(np.asarray(q, np.float64)[None]))[0].numpy()
+    keep = np.isin(np.asarray(hand.link_names)[hand.particles().link_ids], working_links(hand))
+    X = X[keep] if keep.any() else X
+    return (X.min(0) + X.max(0)) / 2
 
 
 def build_primitives(hand: "Hand") -> dict[str, Primitive]:
@@ -162,6 +225,9 @@ THUMB_PINCH_FRACTION = 0.85
 PUSH_CURL_FRACTION = 0.9
 THUMB_TUCK_FRACTION = 0.7  # thumb folded out of the way while pushing
 PUSH_LATERAL = 0.03  # [m] Push dy range (see the module doc)
+# [m] pinch dz range, and PalmPress's shallowest press: the reset leaves the lowest hand particle over
+# the dough 1 cm above its top, so a descent or press of less than 1 cm never touches it
+PINCH_DESCENT = (-0.03, -0.01)
 
 
 def derive_primitive_specs(fingers: dict[str, Finger], lower: dict[str, float], upper: dict[str, float],
@@ -191,12 +257,13 @@ def derive_primitive_specs(fingers: dict[str, Finger], lower: dict[str, float], 
             groups["thumb"] = {j: towards_upper(j, PINCH_THUMB_FRACTION) for j in thumbs[0].joints}
         else:
             groups[others[1][0]] = flex(others[1][1], PINCH_FINGER_FRACTION)
-        specs["FingersPinch"] = PrimitiveSpec(bounds={"yaw": yaw, "close": [0.0, 1.0]}, groups=groups)
+        specs["FingersPinch"] = PrimitiveSpec(bounds={"yaw": yaw, "close": [0.0, 1.0], "dz": list(PINCH_DESCENT)},
+                                              groups=groups)
     if thumbs:
-        specs["ThumbPinch"] = PrimitiveSpec(bounds={"yaw": yaw, "close": [0.0, 1.0]},
+        specs["ThumbPinch"] = PrimitiveSpec(bounds={"yaw": yaw, "close": [0.0, 1.0], "dz": list(PINCH_DESCENT)},
                                             groups={"thumb": {j: towards_upper(j, THUMB_PINCH_FRACTION)
                                                               for j in thumbs[0].joints}})
-    specs["PalmPress"] = PrimitiveSpec(bounds={"yaw": yaw, "dz": [-press_depth, 0.0]})
+    specs["PalmPress"] = PrimitiveSpec(bounds={"yaw": yaw, "dz": [-press_depth, PINCH_DESCENT[1]]})
     if others:
         tuck = {j: towards_upper(j, THUMB_TUCK_FRACTION) for t in thumbs for j in t.joints if j not in t.spread_joints}
         specs["Push"] = PrimitiveSpec(

@@ -21,16 +21,16 @@ fingers:
 # checked with `crosshand hands show`. Values in rad; bounds: yaw rad, dz/dx/dy m.
 primitives:
   FingersPinch:
-    bounds: {yaw: [-0.7854, 0.7854], close: [0.0, 1.0]}
+    bounds: {yaw: [-0.7854, 0.7854], close: [0.0, 1.0], dz: [-0.03, -0.01]}
     groups:
       index: {index_q1: 0.9141}
       thumb: {thumb_q1: -1.3462, thumb_q2: 1.0494}
   ThumbPinch:
-    bounds: {yaw: [-0.7854, 0.7854], close: [0.0, 1.0]}
+    bounds: {yaw: [-0.7854, 0.7854], close: [0.0, 1.0], dz: [-0.03, -0.01]}
     groups:
       thumb: {thumb_q1: 0.0, thumb_q2: 1.6816}
   PalmPress:
-    bounds: {yaw: [-0.7854, 0.7854], dz: [-0.03, 0.0]}
+    bounds: {yaw: [-0.7854, 0.7854], dz: [-0.03, -0.01]}
   Push:
     bounds: {dx: [0.0, 0.05], dy: [-0.03, 0.03], n_fingers: [1.0, 4.0]}
     start: {thumb_q1: 0.0, thumb_q2: 1.6816}

@@ -22,16 +22,16 @@ fingers:
 # checked with `crosshand hands show`. Values in rad; bounds: yaw rad, dz/dx/dy m.
 primitives:
   FingersPinch:
-    bounds: {yaw: [-0.7854, 0.7854], close: [0.0, 1.0]}
+    bounds: {yaw: [-0.7854, 0.7854], close: [0.0, 1.0], dz: [-0.03, -0.01]}
     groups:
       index: {joint_1.0: 0.6106, joint_2.0: 1.132, joint_3.0: 1.6107}
       thumb: {joint_12.0: 1.2425, joint_13.0: 0.0146, joint_14.0: 0.7969, joint_15.0: 1.0036}
   ThumbPinch:
-    bounds: {yaw: [-0.7854, 0.7854], close: [0.0, 1.0]}
+    bounds: {yaw: [-0.7854, 0.7854], close: [0.0, 1.0], dz: [-0.03, -0.01]}
     groups:
       thumb: {joint_12.0: 0.6865, joint_13.0: -0.0415, joint_14.0: 1.4226, joint_15.0: 0.9217}
   PalmPress:
-    bounds: {yaw: [-0.7854, 0.7854], dz: [-0.03, 0.0]}
+    bounds: {yaw: [-0.7854, 0.7854], dz: [-0.03, -0.01]}
   Push:
     bounds: {dx: [0.0, 0.05], dy: [-0.03, 0.03], n_fingers: [1.0, 3.0]}
     start: {joint_12.0: 0.6865, joint_13.0: -0.0415, joint_14.0: 1.4226, joint_15.0: 0.9217}

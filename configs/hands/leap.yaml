@@ -20,16 +20,16 @@ fingers:
 # checked with `crosshand hands show`. Values in rad; bounds: yaw rad, dz/dx/dy m.
 primitives:
   FingersPinch:
-    bounds: {yaw: [-0.7854, 0.7854], close: [0.0, 1.0]}
+    bounds: {yaw: [-0.7854, 0.7854], close: [0.0, 1.0], dz: [-0.03, -0.01]}
     groups:
       index: {1: 0.7196, 2: 0.9756, 3: 1.1808}
       thumb: {12: 0.4758, 13: 0.8137, 14: 0.8709, 15: 0.9756}
   ThumbPinch:
-    bounds: {yaw: [-0.7854, 0.7854], close: [0.0, 1.0]}
+    bounds: {yaw: [-0.7854, 0.7854], close: [0.0, 1.0], dz: [-0.03, -0.01]}
     groups:
       thumb: {12: -0.349, 13: -0.0985, 14: 1.5793, 15: 0.2429}
   PalmPress:
-    bounds: {yaw: [-0.7854, 0.7854], dz: [-0.03, 0.0]}
+    bounds: {yaw: [-0.7854, 0.7854], dz: [-0.03, -0.01]}
   Push:
     bounds: {dx: [0.0, 0.05], dy: [-0.03, 0.03], n_fingers: [1.0, 3.0]}
     start: {12: -0.349, 13: -0.0985, 14: 1.5793, 15: 0.2429}

@@ -31,18 +31,18 @@ fingers:
 # checked with `crosshand hands show`. Values in rad; bounds: yaw rad, dz/dx/dy m.
 primitives:
   FingersPinch:
-    bounds: {yaw: [-0.7854, 0.7854], close: [0.0, 1.0]}
+    bounds: {yaw: [-0.7854, 0.7854], close: [0.0, 1.0], dz: [-0.03, -0.01]}
     start_pitch: 0.2   # level, the forearm holds the palm 2.6 cm over a 2.8 cm dough
     groups:
       index: {FFJ3: 0.9292, FFJ2: 1.0266, FFJ1: 1.1094}
       thumb: {THJ5: -0.1311, THJ4: 0.826, THJ3: 0.0956, THJ2: 0.6951, THJ1: 0.9105}
   ThumbPinch:
-    bounds: {yaw: [-0.7854, 0.7854], close: [0.0, 1.0]}
+    bounds: {yaw: [-0.7854, 0.7854], close: [0.0, 1.0], dz: [-0.03, -0.01]}
     start_pitch: 0.2   # level, the forearm holds the palm 2.6 cm over a 2.8 cm dough
     groups:
       thumb: {THJ5: 0.1297, THJ4: 0.0, THJ3: -0.2094, THJ2: 0.6981, THJ1: 1.4055}
   PalmPress:
-    bounds: {yaw: [-0.7854, 0.7854], dz: [-0.03, 0.0]}
+    bounds: {yaw: [-0.7854, 0.7854], dz: [-0.03, -0.01]}
     start_pitch: 0.2   # level, the forearm holds the palm 2.6 cm over a 2.8 cm dough
   Push:
     bounds: {dx: [0.0, 0.05], dy: [-0.03, 0.03], n_fingers: [1.0, 4.0]}

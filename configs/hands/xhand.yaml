@@ -36,16 +36,16 @@ fingers:
 # checked with `crosshand hands show`. Values in rad; bounds: yaw rad, dz/dx/dy m.
 primitives:
   FingersPinch:
-    bounds: {yaw: [-0.7854, 0.7854], close: [0.0, 1.0]}
+    bounds: {yaw: [-0.7854, 0.7854], close: [0.0, 1.0], dz: [-0.03, -0.01]}
     groups:
       index: {right_hand_index_joint1: 0.7799, right_hand_index_joint2: 1.6219}
       thumb: {right_hand_thumb_bend_joint: 0.9842, right_hand_thumb_rota_joint1: 0.828, right_hand_thumb_rota_joint2: 0.921}
   ThumbPinch:
-    bounds: {yaw: [-0.7854, 0.7854], close: [0.0, 1.0]}
+    bounds: {yaw: [-0.7854, 0.7854], close: [0.0, 1.0], dz: [-0.03, -0.01]}
     groups:
       thumb: {right_hand_thumb_bend_joint: 0.0, right_hand_thumb_rota_joint1: 1.2011, right_hand_thumb_rota_joint2: 1.4874}
   PalmPress:
-    bounds: {yaw: [-0.7854, 0.7854], dz: [-0.03, 0.0]}
+    bounds: {yaw: [-0.7854, 0.7854], dz: [-0.03, -0.01]}
   Push:
     bounds: {dx: [0.0, 0.05], dy: [-0.03, 0.03], n_fingers: [1.0, 4.0]}
     start: {right_hand_thumb_bend_joint: 0.0, right_hand_thumb_rota_joint1: 1.2011, right_hand_thumb_rota_joint2: 1.4874}

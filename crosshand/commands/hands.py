@@ -58,7 +58,7 @@ def show_poses(hand) -> list[tuple[str, "object", "object"]]:
         elif name == "Push":
             p = [prim.high[0], 0.0, prim.low[2]]  # forward, fewest fingers in contact
         else:
-            p = [0.0, 1.0]  # fully closed, no turn
+            p = [0.0, 1.0, 0.0]  # fully closed, no turn, no descent
         traj = prim.trajectory(np.array(p), steps=2)
         label = name if name != "Push" else f"Push ({int(prim.low[2])} finger)"
         poses.append((label, traj.q[-1], traj.wrist[-1]))

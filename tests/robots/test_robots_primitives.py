@@ -35,14 +35,24 @@ def test_end_states_in_closed_form():
     start = np.eye(4)
     start[:3, 3] = [0.1, 0.2, 0.3]
     pinch = get_primitive(h, "FingersPinch")
-    t = pinch.trajectory(np.array([0.5, 1.0]), steps=11, start_wrist=start)
+    t = pinch.trajectory(np.array([0.5, 1.0, -0.02]), steps=11, start_wrist=start)
     closed = {**pinch.spec.groups["index"], **pinch.spec.groups["thumb"]}
     for j, v in closed.items():
         assert t.q[-1, h.joint_names.index(j)] == pytest.approx(v)
     np.testing.assert_allclose(t.q[0], h.rest_q)
     assert np.arctan2(t.wrist[-1, 1, 0], t.wrist[-1, 0, 0]) == pytest.approx(0.5)
-    np.testing.assert_allclose(t.wrist[:, :3, 3], np.broadcast_to(start[:3, 3], (11, 3)))  # pinch: no translation
-    half = pinch.trajectory(np.array([0.0, 0.5]), steps=3)
+    # the pinch's descent: z(s) = z0 + a(s) dz with a(s) = min(1, s / r) (the approach), x and y fixed
+    s = np.linspace(0, 1, 11)
+    a = np.minimum(1.0, s / pinch.spec.rotate_fraction)
+    np.testing.assert_allclose(t.wrist[:, 2, 3], 0.3 - 0.02 * a, atol=1e-15)
+    # the yaw turns the hand about the vertical line through its pivot c: W(s) c keeps its x, y
+    c = pinch.pivot
+    pivot_world = np.einsum("tij,j->ti", t.wrist[:, :3, :3], c) + t.wrist[:, :3, 3]
+    np.testing.assert_allclose(pivot_world[:, :2], np.broadcast_to(start[:2, 3] + c[:2], (11, 2)), atol=1e-15)
+    assert np.linalg.norm(c[:2]) > 0.02  # the palm and fingers' centre lies well ahead of the flange
+    closing = t.q[:, h.joint_names.index("index_q1")] - h.rest_q[h.joint_names.index("index_q1")]
+    assert np.all(closing[a < 1] == 0) and np.all(np.diff(closing) >= 0)  # fingers close after the approach
+    half = pinch.trajectory(np.array([0.0, 0.5, -0.01]), steps=3)
     j = h.joint_names.index("index_q1")
     assert half.q[-1, j] == pytest.approx(h.rest_q[j] + 0.5 * (closed["index_q1"] - h.rest_q[j]))
 
@@ -58,6 +68,35 @@ def test_end_states_in_closed_form():
         for j, v in joints.items():
             expect = h.rest_q[h.joint_names.index(j)] if k < 2 else v  # first 2 fingers touch, others curl
             assert t.q[-1, h.joint_names.index(j)] == pytest.approx(expect), g
+
+
+def test_yaw_pivot_default_explicit_and_batched_starts():
+    from crosshand.robots.primitives import working_centre
+
+    d = get_description("shadow")
+    h = Hand(d)
+    pinch = get_primitive(h, "ThumbPinch")
+    np.testing.assert_allclose(pinch.pivot, working_centre(h, pinch.q0))
+    prims = dict(d.primitives)
+    prims["ThumbPinch"] = dataclasses.replace(prims["ThumbPinch"], yaw_pivot=[0.0, 0.0])
+    at_wrist = get_primitive(Hand(dataclasses.replace(d, primitives=prims)), "ThumbPinch")
+    t = at_wrist.trajectory(np.array([0.6, 0.5, 0.0]), steps=5)
+    np.testing.assert_allclose(t.wrist[:, :2, 3], 0.0, atol=1e-15)  # [0, 0]: about the flange, as before
+    # one start pose per parameter row equals row-by-row calls
+    rng = np.random.default_rng(3)
+    P = pinch.sample(4, rng)
+    starts = np.stack([np.eye(4)] * 4)
+    for k in range(4):
+        starts[k, :3, 3] = rng.uniform(-0.1, 0.1, 3)
+        c, s_ = np.cos(0.3 * k), np.sin(0.3 * k)
+        starts[k, :2, :2] = [[c, -s_], [s_, c]]
+    batched = pinch.trajectory(P, 6, start_wrist=starts)
+    for k in range(4):
+        one = pinch.trajectory(P[k], 6, start_wrist=starts[k])
+        np.testing.assert_allclose(batched.wrist[k], one.wrist, atol=1e-15)
+    bad = dataclasses.replace(prims["ThumbPinch"], yaw_pivot=[0.1])
+    with pytest.raises(ConfigError, match="yaw_pivot"):
+        dataclasses.replace(d, primitives={**prims, "ThumbPinch": bad}).validate()
 
 
 def test_push_samples_integer_finger_counts():

@@ -1,0 +1,160 @@
+"""Planning benchmarks.
+
+    python bench/plan.py reach [--hands ...] [--seeds 16] [--per-seed 4]
+        Per hand and plasticine primitive, the share of random primitives (parameters uniform in the
+        bounds) whose commanded hand reaches the dough: some hand particle, at some control step,
+        comes within one particle spacing of a dough particle. The dough is drawn and the hand
+        placed as the env's reset does (paper-scale preset: random shape and size per seed);
+        kinematic, no physics. --no-descent: the pinches with dz = 0 (as they were before it).
+
+    python bench/plan.py latency [--samples 300 --iterations 10 --horizon 3 --steps 10]
+        Replan latency of CEM with a world model as dynamics: all samples batched, against the same
+        search run one sample at a time, in the same run (ratio).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+REACH_HANDS = ["ability", "allegro", "xhand", "leap", "shadow", "shadow_no_forearm", "human"]
+
+
+def reach(hands: list[str], seeds: int, per_seed: int, steps: int, preset: str, no_descent: bool = False) -> dict:
+    """no_descent: the pinches' dz set to 0 (the primitives as they were before the descent)."""
+    import torch
+    from scipy.spatial import cKDTree
+
+    from crosshand.core.frames import pose_to_matrix
+    from crosshand.sim import backend
+    from crosshand.sim.envs import load_env_config, make_env
+
+    from crosshand.sim.envs.dough import sample_dough
+
+    backend.init("cpu")
+    out: dict[str, dict[str, float]] = {}
+    for uid in hands:
+        t0 = time.perf_counter()
+        env = make_env(load_env_config(preset, [f"hand={uid}", "articulation.convex=hull"]))
+        print(f"{uid}: env built in {time.perf_counter() - t0:.1f} s", flush=True)
+        spacing = env.config.dough.particle_spacing(env.config.mpm.dx)
+        prims = {n: env.hand.primitives()[n] for n in env.primitive_names()}
+        hits = {n: 0 for n in prims}
+        rng = np.random.default_rng(0)
+        for seed in range(seeds):
+            # the reset's dough and hand placement without its physics: draw the dough as the env
+            # does and place the hand with the env's own rule (_start_wrist reads the dough's top
+            # and footprint); kinematic reach needs no settled material or simulated step
+            dough, _, _ = sample_dough(env.config.dough, env.config.mpm.dx, np.random.default_rng(seed))
+            env._dough_top[0] = dough[:, 2].max()
+            env._dough_xy[0] = dough[:, :2].min(0), dough[:, :2].max(0)
+            w = env._start_wrist(0, np.random.default_rng(seed))
+            tree = cKDTree(dough)
+            W0 = pose_to_matrix(w[:3], w[3:])
+            for name, prim in prims.items():
+                params = prim.sample(per_seed, rng)
+                if no_descent and name != "PalmPress":
+                    params[:, prim.param_names.index("dz")] = 0.0
+                tr = prim.trajectory(params, steps, start_wrist=W0)
+                with torch.no_grad():
+                    X = env.kin.particles(torch.as_tensor(tr.q.reshape(-1, env.hand.dof), dtype=env.kin.dtype),
+                                          torch.as_tensor(tr.wrist.reshape(-1, 4, 4), dtype=env.kin.dtype)).numpy()
+                d = tree.query(X.reshape(-1, 3))[0].reshape(per_seed, -1)
+                hits[name] += int((d.min(1) < spacing).sum())
+        env.close()
+        n = seeds * per_seed
+        out[uid] = {k: v / n for k, v in hits.items()}
+        out[uid]["all"] = sum(hits.values()) / (n * len(prims))
+        print(uid, " ".join(f"{k} {v:.2f}" for k, v in out[uid].items()), flush=True)
+    return out
+
+
+def latency(samples: int, iterations: int, horizon: int, steps: int, hand: str, device: str, no: int,
+            serial_samples: int) -> dict:
+    """Batched replan vs the same number of candidates evaluated one at a time (`serial_samples` of
+    them timed and scaled, when the serial search would take too long)."""
+    import torch
+
+    from crosshand.learn.model.particle_model import ParticleWorldModel, WorldModelConfig
+    from crosshand.plan.cem import CEMConfig, PlanSearch
+    from crosshand.plan.costs import ChamferCost, TablePenalty
+    from crosshand.plan.dynamics import PlanState, WorldModelDynamics
+    from crosshand.plan.motion import ActionSpace, ActionSpaceConfig
+    from crosshand.plan.mpc import MPC
+    from crosshand.plan.targets import letter_target
+    from crosshand.robots.registry import get_hand
+
+    torch.manual_seed(0)
+    h = get_hand(hand)
+    model = ParticleWorldModel(WorldModelConfig())  # untrained weights: the cost of a step does not depend on them
+    model.set_stats({"hand_disp_rms": 1e-3, "object_disp_rms": 1e-4})
+    dyn = WorldModelDynamics(model, device, chunk=samples)
+    rng = np.random.default_rng(0)
+    obj = np.concatenate([rng.uniform(-0.02, 0.02, (no, 2)), rng.uniform(0.0, 0.03, (no, 1))], 1)
+    target = letter_target("X", n_points=no)
+    space = ActionSpace(h, "plasticine", ActionSpaceConfig(horizon=horizon, steps=steps), device=device)
+    W = np.eye(4)
+    W[:3, 3] = [0.0, 0.0, 0.06]
+    state = PlanState(obj, h.rest_q, W)
+    cfg = CEMConfig(samples=samples, iterations=iterations)
+    mpc = MPC(dyn, ChamferCost(), PlanSearch(len(space.names), horizon, space.param_dim, cfg, space.active), space,
+              target, [TablePenalty()])
+    t0 = time.perf_counter()
+    plan = mpc.replan(state)
+    batched = time.perf_counter() - t0
+    # the same search, one candidate per dynamics call
+    one = MPC(WorldModelDynamics(model, device, chunk=1), ChamferCost(),
+              PlanSearch(len(space.names), horizon, space.param_dim, CEMConfig(samples=2, iterations=1), space.active),
+              space, target, [TablePenalty()])
+    choice, u = space.uniform(serial_samples, rng)
+    t0 = time.perf_counter()
+    for i in range(serial_samples):
+        one.score(state, choice[i:i + 1], u[i:i + 1])
+    serial = (time.perf_counter() - t0) / serial_samples * samples * iterations
+    res = {"device": device, "hand": hand, "samples": samples, "iterations": iterations, "horizon": horizon,
+           "steps_per_primitive": steps, "model_steps": horizon * steps, "object_particles": no,
+           "hand_particles": int(h.particles().points.shape[0]), "batched_s": batched,
+           "serial_s_estimated": serial, "serial_candidates_timed": serial_samples, "ratio": serial / batched,
+           "best_cost": plan.cost, "torch_threads": torch.get_num_threads()}
+    print(json.dumps(res, indent=1))
+    return res
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="what", required=True)
+    r = sub.add_parser("reach")
+    r.add_argument("--hands", nargs="+", default=REACH_HANDS)
+    r.add_argument("--seeds", type=int, default=16)
+    r.add_argument("--per-seed", type=int, default=4)
+    r.add_argument("--steps", type=int, default=10)
+    r.add_argument("--preset", default="configs/envs/plasticine.yaml")
+    r.add_argument("--no-descent", action="store_true", help="pinches without their descent (dz = 0)")
+    r.add_argument("--out")
+    lat = sub.add_parser("latency")
+    lat.add_argument("--samples", type=int, default=300)
+    lat.add_argument("--iterations", type=int, default=10)
+    lat.add_argument("--horizon", type=int, default=3)
+    lat.add_argument("--steps", type=int, default=10)
+    lat.add_argument("--hand", default="xhand")
+    lat.add_argument("--device", default="cpu")
+    lat.add_argument("--object-particles", type=int, default=300)
+    lat.add_argument("--serial-samples", type=int, default=20)
+    lat.add_argument("--out")
+    a = ap.parse_args(argv)
+    if a.what == "reach":
+        res = reach(a.hands, a.seeds, a.per_seed, a.steps, a.preset, a.no_descent)
+    else:
+        res = latency(a.samples, a.iterations, a.horizon, a.steps, a.hand, a.device, a.object_particles,
+                      a.serial_samples)
+    if a.out:
+        with open(a.out, "w") as fh:
+            json.dump(res, fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,12 @@
+# Box pushing, simulator as dynamics: turn and move the box to a pose (SAPIEN only, fast).
+env: configs/envs/push_tiny.yaml
+hand: ability
+seed: 0
+target: {kind: box, position: [0.03, 0.0], yaw: 0.0}
+dynamics: simulator
+sim_batch: 8
+action: {horizon: 1, steps: 6, return_steps: 0}
+planner: {method: cem, samples: 16, iterations: 2, elite_fraction: 0.25}
+replans: 2
+execute: 1
+out: runs/plan/push_tiny

@@ -1,0 +1,162 @@
+"""Closed loop in the simulator: observe -> plan -> execute -> repeat (`crosshand plan`).
+
+One run: build the task env (scene 0 is the real one), reset it, then K times: read the PlanState
+from the env, replan with the configured dynamics (a world-model checkpoint, or `simulator`: a
+second env of `sim_batch` scenes that the oracle resets to the observed state for each candidate),
+execute the first `execute` primitives of the plan in the env, and score the observed object
+against the target (Chamfer; exact EMD by assignment). Writes into `out`:
+
+    config.yaml     the resolved config
+    metrics.json    per step: CD, EMD (m), the plan (primitives, predicted cost), replan seconds
+    step_<k>.png    top and side view of the object (blue) against the target (red)
+    run.gif         the steps as frames
+Each file is written atomically; a rerun overwrites the directory's files.
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+import numpy as np
+
+from crosshand.core.errors import ConfigError
+from crosshand.plan.cem import CEMConfig
+from crosshand.plan.motion import ActionSpaceConfig
+from crosshand.plan.targets import TargetConfig
+
+COSTS = ("chamfer", "emd")
+
+
+@dataclass
+class PlanRunConfig:
+    env: str = "configs/envs/plasticine_tiny.yaml"  # env preset (its `type` is the task)
+    env_overrides: list[str] = field(default_factory=list)  # dotted overrides of the env preset
+    hand: str = "ability"
+    seed: int = 0                      # env reset seed
+    target: TargetConfig = field(default_factory=TargetConfig)
+    dynamics: str = "simulator"        # simulator | a world-model checkpoint (.pt)
+    device: str = "cpu"                # world model and FK device
+    sim_batch: int = 4                 # scenes of the oracle's env (candidates simulated together)
+    cost: str = "chamfer"              # chamfer | emd (geomloss Sinkhorn) while planning
+    table_penalty: float = 10.0        # per metre of hand below the table
+    action: ActionSpaceConfig = field(default_factory=ActionSpaceConfig)
+    planner: CEMConfig = field(default_factory=CEMConfig)
+    replans: int = 3                   # K
+    execute: int = 1                   # primitives executed per replan
+    out: str = "runs/plan"
+    gif: bool = True
+
+    def validate(self) -> None:
+        self.action.validate()
+        self.planner.validate()
+        if self.cost not in COSTS:
+            raise ConfigError(f"cost {self.cost!r}: choose one of {', '.join(COSTS)}")
+        if self.replans < 1 or not 1 <= self.execute <= self.action.horizon or self.sim_batch < 1:
+            raise ConfigError(f"replans >= 1, 1 <= execute <= action.horizon ({self.action.horizon}) and "
+                              f"sim_batch >= 1 needed, got {self.replans}, {self.execute}, {self.sim_batch}")
+        if self.dynamics != "simulator" and not Path(self.dynamics).is_file():
+            raise ConfigError(f"dynamics {self.dynamics!r}: give `simulator` or an existing checkpoint file")
+
+
+def score(obj: np.ndarray, target: Any) -> dict[str, float]:
+    from crosshand.plan.costs import chamfer_np, exact_emd
+
+    pts = target.points() if callable(getattr(target, "points", None)) else target.points
+    return {"cd": chamfer_np(obj, pts), "emd": exact_emd(obj, pts)}
+
+
+def build_env(cfg: PlanRunConfig, batch: int = 1):
+    from crosshand.sim.envs import load_env_config, make_env
+
+    return make_env(load_env_config(cfg.env, [f"hand={cfg.hand}", f"batch={batch}", *cfg.env_overrides]))
+
+
+def build_mpc(cfg: PlanRunConfig, env: Any, target: Any, dynamics: Any = None):
+    """The MPC of a run: the env's hand and task, the configured dynamics, cost and planner."""
+    from crosshand.plan.cem import PlanSearch
+    from crosshand.plan.costs import BoxPoseCost, ChamferCost, SinkhornEMDCost, TablePenalty
+    from crosshand.plan.dynamics import SimulatorDynamics, WorldModelDynamics
+    from crosshand.plan.motion import ActionSpace
+    from crosshand.plan.mpc import MPC
+
+    space = ActionSpace(env.hand, env.spec.task, cfg.action, device=cfg.device)
+    if dynamics is None:
+        if cfg.dynamics == "simulator":
+            dynamics = SimulatorDynamics(build_env(cfg, cfg.sim_batch))
+        else:
+            dynamics = WorldModelDynamics.from_checkpoint(cfg.dynamics, cfg.device, chunk=cfg.planner.samples)
+    if env.spec.task == "push":
+        cost = BoxPoseCost()
+    else:
+        cost = ChamferCost() if cfg.cost == "chamfer" else SinkhornEMDCost()
+    search = PlanSearch(len(space.names), space.horizon, space.param_dim, cfg.planner, active=space.active)
+    return MPC(dynamics, cost, search, space, target, penalties=[TablePenalty(cfg.table_penalty)])
+
+
+def run(cfg: PlanRunConfig, progress: bool = True, dynamics: Any = None,
+        on_step: Optional[Callable[[int, dict], None]] = None) -> dict:
+    """The closed loop (module doc); returns the metrics written to metrics.json."""
+    from crosshand.core.config import save_config
+    from crosshand.core.progress import progress_bar
+    from crosshand.plan.dynamics import PlanState
+    from crosshand.plan.render import render_frames
+    from crosshand.plan.targets import make_target
+    from crosshand.sim import backend
+    from crosshand.sim.envs.base import Action
+
+    cfg.validate()
+    backend.init("cpu" if cfg.device == "cpu" else "auto")
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    save_config(cfg, out / "config.yaml")
+    env = build_env(cfg)
+    obs = env.reset(cfg.seed)
+    target = make_target(cfg.target, getattr(env, "box_points", None))
+    mpc = build_mpc(cfg, env, target, dynamics)
+    objs = [np.asarray(obs.object_particles[0], np.float64)]
+    steps = [{"step": 0, **score(objs[0], target)}]
+    bar = progress_bar() if progress else None
+    if bar is not None:
+        bar.start()
+        task = bar.add_task("plan", total=cfg.replans * cfg.planner.iterations)
+    try:
+        for k in range(cfg.replans):
+            state = PlanState.from_env(env)
+
+            def tick(it: int, best: float) -> None:
+                if bar is not None:
+                    bar.update(task, advance=1, description=f"replan {k + 1}/{cfg.replans} best {best * 1e3:.2f}e-3")
+
+            plan = mpc.replan(state, executed=cfg.execute, on_iteration=tick)
+            q, w = plan.actions(cfg.execute)
+            for t in range(len(q)):
+                obs = env.step(Action(q[t][None], w[t][None]))
+            objs.append(np.asarray(obs.object_particles[0], np.float64))
+            row = {"step": k + 1, **score(objs[-1], target), "predicted_cost": plan.cost,
+                   "plan": [{"name": n, "params": p} for n, p in plan.primitives],
+                   "executed": cfg.execute, "replan_s": plan.seconds, "evaluations": plan.evaluations}
+            steps.append(row)
+            if on_step is not None:
+                on_step(k, row)
+    finally:
+        if bar is not None:
+            bar.stop()
+    metrics = {"hand": cfg.hand, "task": env.spec.task, "target": getattr(target, "name", ""),
+               "dynamics": cfg.dynamics, "steps": steps,
+               "initial": {"cd": steps[0]["cd"], "emd": steps[0]["emd"]},
+               "final": {"cd": steps[-1]["cd"], "emd": steps[-1]["emd"]}}
+    _write_json(out / "metrics.json", metrics)
+    pts = target.points() if callable(getattr(target, "points", None)) else target.points
+    render_frames(objs, pts, out, [f"step {s['step']}: CD {s['cd'] * 1e3:.2f}e-3 m, EMD {s['emd'] * 1e3:.2f}e-3 m"
+                                   for s in steps], gif=cfg.gif)
+    env.close()
+    return metrics
+
+
+def _write_json(path: Path, data: dict) -> None:
+    from crosshand.core.atomic import write_bytes_atomic
+
+    write_bytes_atomic(path, (json.dumps(data, indent=1) + "\n").encode())
