@@ -28,6 +28,7 @@ from crosshand.plan.motion import ActionSpaceConfig
 from crosshand.plan.targets import TargetConfig
 
 COSTS = ("chamfer", "emd")
+HISTORY_FRAMES = 4  # object displacements kept for world models with history
 
 
 @dataclass
@@ -117,6 +118,7 @@ def run(cfg: PlanRunConfig, progress: bool = True, dynamics: Any = None,
     target = make_target(cfg.target, getattr(env, "box_points", None))
     mpc = build_mpc(cfg, env, target, dynamics)
     objs = [np.asarray(obs.object_particles[0], np.float64)]
+    recent = [objs[0]]  # observed object frames, oldest first: the history of models that use it
     steps = [{"step": 0, **score(objs[0], target)}]
     bar = progress_bar() if progress else None
     if bar is not None:
@@ -125,6 +127,8 @@ def run(cfg: PlanRunConfig, progress: bool = True, dynamics: Any = None,
     try:
         for k in range(cfg.replans):
             state = PlanState.from_env(env)
+            if len(recent) > 1:  # displacements of the last frames, newest first [No, k, 3]
+                state.object_history = np.stack(np.diff(np.stack(recent), axis=0)[::-1], 1)
 
             def tick(it: int, best: float) -> None:
                 if bar is not None:
@@ -134,6 +138,7 @@ def run(cfg: PlanRunConfig, progress: bool = True, dynamics: Any = None,
             q, w = plan.actions(cfg.execute)
             for t in range(len(q)):
                 obs = env.step(Action(q[t][None], w[t][None]))
+                recent = (recent + [np.asarray(obs.object_particles[0], np.float64)])[-HISTORY_FRAMES - 1:]
             objs.append(np.asarray(obs.object_particles[0], np.float64))
             row = {"step": k + 1, **score(objs[-1], target), "predicted_cost": plan.cost,
                    "plan": [{"name": n, "params": p} for n, p in plan.primitives],

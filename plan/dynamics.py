@@ -30,6 +30,8 @@ class PlanState:
     qpos: np.ndarray                     # [dof] joint state (or the last joint targets)
     wrist: np.ndarray                    # [4, 4] or [7] wrist pose the next primitive starts from
     env_state: Optional[Any] = None      # sim.envs EnvState of one scene (SimulatorDynamics needs it)
+    object_history: Optional[np.ndarray] = None  # [No, k, 3] m: the last k observed object displacements,
+                                                 # newest first (models with history; zeros when None)
 
     @staticmethod
     def from_env(env: Any, scene: int = 0) -> "PlanState":
@@ -97,25 +99,41 @@ class WorldModelDynamics:
         cfg = self.model.cfg
         obj = torch.as_tensor(np.asarray(state.object_particles), dtype=torch.float32, device=self.device)
         No = obj.shape[0]
+        hist = None
+        if cfg.history:
+            hist = torch.zeros(No, cfg.history, 3, device=self.device)
+            if state.object_history is not None:
+                h = torch.as_tensor(np.asarray(state.object_history), dtype=torch.float32, device=self.device)
+                hist[:, :min(cfg.history, h.shape[1])] = h[:, :cfg.history]
+        hand_all = motion.hand_particles.to(self.device, torch.float32)  # [S, N + 1, Ne, 3]
+        if self.prune_margin is None:  # the model's own batched candidate rollout
+            return torch.cat([self.model.rollout_samples(obj, hand_all[s0, 0], _steps(hand_all[s0:s0 + self.chunk]),
+                                                         hist)[:, -1]
+                              for s0 in range(0, motion.samples, self.chunk)])
         one = torch.zeros(No, dtype=torch.long, device=self.device)
         cluster = clusters_torch(obj, one, 1, cfg.n_clusters) if cfg.hierarchical else None
-        hand_all = motion.hand_particles.to(self.device, torch.float32)  # [S, N + 1, Ne, 3]
         out = []
         for s0 in range(0, motion.samples, self.chunk):
             hand = hand_all[s0:s0 + self.chunk]
             S, N1 = hand.shape[:2]
             keep = self.kept_hand_particles(obj, hand)  # [S, Ne]
-            disps = (hand[:, 1:] - hand[:, :-1]).permute(1, 0, 2, 3)[:, keep]  # [N, K, 3], sample-major
+            disps = _steps(hand).permute(1, 0, 2, 3)[:, keep]  # [N, K, 3], sample-major
             K = disps.shape[1]
+            # the S samples as S scenes of different hand-particle counts (ParticleBatch is ragged)
             b = ParticleBatch(
                 obj_pos=obj.repeat(S, 1), obj_batch=torch.arange(S, device=self.device).repeat_interleave(No),
                 hand_pos=hand[:, 0][keep], hand_disp=torch.zeros(K, 3, device=self.device),
                 hand_batch=torch.arange(S, device=self.device).repeat_interleave(keep.sum(1)), num_graphs=S,
-                obj_hist=torch.zeros(S * No, cfg.history, 3, device=self.device) if cfg.history else None,
+                obj_hist=None if hist is None else hist.repeat(S, 1, 1),
                 obj_cluster=None if cluster is None else cluster.repeat(S))
             pred = self.model.rollout(b, disps)  # [N, S No, 3]
             out.append(pred[-1].reshape(S, No, 3))
         return torch.cat(out)
+
+
+def _steps(hand: torch.Tensor) -> torch.Tensor:
+    """Hand particles [S, N + 1, Ne, 3] -> displacement fields a_t [S, N, Ne, 3]."""
+    return hand[:, 1:] - hand[:, :-1]
 
 
 def scene_state(state: Any, b: int) -> Any:
