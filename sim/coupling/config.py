@@ -16,6 +16,7 @@ class CouplingConfig:
     max_torque: float = 20.0         # clamp of the torque about a link's centre of mass [N m]
     relaxation: float = 1.0          # applied = r * new + (1 - r) * previous applied, r in (0, 1]
     contact_distance: Optional[float] = None  # a link is "in contact" when a particle is this close to its surface [m]; None: dx / 2 (contact.py)
+    contact_force: float = 0.05      # ... or when the material pushes it with more than this [N] (contact.py)
     skin: Optional[float] = None     # collider contact layer [m]; None: dx / 2 (crosshand.sim.effects.colliders)
     guard: bool = True               # particle-stage no-tunnelling projection
     sdf_spacing: Optional[float] = None  # node spacing of the baked convex-piece SDFs [m]; None: dx / 2
@@ -31,6 +32,8 @@ class CouplingConfig:
         if self.contact_distance is not None and not (math.isfinite(self.contact_distance) and self.contact_distance >= 0):
             raise ConfigError(f"coupling.contact_distance must be a length >= 0 [m] (or null: dx / 2), got "
                               f"{self.contact_distance}")
+        if not (math.isfinite(self.contact_force) and self.contact_force >= 0):
+            raise ConfigError(f"coupling.contact_force must be a force >= 0 [N], got {self.contact_force}")
         if self.skin is not None and not self.skin >= 0:
             raise ConfigError(f"coupling.skin must be >= 0 [m], got {self.skin}")
         if self.sdf_spacing is not None and not self.sdf_spacing > 0:

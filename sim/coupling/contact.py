@@ -1,21 +1,28 @@
-"""Which hand links touch the material: a geometric definition, not the grid's momentum exchange.
+"""Which hand links touch the material: particles near the link, or a real push, not any reaction.
 
-Definition. Link l of scene b is **in contact** at the end of a physics step when at least one
-active material particle lies within the contact distance d_c of the surface of one of l's
-collider shapes (its signed distance phi < d_c, negative inside). d_c is `coupling.contact_distance`,
-by default dx / 2: the thickness of the colliders' contact layer (`skin`), the distance at which
-the particle guard and the grid projection first act on a particle that is itself at the surface.
+Definition. Link l of scene b is **in contact** at the end of a physics step when
+  * an active material particle lies within the contact distance d_c of the surface of one of l's
+    collider shapes (signed distance phi < d_c, negative inside), d_c = `coupling.contact_distance`,
+    by default the colliders' contact layer (`skin`, dx / 2): where the particle guard and the grid
+    projection act on a particle at the surface; or
+  * the material's reaction on l over the last physics step exceeds `coupling.contact_force`
+    (default 0.05 N, 5% of the weight of a 4 cm cube of the default plasticine).
 
-Why not the reaction impulse. A collider acts on every grid node with mass inside its contact
-layer, and a node has mass from particles up to ~2 dx away (the quadratic B-spline stencil), so a
-link approaching the dough picks up mN reactions one to two cells before any particle reaches it
-(a PalmPress measured mN forces 100 steps before the first particle came within dx / 2). Those
-reactions are real momentum exchange of the discretisation and stay in the two-way force; they are
-not what the world model and the planner mean by "the hand touches the object".
+Why not "any reaction". A collider acts on every grid node with mass inside its contact layer,
+and a node has mass from particles up to 1.5 dx away (the quadratic B-spline stencil), so a link
+approaching the dough picks up reactions before any particle reaches it: mN while the link is a
+cell away (a PalmPress of the audit: mN forces 100 steps before the first particle came within
+dx / 2). Those stay in the two-way force; they are not "touching".
+
+Why the force clause. On a coarse grid the same stencil makes the material yield to a link about a
+cell before its particles reach the surface: a Leap FingersPinch on the 1 cm tiny preset pushed
+the dough with 0.7-1.8 N while no particle came closer than 7.8 mm (> dx / 2 = 5 mm), the approach
+before it stayed under 0.03 N. That is contact as the simulated physics has it (the dough moves
+with the finger), and the flag must say so; 0.05 N lies between the two regimes.
 
 The gap (per link, the smallest phi over the particles near it; +inf where none is within a shape's
 bounding sphere plus d_c) is kept with the flags, so a replay that agrees to a positional tolerance
-can state which flags may legitimately differ: those whose gap lies within that tolerance of d_c.
+can state which flags may legitimately differ.
 Cost: host numpy, once per control step (the env measures at the last physics step), a bounding
 sphere test per shape and particle, then the shape's SDF at the candidates only.
 """

@@ -13,8 +13,8 @@ One physics step of length h = n dt (n MPM substeps of dt), for all B scenes:
        accumulated per shape (impulse J_s, angular impulse L_s about the shape's origin)
     5. per link l: F_l = sum_s J_s / h, tau_l = sum_s (L_s + (p_s - c_l) x J_s) / h with the
        shape origin p_s and link COM c_l at mid-step; clamp; relax; pending for the next step.
-    Contact flags are geometric (a particle within the contact distance of a link's surface,
-    crosshand.sim.coupling.contact), measured on demand by `measure_contact`, not the impulse.
+    Contact flags (crosshand.sim.coupling.contact): a particle within the contact distance of a link's
+    surface, or a reaction above contact_force; measured on demand by `measure_contact`.
 
 Why this staggering (and not extrapolated poses with current forces): the material never sees a
 link where SAPIEN did not put it, so contact geometry, no-tunnelling and the wrist's motion through
@@ -146,14 +146,16 @@ class HandMPMCoupling:
 
     def measure_contact(self, x: np.ndarray, active: np.ndarray) -> CouplingState:
         """Contact flags and gaps (crosshand.sim.coupling.contact) of particles x [B, N, 3] (active
-        [B, N]) against the colliders where the last step left them; stored in the state."""
+        [B, N]) against the colliders where the last step left them, or the last step's reaction on a
+        link above contact_force; stored in the state."""
         if self._contact is None:
             from crosshand.sim.coupling.contact import LinkContact
 
             self._contact = LinkContact.of_effect(self.effect, self.colliders.shape_link, self.L)
         d_c = self.contact_distance
         gap = self._contact.gaps(*self.effect.pose(), x, active, reach=d_c)
-        self.state = CouplingState(self.state.force, self.state.torque, gap < d_c, gap)
+        pushed = np.linalg.norm(self.state.force, axis=-1) > self.config.contact_force
+        self.state = CouplingState(self.state.force, self.state.torque, (gap < d_c) | pushed, gap)
         return self.state
 
     @property

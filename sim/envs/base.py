@@ -21,8 +21,10 @@ Observations are in the particle representation of the paper:
   wrist_pose        [B, 7]      measured wrist pose, xyz [m] + quaternion wxyz
   contact           [B, L]      per link (spec.link_names): touching the object at the end of the
                                 control step. Plasticine: a particle within the contact distance
-                                (dx / 2) of the link's collider surface (crosshand.sim.coupling.contact);
-                                push: PhysX reports a link-box contact with a non-zero impulse
+                                (dx / 2) of the link's collider surface, or the material's reaction
+                                on the link above coupling.contact_force (0.05 N)
+                                (crosshand.sim.coupling.contact); push: PhysX reports a link-box
+                                contact with a non-zero impulse
 
 An action is one control step's PD target: joint targets [B, dof] (clipped to the hand's effective
 limits) and the wrist target pose [B, 7]. Within the control step the env ramps the drive targets

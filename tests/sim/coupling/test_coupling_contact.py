@@ -70,11 +70,13 @@ def test_a_particle_beyond_the_bounding_sphere_plus_reach_is_skipped_not_misjudg
         assert gap[0, 0] == pytest.approx(expect, abs=ATOL)
 
 
-def test_contact_distance_must_be_a_length():
+def test_contact_distance_and_force_must_be_valid():
     from crosshand.core.errors import ConfigError
     from crosshand.sim.coupling.config import CouplingConfig
 
     for bad in (-1e-3, float("nan"), float("inf")):
         with pytest.raises(ConfigError, match="contact_distance"):
             CouplingConfig(contact_distance=bad).validate()
-    CouplingConfig(contact_distance=0.0).validate()
+        with pytest.raises(ConfigError, match="contact_force"):
+            CouplingConfig(contact_force=bad).validate()
+    CouplingConfig(contact_distance=0.0, contact_force=0.0).validate()

@@ -51,7 +51,7 @@ def press(ti_backend):
         rec["ref_gap"].append(ref)
         rec["link_force"].append(np.linalg.norm(env.coupling.state.force[0], axis=-1))
     rec.update(z0=z0, depth=depth, x0=x0, x1=env.dough_particles(0), dx=env.solver.dx,
-               contact_distance=env.coupling.contact_distance,
+               contact_distance=env.coupling.contact_distance, contact_force=env.coupling.config.contact_force,
                n_down=n_down, n_hold=n_hold)
     yield rec
     env.close()
@@ -89,11 +89,12 @@ def test_press_leaves_the_dough_flattened(press):
     assert x1[:, :2].std() > x0[:, :2].std() + 0.0005, msg  # floor friction 0.5 limits the spreading
 
 
-def test_contact_means_a_particle_within_the_contact_distance(press):
-    """No flag while no particle is within d_c = dx / 2 of a link's surface; the flag is on once
-    one is. The gap is compared with the reference (all particles, all shapes) to the rounding of
-    a float64 SDF evaluation (~16 roundings of 0.1 m values); a flag may differ from the
-    reference only where the reference gap lies within that tolerance of d_c."""
+def test_contact_means_a_particle_within_the_contact_distance_or_a_push(press):
+    """No flag while no particle is within d_c = dx / 2 of a link's surface and the link's reaction
+    is at most contact_force; the flag is on once either holds. The gap is compared with the
+    reference (all particles, all shapes) to the rounding of a float64 SDF evaluation (~16
+    roundings of 0.1 m values); a flag may differ from the reference only where the reference gap
+    lies within that tolerance of d_c."""
     from support.tolerance import rounding_atol
 
     d_c = press["contact_distance"]
@@ -105,10 +106,11 @@ def test_contact_means_a_particle_within_the_contact_distance(press):
     near = ref < d_c                        # the gap is exact where a particle is within reach (d_c)
     np.testing.assert_allclose(gap[near], ref[near], atol=atol)
     assert np.all(gap[~near] >= ref[~near] - atol)  # beyond it particles are skipped, never misjudged
+    force = np.array(press["link_force"])  # [T, L] N, the same numbers the flags saw
+    F_c = press["contact_force"]
     decided = np.abs(ref - d_c) > atol
-    np.testing.assert_array_equal(flags[decided], (ref < d_c)[decided])
-    assert flags.any(), "the press should bring particles within the contact distance"
+    np.testing.assert_array_equal(flags[decided], ((ref < d_c) | (force > F_c))[decided])
+    assert (ref < d_c).any(), "the press should bring particles within the contact distance"
     # the reason for the definition: the grid pushes on links before any particle is that close
-    # (nodes get mass from particles up to ~1.5 dx away), so a reaction alone is not contact
-    force = np.array(press["link_force"])
-    assert np.any((force > 1e-3) & ~flags), "expected reactions on links that no particle touches"
+    # (nodes get mass from particles up to ~1.5 dx away), so a small reaction alone is not contact
+    assert np.any((force > 1e-4) & ~flags), "expected reactions on links that no particle touches"

@@ -84,7 +84,7 @@ def test_get_state_set_state_replays_the_same_steps(env, tmp_path):
         obs, gaps = [], []
         for a in acts[3:]:
             obs.append(env.step(a))
-            gaps.append(env.coupling.state.gap.copy())
+            gaps.append((env.coupling.state.gap.copy(), np.linalg.norm(env.coupling.state.force, axis=-1)))
         return obs, gaps
 
     first, gap = replay()
@@ -97,14 +97,16 @@ def test_get_state_set_state_replays_the_same_steps(env, tmp_path):
     # on CUDA (1.02e-5 m on one particle measured on an H100, test_mpm_physics), so positions agree
     # to POS (1.3e-7 m measured on the CPU); a wrong restore is off by far more (checked below).
     POS = 2e-5
-    d_c = env.coupling.contact_distance
-    for a, b, c, g in zip(first, again, loaded, gap):
+    d_c, F_c = env.coupling.contact_distance, env.coupling.config.contact_force
+    for a, b, c, (g, f) in zip(first, again, loaded, gap):
         for field in ("hand_particles", "object_particles", "qpos", "wrist_pose"):
             np.testing.assert_allclose(getattr(b, field), getattr(a, field), atol=POS, err_msg=field)
             np.testing.assert_allclose(getattr(c, field), getattr(a, field), atol=POS, err_msg=field)
-        # contact is the threshold gap < d_c of a distance that moves with the particles and links,
-        # so the replays agree on every flag whose gap is farther than 2 POS (particle + link) from d_c
-        decided = np.abs(g - d_c) > 2 * POS
+        # contact is gap < d_c or force > F_c. The gap moves with the particles and links (2 POS);
+        # the force is a sum of B-spline-weighted node momenta, whose weights change by at most
+        # 3 POS / dx relative when the particles move by POS: the replays agree on every flag whose
+        # gap and force are farther than that from the thresholds
+        decided = (np.abs(g - d_c) > 2 * POS) & (np.abs(f - F_c) > 3 * POS / env.solver.dx * max(F_c, f.max()))
         np.testing.assert_array_equal(b.contact[decided], a.contact[decided])
         np.testing.assert_array_equal(c.contact[decided], a.contact[decided])
     assert first[-1].step == again[-1].step == 6
