@@ -13,7 +13,7 @@ outside the prediction") instead of naming an effect.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -43,6 +43,7 @@ class AttributeConfig:
 @dataclass
 class Attribution:
     accepted: list[dict[str, Any]]
+    split: dict[str, Any]               # calibration / held-out episodes and their action kinds
     ranking: list[dict[str, Any]]       # first round, best held-out gain first
     log: list[dict[str, Any]]           # every decision with its statistics
     answer: str
@@ -60,11 +61,32 @@ class Attribution:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
-def split(n: int) -> tuple[list[int], list[int]]:
-    """Calibration (even) and held-out (odd) episodes; one episode: both."""
-    cal = list(range(0, n, 2))
-    held = list(range(1, n, 2)) or cal
-    return cal, held
+def split(kinds: Sequence[str]) -> tuple[list[int], list[int]]:
+    """Calibration and held-out episodes, stratified by action kind: the first episode of every
+    kind calibrates, the others are held out (a kind seen once: that episode does both)."""
+    cal, held = [], []
+    for k in dict.fromkeys(kinds):
+        idx = [i for i, x in enumerate(kinds) if x == k]
+        cal.append(idx[0])
+        held += idx[1:]
+    return sorted(cal), sorted(held) or sorted(cal)
+
+
+def flagged_excess(loc: dict[str, Any], cells: list[str]) -> float | None:
+    """Root sum of squared excess over the flagged cells (None if none)."""
+    vals = [loc["table"][c]["excess"] for c in cells if loc["table"][c]["excess"] is not None]
+    return float(np.sqrt(np.sum(np.square(vals)))) if vals else None
+
+
+def flagged_cells(loc: dict[str, Any], contrast: float = 1.5, min_points: int = 30) -> list[str]:
+    """Region x phase cells whose excess is `contrast` times the median cell's (the top one at least)."""
+    cells = {k: v["excess"] for k, v in loc["table"].items()
+             if v["excess"] is not None and v["n"] >= min_points and not k.endswith("approach")}
+    if not cells:
+        return []
+    med = float(np.median(list(cells.values())))
+    out = [k for k, v in cells.items() if v >= contrast * med]
+    return out or [max(cells, key=cells.get)]
 
 
 def _comparison(replay: Replay, episodes: list[int], dists: list, floor: NoiseFloor) -> Comparison:
@@ -102,8 +124,10 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
               calibration: list[int] | None = None, held_out: list[int] | None = None) -> Attribution:
     cfg = cfg or AttributeConfig()
     model = replay.model
-    n = len(replay.measurements)
-    cal0, held0 = split(n)
+    from crosshand.diagnose.measured import action_kind
+
+    kinds = [action_kind(m) for m in replay.measurements]
+    cal0, held0 = split(kinds)
     cal = calibration or cal0
     held = held_out or held0
     ev = Evaluator(replay, floor.sigma)
@@ -162,7 +186,7 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
         decisions = []
         for name, f, hr in zip(short, fits, held_raws):
             loss_h = ev.episode_losses(hr)
-            gain, se = stats.held_out_gain(loss_h, loss_held_cur)
+            gain, se = stats.held_out_gain(loss_h, loss_held_cur, [kinds[e] for e in held])
             c = library[name]
             dbic = stats.delta_bic(f.loss, fit_cur.loss, c.k, neff["n_eff"])
             cov = f.covariance(neff["n_eff"])
@@ -170,8 +194,10 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
             p_cur = len(fit_cur.theta)
             eff_idx = list(range(p_cur, p_cur + c.k))
             loc_c = localise(_comparison(replay, held, hr, floor), replay.floor_z)
+            flagged = flagged_cells(loc_cur, cfg.unexplained_contrast)
             d = stats.decide(name, gain, se, dbic, f.theta, cov, eff_idx, list(range(base.k)), c.off, lo, hi,
-                             _cell(loc_cur, loc_cur["top"]), _cell(loc_c, loc_cur["top"]), cfg.gates)
+                             flagged_excess(loc_cur, flagged), flagged_excess(loc_c, flagged), cfg.gates)
+            d.figures["flagged_cells"] = flagged
             d.figures.update({"calibration_loss": f.loss, "calibration_loss_before": fit_cur.loss,
                               "held_out_loss": float(np.sum(loss_h)), "held_out_loss_before": float(np.sum(loss_held_cur)),
                               "linear_prediction": predicted[name], "round": rnd + 1, "kind": c.kind,
@@ -187,7 +213,7 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
                                "accepted": d.accepted} for d, *_ in decisions], key=lambda x: -x["held_out_gain"])
             ranking += [{"candidate": nm, "held_out_gain": None, "accepted": False} for nm in order[cfg.shortlist:]]
             if cfg.numerical:
-                numerical = _numerical(ev, replay, parts_cur, fit_cur, held, loss_held_cur)
+                numerical = _numerical(ev, replay, parts_cur, fit_cur, held, loss_held_cur, [kinds[e] for e in held])
         passing = [x for x in decisions if x[0].accepted]
         if not passing:
             break
@@ -199,7 +225,7 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
     final = parts_cur.overrides(fit_cur.theta)
     acc = [{"candidate": c.name, "parameters": {p.name: float(t) for p, t in zip(c.params, th)},
             **next(x for x in log if x["candidate"] == c.name and x["accepted"])} for c, th in accepted]
-    return Attribution(acc, ranking, log, answer,
+    return Attribution(acc, ranking, log, answer, {"calibration": cal, "held_out": held, "kinds": kinds},
                        {"theta": first_base.theta.tolist(), "loss": first_base.loss,
                         "parameters": {p.name: float(np.exp(t)) for p, t in zip(base.params, first_base.theta)}},
                        {k: (list(v) if isinstance(v, tuple) else v) for k, v in final.items()},
@@ -208,14 +234,14 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
 
 
 def _numerical(ev: Evaluator, replay: Replay, parts: Parts, fit: FitResult, held: list[int],
-               loss_held: np.ndarray) -> list[dict[str, Any]]:
+               loss_held: np.ndarray, strata: list[str]) -> list[dict[str, Any]]:
     """Held-out gain of the current fit at a finer substep (no refit): a discretisation check."""
     out = []
     for name, factor in lib.numerical_variants():
         ev2 = Evaluator(replay, ev.sigma, dt=replay.solver_config.dt * factor)
         raw = ev2.per_frame([parts.overrides(fit.theta)], held)[0]
         loss = ev2.episode_losses(raw)
-        gain, se = stats.held_out_gain(loss, loss_held)
+        gain, se = stats.held_out_gain(loss, loss_held, strata)
         out.append({"variant": name, "factor": factor, "held_out_gain": gain, "gain_se": se,
                     "blames_discretisation": bool(abs(gain) >= max(0.05, 2 * se))})
         ev.runs += ev2.runs

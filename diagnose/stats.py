@@ -97,13 +97,31 @@ def delta_bic(loss_c: float, loss_0: float, k: int, n_eff: float) -> float:
     return float(n_eff * np.log(max(loss_c, 1e-300) / max(loss_0, 1e-300)) + k * np.log(max(n_eff, 2.0)))
 
 
-def held_out_gain(loss_c: np.ndarray, loss_0: np.ndarray) -> tuple[float, float]:
-    """(gain, standard error): 1 - sum L_c / sum L_0 over held-out episodes, and the standard error
-    of the per-episode relative gains 1 - L_c,e / L_0,e."""
-    gain = 1.0 - float(np.sum(loss_c) / np.sum(loss_0))
-    rel = 1.0 - np.asarray(loss_c) / np.asarray(loss_0)
-    se = float(np.std(rel, ddof=1) / np.sqrt(len(rel))) if len(rel) > 1 else float("inf")
-    return gain, se
+def held_out_gain(loss_c: np.ndarray, loss_0: np.ndarray, strata: Sequence[str] | None = None) -> tuple[float, float]:
+    """(gain, standard error): gain = 1 - sum L_c / sum L_0 over held-out episodes; its standard
+    error from the per-episode loss differences d_e = L_0,e - L_c,e, gain = sum d / sum L_0.
+
+    Without strata: se = sqrt(n) sd(d) / sum L_0. With strata (the action kind of each episode:
+    an effect of the floor helps pushes, not presses, so the spread between kinds is design, not
+    chance): the stratified estimate se^2 = sum_s n_s s_s^2 / (sum L_0)^2, with s_s the spread of d
+    within stratum s (pooled over the strata that have two or more episodes for a stratum of one)."""
+    lc, l0 = np.asarray(loss_c, float), np.asarray(loss_0, float)
+    d = l0 - lc
+    total = float(np.sum(l0))
+    gain = float(np.sum(d) / total)
+    n = len(d)
+    if n < 2:
+        return gain, float("inf")
+    if strata is None:
+        return gain, float(np.sqrt(n) * np.std(d, ddof=1) / total)
+    strata = list(strata)
+    groups = {s: d[[i for i, x in enumerate(strata) if x == s]] for s in dict.fromkeys(strata)}
+    multi = [g for g in groups.values() if len(g) > 1]
+    if not multi:
+        return gain, float(np.sqrt(n) * np.std(d, ddof=1) / total)
+    pooled = float(np.sum([np.sum((g - g.mean()) ** 2) for g in multi]) / np.sum([len(g) - 1 for g in multi]))
+    var = sum(len(g) * (np.var(g, ddof=1) if len(g) > 1 else pooled) for g in groups.values())
+    return gain, float(np.sqrt(var) / total)
 
 
 @dataclass

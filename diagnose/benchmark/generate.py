@@ -182,9 +182,9 @@ def calibrate(model: DiagnosisModel, name: str, worlds: list[dict], frame_dt: fl
 
 def _outside_effect(key: str):
     from crosshand.diagnose.benchmark import hidden_effects  # noqa: F401  (registers the plug-ins)
-    from crosshand.sim.effects.base import Effect
+    from crosshand.sim.effects import effect_class
 
-    return Effect.get_choice_class(key)(rate=0.0)
+    return effect_class(key)(rate=0.0)
 
 
 def write_dataset(model: DiagnosisModel, spec: DatasetSpec, strengths: dict[tuple[str, float], float],

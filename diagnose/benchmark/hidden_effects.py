@@ -4,28 +4,21 @@ They are registered like any author's effect (the simulator's extension point) a
 generator adds them to the world it simulates; `crosshand.diagnose.library` never lists them, so
 the correct diagnosis of data made with one is "unexplained residual", not a library effect.
 """
-from dataclasses import dataclass
-from typing import Any, ClassVar  # no "from __future__ import annotations": taichi reads the hooks' annotations
+from dataclasses import dataclass  # no "from __future__ import annotations": taichi reads the hooks' annotations
 
-import taichi as ti
-
+from crosshand.sim.backend import ti
 from crosshand.sim.effects.base import Effect
+from crosshand.sim.params import param
 
 
-@Effect.register_subclass("bench_swelling")
+@Effect.register("bench_swelling")
 @dataclass
 class Swelling(Effect):
     """A horizontal body acceleration away from a vertical axis through `centre`:
     a = rate (x - c) in x and y, 0 in z (the material spreads as if it swelled). Off: rate = 0."""
 
-    rate: float = 0.0                               # [1/s^2]
-    centre: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m]
-
-    PARAMS: ClassVar[tuple[str, ...]] = ("rate", "centre")
-    UNITS: ClassVar[dict[str, str]] = {"rate": "1/s^2", "centre": "m"}
-
-    def off_values(self) -> dict[str, Any]:
-        return {"rate": 0.0}
+    rate: float = param(0.0, "1/s^2", off=0.0, doc="spreading acceleration per metre from the axis")
+    centre: tuple[float, float, float] = param((0.0, 0.0, 0.0), "m", doc="a point on the axis")
 
     @ti.func
     def apply_grid(self, b, I, x, v, m, dt, t, alpha):
@@ -34,4 +27,5 @@ class Swelling(Effect):
         return v + ti.Vector([k * (x[0] - c[0]), k * (x[1] - c[1]), 0.0])
 
 
-OUT_OF_LIBRARY = {"swelling": ("bench_swelling", "swelling.rate", 1.0, 400.0)}  # key, param, lo, hi for calibration
+# name -> (effect key, parameter, lowest and highest strength tried by the calibration)
+OUT_OF_LIBRARY = {"swelling": ("bench_swelling", "swelling.rate", 1.0, 400.0)}

@@ -1,6 +1,7 @@
 """The hidden-effect benchmark: build sealed datasets, run the whole loop blind, score with labels.
 
-Sizes (datasets; each 4 episodes of mixed action families, 2 calibration + 2 held-out):
+Sizes (datasets; each episodes of mixed action families, every family three times: the first
+calibrates, the other two are held out):
     tiny   floor friction, damping, hardening, gravity tilt at 10x, one null, one out-of-library
     small  every library effect at 1x, 3x and 10x (one seed), 3 null, 1 two-effect, 2 out-of-library
     full   small with 3 seeds, 9 null, 3 two-effect, 6 out-of-library
@@ -26,7 +27,7 @@ FRAME_DT = 0.02
 
 def specs(size: str) -> list[G.DatasetSpec]:
     out: list[G.DatasetSpec] = []
-    fam = ["press", "push_slide", "pinch", "lift_release"]
+    fam = ["press", "push_slide"] * 3
     if size == "tiny":
         for i, e in enumerate(("floor_friction", "damping", "hardening", "gravity_tilt")):
             out.append(G.DatasetSpec(f"{e}_10x_s0", 100 + i, hidden=[(e, 10.0)], families=fam, n_frames=12))
@@ -39,16 +40,22 @@ def specs(size: str) -> list[G.DatasetSpec]:
         for i, e in enumerate(LIBRARY_EFFECTS):
             for lv in (1.0, 3.0, 10.0):
                 out.append(G.DatasetSpec(f"{e}_{int(lv)}x_s{s}", 1000 * s + 10 * i + int(lv), hidden=[(e, lv)],
-                                         families=list(np.roll(G.probe.FAMILIES, s + i)[:4]), n_frames=14))
+                                         families=_families(s + i), n_frames=14))
         for k in range(3):
-            out.append(G.DatasetSpec(f"null_s{s}_{k}", 5000 + 10 * s + k, families=list(np.roll(G.probe.FAMILIES, k)[:4]),
-                                     n_frames=14))
+            out.append(G.DatasetSpec(f"null_s{s}_{k}", 5000 + 10 * s + k, families=_families(k), n_frames=14))
         out.append(G.DatasetSpec(f"two_damping_floor_friction_s{s}", 6000 + s,
                                  hidden=[("floor_friction", 3.0), ("damping", 3.0)], families=fam, n_frames=14))
         for k, lv in enumerate((3.0, 10.0)):
             out.append(G.DatasetSpec(f"outside_swelling_{int(lv)}x_s{s}", 7000 + 10 * s + k, outside="swelling",
                                      outside_level=lv, families=fam, n_frames=14))
     return out
+
+
+def _families(k: int) -> list[str]:
+    """Three action families, three episodes each (one calibrates, two are held out)."""
+    three = [("press", "push_slide", "pinch"), ("press", "push_slide", "lift_release"),
+             ("repeated_press", "push_slide", "pinch")][k % 3]
+    return list(three) * 3
 
 
 def _strengths(model, spec_list: list[G.DatasetSpec], rig: G.RigConfig, cache: Path) -> dict:
@@ -129,11 +136,10 @@ def _score_one(rp, att, label: dict, sigma: float, model) -> dict[str, Any]:
            "top1_accepted": accepted[0] if accepted else None,
            "correct_accepted": bool(hidden) and accepted[:1] == hidden[:1], "error_fall": None,
            "true_ratio": None, "recovery": None, "localised": None, "cost_s": None}
-    from crosshand.diagnose.attribute import split
     from crosshand.diagnose.evaluate import Evaluator
 
     ev = Evaluator(rp, sigma)
-    _, held = split(len(rp.measurements))
+    held = att.split["held_out"]
     if out["correct_accepted"]:
         before, after = att.held_out_before, att.held_out_after
         n_held = len(held)
@@ -152,12 +158,15 @@ def _score_one(rp, att, label: dict, sigma: float, model) -> dict[str, Any]:
         out["recovery"] = float(np.linalg.norm(fitted - truth) / max(np.linalg.norm(truth - off), 1e-12))
     if len(hidden) == 1:
         out["localised"] = _localised(rp, att, label, sigma)
+    out["log"] = [{k: x.get(k) for k in ("round", "candidate", "accepted", "reason", "held_out_gain", "gain_se",
+                                         "delta_bic", "theta", "interval", "region_before", "region_after")}
+                  for x in att.log]
+    out["split"] = att.split
     return out
 
 
 def _localised(rp, att, label: dict, sigma: float) -> bool | None:
     """Does the top flagged region hold >= 20% of the particles the hidden effect moved by > sigma?"""
-    from crosshand.diagnose.attribute import split
     from crosshand.diagnose.localise import LocaliseConfig, regions
     from crosshand.diagnose.replay import Job
     from scipy.spatial import cKDTree
@@ -169,7 +178,7 @@ def _localised(rp, att, label: dict, sigma: float) -> bool | None:
     c = {x.name: x for x in lib.library(rp.model)}[name]
     without = dict(label["true_params"])
     without.update(c.apply(c.off.astype(float), without))
-    _, held = split(len(rp.measurements))
+    held = att.split["held_out"]
     # from the measured initial states: a model run, with and without the hidden effect
     jobs = [Job(e, 0, rp.measurements[e].n_frames, p) for p in (label["true_params"], without) for e in held]
     preds = rp.run(jobs)
@@ -235,7 +244,8 @@ def run_benchmark(size: str, out: Path, model_path: str | None = None) -> Iterat
     figures = score(results)
     costs = [r["cost_s"] for r in results if r["cost_s"] is not None]
     figures["cost_seconds_per_dataset_median"] = f"{np.median(costs):.1f} (CPU, {model.scenes} scenes per solve)"
-    figures["benchmark_size"] = (f"{size}: {len(results)} datasets x 4 episodes x {spec_list[0].n_frames} frames, "
+    figures["benchmark_size"] = (f"{size}: {len(results)} datasets x {len(spec_list[0].families)} episodes x "
+                                 f"{spec_list[0].n_frames} frames, "
                                  f"grid {list(model.solver.grid.res)} at dx {model.solver.grid.dx} m, "
                                  f"particle spacing {model.particle_spacing} m; wall {time.time() - t_start:.0f} s")
     write_json(out / "figures.json", figures)
