@@ -35,7 +35,11 @@ domain:
     observe.camera_offset.rotation: {dist: uniform, low: 0.0, high: 3.0e-3}
     observe.time_offset: {dist: uniform, low: 0.0, high: 0.02}   # camera latency vs the joint encoders [s]
   observe:
-    count: 300
+    # 1000 points per frame: the object moves ~3.9 noise floors per episode (Chamfer of two
+    # observations of one frame: 3.3 mm; 300 points: 5.6 mm, SNR 2.2; 50 points: 11 mm, SNR 1.1;
+    # beyond 1000 the 2 mm voxel and the depth noise set the floor), printed by `generate`.
+    # Train with data.resample_points >= 1000, or the 300-point floor applies again.
+    count: 1000
     surface_radius: 0.0015
     hand_occlusion: mesh
     voxel: 0.002
