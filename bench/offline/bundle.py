@@ -83,6 +83,20 @@ def trim(site: Path, patterns: list[str]) -> int:
     return removed
 
 
+def strip_shared_libraries(site: Path) -> int:
+    """`strip --strip-unneeded` every shared library (symbol tables the loader never needs: taichi's
+    core library drops from 109 to 81 MB); bytes saved. Skipped where binutils' strip is absent."""
+    if shutil.which("strip") is None:
+        return 0
+    saved = 0
+    for lib in site.rglob("*.so*"):
+        if lib.is_file() and not lib.is_symlink():
+            before = lib.stat().st_size
+            if subprocess.run(["strip", "--strip-unneeded", str(lib)], capture_output=True).returncode == 0:
+                saved += before - lib.stat().st_size
+    return saved
+
+
 def prebake(hands: list[str], presets: list[str], tests: list[str], stage: Path) -> Path:
     """Fill a fresh cache by doing here, on the CPU, what the node will do: build each env preset
     for each hand (convex pieces, surface particles, collider SDFs), and run the test files whose
@@ -113,9 +127,12 @@ def main(argv: list[str] | None = None) -> int:
                    help="env presets built for each hand while pre-baking")
     p.add_argument("--tests", nargs="*", default=["tests/sim/effects/colliders"],
                    help="test files or folders run while pre-baking (their fixtures bake meshes)")
+    p.add_argument("--pack-only", action="store_true", help="re-pack an existing staging folder")
     a = p.parse_args(argv)
     out = Path(a.out).resolve()
     stage = out.parent / (out.name.split(".")[0] + "-staging")
+    if a.pack_only:
+        return pack(stage, out)
     shutil.rmtree(stage, ignore_errors=True)
     site, sdists = stage / "site", stage / "sdist"
     sdists.mkdir(parents=True)
@@ -134,14 +151,28 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name:<24} {kind}", flush=True)
     for junk in site.rglob("__pycache__"):
         shutil.rmtree(junk, ignore_errors=True)
+    manifest["stripped_bytes"] = strip_shared_libraries(site)
     if a.hands or a.tests:
         prebake(a.hands, a.presets if a.hands else [], a.tests, stage)
         manifest["cache"] = {"hands": a.hands, "presets": a.presets, "tests": a.tests}
     (stage / "manifest.json").write_text(json.dumps(manifest, indent=1))
+    return pack(stage, out)
+
+
+def pack(stage: Path, out: Path) -> int:
+    """One xz tarball of the staging folder (multi-threaded xz where the tar and xz tools exist)."""
+    site = stage / "site"
+    if not site.is_dir():
+        raise SystemExit(f"no staging folder at {stage}: run without --pack-only first")
+    strip_shared_libraries(site)  # idempotent; covers stages built before stripping
     print(f"staged {tree_bytes(stage) / 2**20:.1f} MiB; packing (xz -9)...", flush=True)
-    with tarfile.open(out, "w:xz", preset=9) as t:
-        for part in ("site", "sdist", "cache", "manifest.json"):
-            if (stage / part).exists():
+    parts = [p for p in ("site", "sdist", "cache", "manifest.json") if (stage / p).exists()]
+    if shutil.which("tar") and shutil.which("xz"):
+        env = dict(os.environ, XZ_OPT="-9 -T0")
+        subprocess.run(["tar", "-cJf", str(out), "-C", str(stage), *parts], check=True, env=env)
+    else:
+        with tarfile.open(out, "w:xz", preset=9) as t:
+            for part in parts:
                 t.add(stage / part, arcname=part)
     print(f"bundle {out}: {out.stat().st_size / 2**20:.1f} MiB (the device tool carries at most "
           f"{LIMIT_MIB} MiB with the checkout)")
