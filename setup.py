@@ -48,9 +48,17 @@ setup(
         "pyyaml>=6,<7",
         "lxml>=4.9,<7",
         "ray>=2.9,<3",
+        "geomloss>=0.2.6,<0.4",      # Sinkhorn EMD while planning
+        "cma>=3.3,<5",               # CMA-ES fits in diagnosis
+        "plotly>=5,<8",              # self-contained interactive diagnosis reports
+        "opencv-python>=4.8,<5",     # ChArUco calibration (sapien needs it too)
     ],
     extras_require={
         "dev": ["pytest>=8,<10", "pytest-timeout>=2.2,<3"],
+        # Robot and camera SDKs, imported only inside their drivers when a driver connects.
+        "hardware": ["xarm-python-sdk>=1.13", "pyserial>=3.5", "pyrealsense2>=2.54"],
+        # Octree screened Poisson for object perception (a grid Poisson solver is built in).
+        "perception": ["open3d>=0.18"],
     },
     entry_points={
         "console_scripts": ["crosshand=crosshand.cli:main"],
