@@ -145,8 +145,10 @@ def _human_hand(capture: Capture, cfg: RecorderConfig):
     return X, tracker.link_ids, tracker.link_names, names, q, wrist, hand_points
 
 
-def build_episode(capture: Capture, cfg: RecorderConfig, config_yaml: str = ""):
-    """The capture as an Episode of domain `real` (see the module doc); perception runs per frame."""
+def build_episode(capture: Capture, cfg: RecorderConfig, config_yaml: str = "",
+                  objects: Optional[Sequence[np.ndarray]] = None):
+    """The capture as an Episode of domain `real` (see the module doc); perception runs per frame
+    unless `objects` gives each frame's perceived particles [No, 3] already (the deploy loop's)."""
     from crosshand.core.io import Episode, EpisodeMeta
     from crosshand.core.progress import progress_bar
 
@@ -165,10 +167,16 @@ def build_episode(capture: Capture, cfg: RecorderConfig, config_yaml: str = ""):
                           "(a robot), the same kind in all frames")
     cams = capture.rig.pinhole_cameras()
     ocfg = ObjectPerceptionConfig(**{**vars(cfg.object), "count": cfg.n_object_particles, "seed": cfg.seed})
-    objects = []
+    if objects is not None:
+        if len(objects) != len(frames) or any(np.shape(o) != (cfg.n_object_particles, 3) for o in objects):
+            raise ConfigError(f"build_episode: objects must be {len(frames)} arrays [{cfg.n_object_particles}, 3]")
+        frames_to_perceive: list = []
+    else:
+        frames_to_perceive = list(enumerate(frames))
+        objects = []
     with progress_bar(transient=True) as bar:
-        task = bar.add_task("perceiving frames", total=len(frames))
-        for t, f in enumerate(frames):
+        task = bar.add_task("perceiving frames", total=len(frames_to_perceive))
+        for t, f in frames_to_perceive:
             if len(f.depths) != len(cams):
                 raise ConfigError(f"frame at t = {f.time} s has {len(f.depths)} depth images, the rig "
                                   f"{capture.rig.name} has {len(cams)} cameras")

@@ -14,6 +14,8 @@ Per command, relative to the previous command (the measured state before the fir
   values   a NaN/inf or wrongly shaped command is refused (SafetyViolation), never sent.
 Watchdog: a thread checks each armed channel ("command", "perception") for a heartbeat within its
 timeout; a stall stops the robot (driver.stop(): hold position) and later sends raise RobotStopped.
+The deploy loop arms both while a primitive executes (the robot moves) and disarms them while it
+plans (the robot holds still).
 Ctrl-C: `stop_on_interrupt` stops the robot in the signal handler, then raises KeyboardInterrupt.
 Dry run: what would be sent is printed, nothing reaches the driver.
 """

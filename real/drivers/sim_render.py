@@ -49,7 +49,17 @@ def render_depth(cam, object_points: Optional[np.ndarray], cfg: SimDepthConfig, 
     if hand_mesh is not None:
         from crosshand.sim.observe.mesh_rays import mesh_depth
 
-        z = np.minimum(z, mesh_depth(cam, pix, hand_mesh[0], hand_mesh[1]))
+        # only the pixels inside the image box of the mesh's vertices can see it (a triangle lies in
+        # the convex hull of its corners); all of them when a vertex is behind the camera
+        uv, zv = cam.project(np.asarray(hand_mesh[0], np.float64))
+        if np.all(zv > 1e-6):
+            u0, v0 = np.clip(np.floor(uv.min(0)).astype(int) - 1, 0, [W - 1, H - 1])
+            u1, v1 = np.clip(np.ceil(uv.max(0)).astype(int) + 1, 0, [W - 1, H - 1])
+            vv, uu = np.mgrid[v0:v1 + 1, u0:u1 + 1]
+            box = (vv * W + uu).ravel()
+        else:
+            box = pix
+        z[box] = np.minimum(z[box], mesh_depth(cam, box, hand_mesh[0], hand_mesh[1]))
     seen = np.isfinite(z) & (z > cam.near) & (z < cam.far)
     out = np.zeros(H * W)
     measured, kept = cfg.noise.apply(z[seen], rng)

@@ -6,8 +6,8 @@ stage is tested on its own closed form.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Sequence
+from dataclasses import dataclass, field
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -18,6 +18,7 @@ from crosshand.core.errors import ConfigError
 class FusedCloud:
     points: np.ndarray  # [N, 3] float64 world, m
     camera: np.ndarray  # [N] int: index of the camera that measured the point (orients its normal)
+    returns: list[int] = field(default_factory=list)  # per camera: valid returns before cropping
 
 
 def depth_to_points(depth: np.ndarray, cam) -> np.ndarray:
@@ -33,13 +34,46 @@ def depth_to_points(depth: np.ndarray, cam) -> np.ndarray:
     return cam.backproject(pix, flat[pix])
 
 
-def fuse_depth(depths: Sequence[np.ndarray], cameras: Sequence) -> FusedCloud:
-    """Every camera's depth image back-projected into the world frame and concatenated."""
+def hand_pixels(cam, pix: np.ndarray, depth: np.ndarray, hand_mesh, tolerance: float) -> np.ndarray:
+    """[M] bool: the returns (flat pixels `pix`, depths `depth`) that are the hand's: the hand's mesh
+    (vertices [V, 3] world, faces [F, 3]; from FK of the measured joints) crosses the pixel's ray no
+    farther than the measured depth + tolerance. Per pixel, so dough right beside or under the hand
+    is kept, unlike a 3D distance mask."""
+    from crosshand.sim.observe.mesh_rays import mesh_depth
+
+    if len(pix) == 0:
+        return np.zeros(0, dtype=bool)
+    return mesh_depth(cam, pix, hand_mesh[0], hand_mesh[1]) <= depth + tolerance
+
+
+def fuse_depth(depths: Sequence[np.ndarray], cameras: Sequence, lo: Optional[Sequence[float]] = None,
+               hi: Optional[Sequence[float]] = None, hand_mesh=None, hand_tolerance: float = 0.005) -> FusedCloud:
+    """Every camera's depth image back-projected into the world frame, cropped to the box [lo, hi]
+    (if given), the hand's returns dropped (if its posed mesh is given; only the cropped pixels are
+    ray cast), and concatenated. `returns`: the valid returns before cropping, per camera."""
     if len(depths) != len(cameras):
         raise ConfigError(f"{len(depths)} depth images for {len(cameras)} cameras")
-    pts = [depth_to_points(d, c) for d, c in zip(depths, cameras)]
-    cam = np.concatenate([np.full(len(p), k, dtype=np.int64) for k, p in enumerate(pts)]) if pts else np.zeros(0, int)
-    return FusedCloud(np.concatenate(pts) if pts else np.zeros((0, 3)), cam)
+    pts, cams, returns = [], [], []
+    for k, (d, cam) in enumerate(zip(depths, cameras)):
+        d = np.asarray(d, dtype=np.float64)
+        if d.shape != (cam.height, cam.width):
+            raise ConfigError(f"camera {cam.name}: depth image is {d.shape}, calibration says "
+                              f"{(cam.height, cam.width)} (height, width)")
+        flat = d.ravel()
+        pix = np.flatnonzero(np.isfinite(flat) & (flat > cam.near) & (flat < cam.far))
+        returns.append(len(pix))
+        p = cam.backproject(pix, flat[pix])
+        if lo is not None:
+            keep = crop_box(p, lo, hi)
+            pix, p = pix[keep], p[keep]
+        if hand_mesh is not None:
+            keep = ~hand_pixels(cam, pix, flat[pix], hand_mesh, hand_tolerance)
+            p = p[keep]
+        pts.append(p)
+        cams.append(np.full(len(p), k, dtype=np.int64))
+    if not pts:
+        return FusedCloud(np.zeros((0, 3)), np.zeros(0, np.int64), [])
+    return FusedCloud(np.concatenate(pts), np.concatenate(cams), returns)
 
 
 def crop_box(points: np.ndarray, lo: Sequence[float], hi: Sequence[float]) -> np.ndarray:

@@ -4,8 +4,8 @@
     est.points          # [count, 3] float32 world, m: farthest point samples of the surface
 
 Recipe: back-project every camera's depth into the world and fuse (cloud.fuse_depth) -> crop to
-the rig's workspace box -> find the table by RANSAC and drop it and everything under it -> drop the
-returns on the hand (near its FK particles or mesh) ->
+the rig's workspace box (a robot hand's pixels cleared first, by its FK mesh) -> find the table by
+RANSAC and drop it and everything under it -> drop the returns near given hand points ->
 statistical outlier removal -> normals by PCA, oriented to the camera that saw each point -> the
 bottom face closed on the table inside the object's footprint -> Poisson surface (grid, or
 open3d's octree) -> dense surface samples above the table -> farthest point sampling to `count`.
@@ -25,7 +25,8 @@ from crosshand.real.perception import surface as S
 @dataclass
 class ObjectPerceptionConfig:
     count: int = 300                      # No: particles of the world model
-    hand_margin: float = 0.008            # m: points this close to the hand (FK particles / mesh) are the hand
+    hand_margin: float = 0.008            # m: points this close to the given hand points are the hand
+    hand_tolerance: float = 0.005         # m: with a hand mesh, returns no deeper than its depth + this are the hand
     plane_threshold: float = 0.003        # m: RANSAC inlier band of the table; points this close are table
     plane_iterations: int = 200
     outlier_k: int = 16                   # neighbours of the statistical outlier test
@@ -38,6 +39,9 @@ class ObjectPerceptionConfig:
     method: str = "grid"                  # grid (numpy, always there) | open3d (optional extra)
     sample: str = "surface"               # surface (the paper: FPS of the surface) | volume (FPS of the
                                           # interior, like the simulator's MPM particles; grid method only)
+    volume_inset: float = 0.0             # m: sample = volume keeps points at least this deep inside the
+                                          # surface: a particle stands for the material around it, so its
+                                          # centre sits half a particle spacing inside the boundary
     grid_spacing: float = 0.002           # m: the grid method's cell h
     open3d_depth: int = 7                 # octree depth of open3d's Poisson
     open3d_density_quantile: float = 0.02  # open3d: drop mesh vertices of the lowest density share
@@ -55,11 +59,14 @@ class ObjectPerceptionConfig:
             raise ConfigError(f"{where}: sample = volume needs method = grid (its indicator grid gives the interior)")
         if self.method not in S.METHODS:
             raise ConfigError(f"{where}.method {self.method!r}: choose one of {', '.join(S.METHODS)}")
-        for name in ("plane_threshold", "grid_spacing", "trim", "outlier_std", "cluster_radius", "hand_margin"):
+        for name in ("plane_threshold", "grid_spacing", "trim", "outlier_std", "cluster_radius", "hand_margin",
+                     "hand_tolerance"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{where}.{name} must be > 0, got {getattr(self, name)}")
         if self.outlier_k < 2 or self.normal_k < 3 or self.plane_iterations < 1:
             raise ConfigError(f"{where}: outlier_k >= 2, normal_k >= 3 and plane_iterations >= 1 are needed")
+        if self.volume_inset < 0:
+            raise ConfigError(f"{where}.volume_inset must be >= 0 m, got {self.volume_inset}")
         if not 0 <= self.open3d_density_quantile < 1:
             raise ConfigError(f"{where}.open3d_density_quantile must lie in [0, 1), got {self.open3d_density_quantile}")
 
@@ -75,17 +82,18 @@ class ObjectEstimate:
 
 def perceive_object(depths: Sequence[np.ndarray], cameras: Sequence, cfg: ObjectPerceptionConfig,
                     workspace_lo: Sequence[float], workspace_hi: Sequence[float],
-                    hand_points: Optional[np.ndarray] = None) -> ObjectEstimate:
-    """Depth images (one per camera, [H, W] m) -> ObjectEstimate. See the module doc. hand_points
-    [M, 3]: where the hand is (its FK particles, or a hand mesh's vertices and surface samples,
-    spaced well under hand_margin): returns within hand_margin of them are removed."""
+                    hand_points: Optional[np.ndarray] = None, hand_mesh=None) -> ObjectEstimate:
+    """Depth images (one per camera, [H, W] m) -> ObjectEstimate. See the module doc.
+    hand_mesh (vertices [V, 3] world, faces [F, 3]), a robot hand posed by FK: its pixels are
+    cleared per camera (cloud.mask_hand_pixels). hand_points [M, 3] (e.g. an estimated human hand
+    mesh's vertices and surface samples, spaced well under hand_margin): returns within hand_margin
+    of them are removed."""
     cfg.validate()
     rng = np.random.default_rng(cfg.seed)
-    fused = C.fuse_depth(depths, cameras)
-    counts = {"fused": len(fused.points)}
-    keep = C.crop_box(fused.points, workspace_lo, workspace_hi)
-    pts, cam = fused.points[keep], fused.camera[keep]
-    counts["cropped"] = len(pts)
+    fused = C.fuse_depth(depths, cameras, workspace_lo, workspace_hi, hand_mesh, cfg.hand_tolerance)
+    counts = {"fused": int(sum(fused.returns))}
+    pts, cam = fused.points, fused.camera
+    counts["cropped"] = len(pts)  # in the workspace (and not the hand's, with a hand mesh)
     plane = C.fit_table_plane(pts, cfg.plane_threshold, rng, cfg.plane_iterations)
     above = C.remove_table(pts, plane, cfg.plane_threshold)
     pts, cam = pts[above], cam[above]
@@ -100,7 +108,7 @@ def perceive_object(depths: Sequence[np.ndarray], cameras: Sequence, cfg: Object
     pts, cam = pts[main], cam[main]
     counts["clustered"] = len(pts)
     if len(pts) < cfg.min_points:
-        raise ConfigError(f"object perception: {len(pts)} object points after cleaning (fused {counts['fused']}, "
+        raise ConfigError(f"object perception: {len(pts)} object points after cleaning (returns {counts['fused']}, "
                           f"in the workspace {counts['cropped']}, above the table {counts['above_table']}, "
                           f"outlier-free {counts['inliers']}), "
                           f"fewer than min_points = {cfg.min_points}: is the object in the workspace and in view?")
@@ -127,9 +135,13 @@ def perceive_object(depths: Sequence[np.ndarray], cameras: Sequence, cfg: Object
     near = cKDTree(oriented_pts).query(surf, distance_upper_bound=cfg.trim)[0] < cfg.trim
     surf = surf[near & (plane.signed_distance(surf) >= -0.5 * cfg.plane_threshold)]
     if cfg.sample == "volume":
-        # interior nodes under the supported surface: inside chi > iso and above the table
+        # interior nodes (chi > iso) at least volume_inset inside the surface and above the table
         inner = grid.interior_samples()
-        surf = inner[plane.signed_distance(inner) >= 0.0]
+        inner = inner[plane.signed_distance(inner) >= cfg.volume_inset]
+        if cfg.volume_inset > 0 and len(inner):
+            depth = cKDTree(grid.surface_samples()).query(inner)[0]
+            inner = inner[depth >= cfg.volume_inset]
+        surf = inner
     counts["surface"] = len(surf)
     idx = S.farthest_points(surf, cfg.count, start=int(rng.integers(len(surf))) if len(surf) else 0)
     return ObjectEstimate(surf[idx].astype(np.float32), pts, surf, plane, counts)

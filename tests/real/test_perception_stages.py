@@ -114,3 +114,24 @@ def test_chamfer_matches_the_learners_definition():
     ref = float(chamfer_torch(torch.as_tensor(x)[None], torch.as_tensor(y)[None])[0])
     # two means of 50 and 70 distances (~1): rounding ~ 100 eps
     assert abs(C.chamfer(x, y) - ref) < 100 * np.finfo(float).eps * 10
+
+
+def test_hand_pixels_are_cleared_per_pixel_and_the_table_beside_it_kept():
+    """A downward camera over the table (z = 0) and a 'hand' (an icosphere of radius 2 cm) hovering
+    at z = 0.1: the returns on the sphere are the hand's, the table around it is kept, and the
+    table's pixels behind the sphere were never measured (the sphere hid them)."""
+    import trimesh
+
+    from crosshand.real.drivers.sim_render import SimDepthConfig, render_depth
+    from crosshand.sim.observe.noise import DepthNoise
+
+    cam = _cam(width=80, height=60, f=80.0, z=0.5)
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.02)
+    V, F = np.asarray(sphere.vertices) + [0.0, 0.0, 0.1], np.asarray(sphere.faces)
+    render = SimDepthConfig(noise=DepthNoise(sigma_a=0.0, sigma_b=0.0), depth_unit=0.0)
+    depth = render_depth(cam, None, render, np.random.default_rng(0), hand_mesh=(V, F))
+    fused = C.fuse_depth([depth], [cam], hand_mesh=(V, F), hand_tolerance=0.002)
+    on_table = np.abs(fused.points[:, 2]) < 1e-6
+    assert on_table.all()  # nothing of the sphere is left
+    n_sphere = int(np.sum(np.abs(depth.ravel() - 0.5) > 1e-3))  # pixels that saw the sphere, not the table
+    assert n_sphere > 20 and len(fused.points) == fused.returns[0] - n_sphere

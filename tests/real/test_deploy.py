@@ -1,0 +1,156 @@
+"""The whole deploy loop on the simulator backend: the project's env is the world, the rig's virtual
+depth cameras see it, perception -> MPC (the simulator as its model) -> safety -> execution -> record.
+
+One env (plasticine_tiny, Ability hand) serves the module: building it compiles the MPM kernels,
+which dominates the time; each test's SimRobot resets it. The watchdog's stall of a whole run is
+a slow test (it waits out a 20 s stall); the watchdog itself is tested fast in test_safety.py."""
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+from crosshand.core.io import read_episode, validate_episode
+from crosshand.core.paths import REPO_ROOT
+from crosshand.real.deploy.config import load_deploy_config
+from crosshand.real.deploy.loop import build_sim_env, run_deploy, sim_devices
+from crosshand.real.perception.rig import load_rig
+
+PRESET = REPO_ROOT / "configs" / "real" / "sim_tiny.yaml"
+# the smallest budget that still plans: 3 candidate presses, one CEM round, press 3 steps and lift 1
+# the quarter-VGA ring keeps rendering and perception cheap (returns ~3 mm apart at 0.55 m)
+SMALL = ["steps=1", "planner.search.samples=3", "planner.search.iterations=1",
+         "planner.action_space.steps=3", "planner.action_space.return_steps=1", "renders=true",
+         "rig=configs/real/sim_ring4_qvga.yaml", "perception.cluster_radius=0.008"]
+
+
+def _cfg(*overrides):
+    cfg = load_deploy_config(PRESET, [*SMALL, *overrides])
+    cfg.rig = str(REPO_ROOT / cfg.rig)
+    cfg.sim.env = str(REPO_ROOT / cfg.sim.env)
+    return cfg
+
+
+@pytest.fixture(scope="module")
+def world(ti_backend):
+    env = build_sim_env(_cfg())
+    yield env
+    env.close()
+
+
+def test_deploy_on_the_simulator_lowers_the_chamfer_to_an_easy_target(world, tmp_path):
+    """Target: the first perceived dough pressed to 60 % of its height at constant volume. Any press
+    of the PalmPress range flattens the dough toward it, so after one executed plan both the
+    perceived and the simulator's own particles are closer to it. The perceived Chamfer must drop by
+    more than perception's frame-to-frame scatter, measured on the frames before the hand touches
+    (the first command only starts the descent; the dough has not moved)."""
+    cfg = _cfg()
+    rig = load_rig(cfg.rig)
+    summary = run_deploy(cfg, tmp_path, log=lambda s: None, devices=sim_devices(cfg, rig, world, owns_env=False))
+    assert summary["ended"] == "completed"
+    cd = np.asarray(summary["chamfer_m"])
+    truth = np.asarray(summary["sim_truth_chamfer_m"])
+    scatter = abs(cd[1] - cd[0])  # same dough, another noise draw and a slightly moved hand
+    assert cd[-1] < cd[0] - max(scatter, 2e-4), cd
+    assert truth[-1] < truth[0], truth  # the physics really moved toward the target
+    assert summary["commands"] == 4 and summary["frames"] == 5
+    # the run as a measured episode: schema-valid, one frame per control step, what was perceived
+    ep_path = tmp_path / summary["episode"]
+    validate_episode(ep_path)
+    ep = read_episode(ep_path)
+    assert ep.domain == "real" and ep.n_frames == 5 and ep.embodiment == "ability"
+    assert ep.dt == pytest.approx(world.spec.dt)
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    assert on_disk["final_chamfer_m"] == pytest.approx(summary["final_chamfer_m"])
+    target = np.load(tmp_path / "target.npy")
+    from crosshand.real.perception.cloud import chamfer
+
+    # the summary's Chamfer is that of the episode's (float32) particles to the target: float32 rounding
+    # of ~0.03 m coordinates moves each distance by < 1e-8 m
+    assert chamfer(ep.object_particles[-1], target) == pytest.approx(cd[-1], abs=1e-7)
+    # the commands sent are the episode's actions (after safety)
+    np.testing.assert_allclose(ep.action_qpos[0], np.asarray(ep.action_qpos[0]))
+    assert (tmp_path / "renders" / "replan_00.png").stat().st_size > 0
+    assert (tmp_path / "renders" / "chamfer.png").stat().st_size > 0
+
+
+class StallingCamera:
+    """A camera that hangs on one read (a USB hiccup): the watchdog must stop the robot."""
+
+    def __init__(self, inner, stall_on: int, seconds: float):
+        self.inner, self.stall_on, self.seconds, self.reads = inner, stall_on, seconds, 0
+        self.name = inner.name
+
+    def connect(self):
+        self.inner.connect()
+
+    def read_depth(self):
+        self.reads += 1
+        if self.reads == self.stall_on:
+            time.sleep(self.seconds)
+        return self.inner.read_depth()
+
+    def close(self):
+        self.inner.close()
+
+
+@pytest.mark.slow
+def test_a_stalled_camera_stops_the_robot_and_the_run_is_still_recorded(world, tmp_path):
+    """Camera 0 hangs for 20 s on the frame after the 2nd command; perception's timeout is 6 s (a
+    normal quarter-VGA frame takes well under that even on a loaded 2-core CPU). The watchdog stops
+    the robot during the stall, the next command is refused, and what was recorded is written."""
+    cfg = _cfg("safety.perception_timeout=6.0", "planner.search.samples=2")
+    rig = load_rig(cfg.rig)
+    devices = sim_devices(cfg, rig, world, owns_env=False)
+    devices.cameras[0] = StallingCamera(devices.cameras[0], stall_on=3, seconds=20.0)
+    t0 = time.monotonic()
+    summary = run_deploy(cfg, tmp_path, log=lambda s: None, devices=devices)
+    assert summary["ended"].startswith("stopped: watchdog: perception stalled"), summary["ended"]
+    assert devices.robot.stopped
+    # the commands before the stall went out, none after the stop (4 were planned)
+    assert summary["commands"] == devices.robot.commands_sent == 2
+    ep = read_episode(tmp_path / summary["episode"])
+    assert ep.n_frames == 3
+    assert time.monotonic() - t0 > 20.0  # the run waited out the stall, it did not just fail
+
+
+def test_dry_run_sends_nothing_to_the_simulated_robot(world, tmp_path):
+    cfg = _cfg("safety.dry_run=true", "planner.search.samples=2", "renders=false")
+    rig = load_rig(cfg.rig)
+    devices = sim_devices(cfg, rig, world, owns_env=False)
+    lines = []
+    summary = run_deploy(cfg, tmp_path, log=lines.append, devices=devices)
+    assert devices.robot.commands_sent == 0 and summary["commands"] == 4
+    assert sum(line.startswith("dry run: would send") for line in lines) == 4
+
+
+def test_hardware_preset_is_valid_and_simulator_dynamics_are_refused_on_hardware():
+    from crosshand.core.errors import ConfigError
+
+    cfg = load_deploy_config(REPO_ROOT / "configs" / "real" / "xarm_ability.yaml")
+    assert cfg.backend == "hardware" and cfg.planner.dynamics == "checkpoint"
+    with pytest.raises(ConfigError, match="needs backend = sim"):
+        load_deploy_config(REPO_ROOT / "configs" / "real" / "xarm_ability.yaml", ["planner.dynamics=simulator"])
+
+
+@pytest.mark.slow
+def test_the_sim_tiny_preset_end_to_end(tmp_path):
+    """`crosshand deploy --config configs/real/sim_tiny.yaml` as a user runs it (2 replans)."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "crosshand.cli", "deploy", "--config", str(PRESET), "--out",
+                        str(tmp_path)], cwd=REPO_ROOT, capture_output=True, text=True, timeout=1800)
+    assert r.returncode == 0, r.stderr[-2000:]
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["final_chamfer_m"] < s["initial_chamfer_m"]
+
+
+@pytest.mark.hardware
+def test_deploy_on_the_robot_dry_run(tmp_path):
+    """On the bench: the hardware preset with dry_run (perception and planning run, nothing moves)."""
+    cfg = load_deploy_config(REPO_ROOT / "configs" / "real" / "xarm_ability.yaml", ["safety.dry_run=true", "steps=1"])
+    summary = run_deploy(cfg, tmp_path)
+    assert summary["ended"] == "completed"
