@@ -8,8 +8,9 @@ episode of domain `real` (crosshand.core.io), so measurements feed co-training a
     write_episode(episode_path(root, "ability", "plasticine", 0), ep)
 
 What goes where (docs/h5_schema.md, "Measured data"):
-  object/particles   perceived per frame (crosshand.real.perception.object), the returns near the
-                     hand removed first: FPS of the reconstructed surface, re-drawn every frame, so
+  object/particles   perceived per frame (crosshand.real.perception.object), the hand's returns
+                     removed first (its mesh's pixels; for an estimated human mesh also within
+                     hand_margin of it): FPS of the reconstructed surface, re-drawn every frame, so
                      has_correspondence = false
   hand/particles     robot: FK of the measured joints and wrist (the robots registry's particles and
                      link ids); human: the mesh tracker's particles (correspondences across frames)
@@ -112,7 +113,12 @@ def _robot_hand(capture: Capture):
     kin = hand.kinematics("cpu", "float64")
     with torch.no_grad():
         X = kin.particles(torch.as_tensor(q), torch.as_tensor(w)).numpy()
-    return X, np.asarray(hand.particles().link_ids, np.int32), list(hand.link_names), list(hand.joint_names), q, w, X
+    from crosshand.sim.observe.hand_mesh import HandMesh
+
+    mesh = HandMesh(hand)
+    meshes = [mesh.posed(q[t], w[t]) for t in range(len(q))]  # the hand's pixels are cleared by its FK mesh
+    return (X, np.asarray(hand.particles().link_ids, np.int32), list(hand.link_names), list(hand.joint_names), q, w,
+            [None] * len(q), meshes)
 
 
 def _human_hand(capture: Capture, cfg: RecorderConfig):
@@ -138,11 +144,12 @@ def _human_hand(capture: Capture, cfg: RecorderConfig):
     names = capture.joint_names or [f"q{i}" for i in range(q.shape[1])]
     if len(names) != q.shape[1]:
         raise ConfigError(f"capture.joint_names lists {len(names)} joints, qpos has {q.shape[1]}")
-    # where the hand is, densely (for removing its returns from the object cloud): its vertices
-    # and its particles (a mesh's vertices alone leave large faces empty)
+    # where the hand is: its mesh clears its pixels; an estimated mesh is off by up to ~1 cm, so its
+    # vertices and dense surface samples also remove the returns within hand_margin of it
     dense = HandParticleTracker.from_first_frame(V[0], capture.hand_faces, 10 * cfg.n_hand_particles, cfg.seed + 1)
     hand_points = np.concatenate([V, dense.particles(V)], axis=1)
-    return X, tracker.link_ids, tracker.link_names, names, q, wrist, hand_points
+    meshes = [(V[t], capture.hand_faces) for t in range(len(V))]
+    return X, tracker.link_ids, tracker.link_names, names, q, wrist, hand_points, meshes
 
 
 def build_episode(capture: Capture, cfg: RecorderConfig, config_yaml: str = "",
@@ -159,9 +166,9 @@ def build_episode(capture: Capture, cfg: RecorderConfig, config_yaml: str = "",
     has_mesh = [f.hand_vertices is not None for f in frames]
     has_robot = [f.qpos is not None and f.wrist_pose is not None for f in frames]
     if all(has_mesh):
-        X, link_ids, link_names, joint_names, q, w, hand_points = _human_hand(capture, cfg)
+        X, link_ids, link_names, joint_names, q, w, hand_points, meshes = _human_hand(capture, cfg)
     elif all(has_robot):
-        X, link_ids, link_names, joint_names, q, w, hand_points = _robot_hand(capture)
+        X, link_ids, link_names, joint_names, q, w, hand_points, meshes = _robot_hand(capture)
     else:
         raise ConfigError("every capture frame needs either hand_vertices (a hand mesh) or qpos + wrist_pose "
                           "(a robot), the same kind in all frames")
@@ -181,7 +188,7 @@ def build_episode(capture: Capture, cfg: RecorderConfig, config_yaml: str = "",
                 raise ConfigError(f"frame at t = {f.time} s has {len(f.depths)} depth images, the rig "
                                   f"{capture.rig.name} has {len(cams)} cameras")
             objects.append(perceive_object(f.depths, cams, ocfg, capture.rig.workspace_lo,
-                                           capture.rig.workspace_hi, hand_points[t]).points)
+                                           capture.rig.workspace_hi, hand_points[t], meshes[t]).points)
             bar.advance(task)
     T = len(frames)
     sent_q = [f.action_qpos is not None for f in frames[:-1]]

@@ -12,10 +12,12 @@ from crosshand.real.perception.rig import CameraCalibration
 
 
 class RealSenseCamera(Camera):
-    def __init__(self, calibration: CameraCalibration, fps: int = 30, timeout_ms: int = 1000):
+    def __init__(self, calibration: CameraCalibration, fps: int = 30, timeout_ms: int = 1000, infrared: bool = False):
+        """infrared: also stream the left infrared imager (the depth stream's own viewpoint and
+        intrinsics on a D4xx), for the ChArUco calibration of this camera."""
         self.calib = calibration
         self.name = calibration.name
-        self.fps, self.timeout_ms = fps, timeout_ms
+        self.fps, self.timeout_ms, self.infrared = fps, timeout_ms, infrared
         self._pipe = None
         self._scale = calibration.depth_scale
 
@@ -28,6 +30,8 @@ class RealSenseCamera(Camera):
         if self.calib.serial:
             cfg.enable_device(self.calib.serial)
         cfg.enable_stream(rs.stream.depth, self.calib.width, self.calib.height, rs.format.z16, self.fps)
+        if self.infrared:
+            cfg.enable_stream(rs.stream.infrared, 1, self.calib.width, self.calib.height, rs.format.y8, self.fps)
         pipe = rs.pipeline()
         try:
             profile = pipe.start(cfg)
@@ -43,6 +47,13 @@ class RealSenseCamera(Camera):
         frames = self._pipe.wait_for_frames(self.timeout_ms)
         raw = np.asanyarray(frames.get_depth_frame().get_data())
         return (raw.astype(np.float32) * np.float32(self._scale)).reshape(self.calib.height, self.calib.width)
+
+    def read_infrared(self) -> np.ndarray:
+        """[H, W] uint8 image of the left infrared imager (connect with infrared=True)."""
+        if self._pipe is None or not self.infrared:
+            raise DriverError(f"RealSense {self.name}: connect with infrared=True to read infrared images")
+        frames = self._pipe.wait_for_frames(self.timeout_ms)
+        return np.asanyarray(frames.get_infrared_frame(1).get_data()).copy()
 
     def close(self) -> None:
         if self._pipe is not None:

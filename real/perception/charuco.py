@@ -162,3 +162,21 @@ def render_board_view(spec: CharucoSpec, K: np.ndarray, T_cam_board: np.ndarray,
     H = shift @ H
     return cv2.warpPerspective(board_img, H, (width, height), flags=cv2.INTER_LINEAR,
                                borderMode=cv2.BORDER_CONSTANT, borderValue=255)
+
+
+def calibrate_rig_extrinsics(rig, images: dict, spec: CharucoSpec, T_world_board: np.ndarray):
+    """A copy of the rig whose cameras' T_world_cam come from one image each of the board lying at
+    the known world pose T_world_board (images: camera name -> grey image). Cameras without an
+    image keep their calibration; the intrinsics (K, dist) are the rig file's."""
+    import copy
+
+    out = copy.deepcopy(rig)
+    unknown = sorted(set(images) - {c.name for c in out.cameras})
+    if unknown:
+        raise ConfigError(f"charuco: images for cameras {unknown} that the rig {rig.name} does not have")
+    for cam in out.cameras:
+        if cam.name in images:
+            T_cam_board = board_pose(images[cam.name], spec, cam.K_array, cam.dist)
+            cam.T_world_cam = camera_extrinsics(T_cam_board, T_world_board).tolist()
+    out.validate()
+    return out

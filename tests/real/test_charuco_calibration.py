@@ -62,3 +62,31 @@ def test_no_board_is_a_clear_error():
         board_pose(np.full((480, 640), 255, np.uint8), SPEC, K)
     with pytest.raises(ConfigError, match="marker_length"):
         CharucoSpec(marker_length=0.05).board()
+
+
+def test_a_whole_rig_from_one_view_of_a_board_on_the_table():
+    """The simulated 4-camera ring (D435 intrinsics, 0.55 m, 40 deg elevation) sees a 5 x 4 board of
+    6 cm squares lying face up on the table (board z into the table: a half turn about world x),
+    its first corner at (-0.15, 0.12, 0). Each camera's recovered centre lies within the pose
+    bound of one view: corner noise ~0.2 px at f = 337 px and ~0.7 m is ~0.4 mm laterally, the
+    board's tilt against the view (50 deg) makes the rotation good to ~0.5 deg, which moves the
+    camera centre by 0.7 m * 0.5 deg = 6 mm (measured 0.9-3.5 mm, 0.13-0.27 deg); bound 1 cm (a sign
+    or frame-order error is metres off)."""
+    from crosshand.real.perception.charuco import calibrate_rig_extrinsics
+    from crosshand.real.perception.rig import rig_from_observer
+    from crosshand.sim.observe import ring_cameras
+
+    spec = CharucoSpec(squares_x=5, squares_y=4, square_length=0.06, marker_length=0.045, dictionary="DICT_4X4_50")
+    truth = rig_from_observer(ring_cameras(4))
+    T_world_board = _pose([1, 0, 0], np.pi, [-0.15, 0.12, 0.0])
+    images = {}
+    for cam in truth.cameras:
+        T_cam_board = np.linalg.inv(cam.T_array) @ T_world_board
+        images[cam.name] = render_board_view(spec, cam.K_array, T_cam_board, cam.width, cam.height)
+    start = rig_from_observer(ring_cameras(4, distance=0.6, azimuth0_deg=40.0))  # a rough first guess
+    rig = calibrate_rig_extrinsics(start, images, spec, T_world_board)
+    for got, want in zip(rig.cameras, truth.cameras):
+        assert np.linalg.norm(got.T_array[:3, 3] - want.T_array[:3, 3]) < 0.01, got.name
+        assert _rotation_deg(got.T_array[:3, :3], want.T_array[:3, :3]) < 1.0
+    with pytest.raises(ConfigError, match="does not have"):
+        calibrate_rig_extrinsics(start, {"cam9": images["cam0"]}, spec, T_world_board)
