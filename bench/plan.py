@@ -73,7 +73,7 @@ def reach(hands: list[str], seeds: int, per_seed: int, steps: int, preset: str, 
 
 
 def latency(samples: int, iterations: int, horizon: int, steps: int, hand: str, device: str, no: int,
-            serial_samples: int) -> dict:
+            serial_samples: int, prune: bool = True) -> dict:
     """Batched replan vs the same number of candidates evaluated one at a time (`serial_samples` of
     them timed and scaled, when the serial search would take too long)."""
     import torch
@@ -91,7 +91,8 @@ def latency(samples: int, iterations: int, horizon: int, steps: int, hand: str, 
     h = get_hand(hand)
     model = ParticleWorldModel(WorldModelConfig())  # untrained weights: the cost of a step does not depend on them
     model.set_stats({"hand_disp_rms": 1e-3, "object_disp_rms": 1e-4})
-    dyn = WorldModelDynamics(model, device, chunk=samples)
+    margin = 0.03 if prune else None
+    dyn = WorldModelDynamics(model, device, chunk=samples, prune_margin=margin)
     rng = np.random.default_rng(0)
     obj = np.concatenate([rng.uniform(-0.02, 0.02, (no, 2)), rng.uniform(0.0, 0.03, (no, 1))], 1)
     target = letter_target("X", n_points=no)
@@ -106,7 +107,7 @@ def latency(samples: int, iterations: int, horizon: int, steps: int, hand: str, 
     plan = mpc.replan(state)
     batched = time.perf_counter() - t0
     # the same search, one candidate per dynamics call
-    one = MPC(WorldModelDynamics(model, device, chunk=1), ChamferCost(),
+    one = MPC(WorldModelDynamics(model, device, chunk=1, prune_margin=margin), ChamferCost(),
               PlanSearch(len(space.names), horizon, space.param_dim, CEMConfig(samples=2, iterations=1), space.active),
               space, target, [TablePenalty()])
     choice, u = space.uniform(serial_samples, rng)
@@ -118,7 +119,7 @@ def latency(samples: int, iterations: int, horizon: int, steps: int, hand: str, 
            "steps_per_primitive": steps, "model_steps": horizon * steps, "object_particles": no,
            "hand_particles": int(h.particles().points.shape[0]), "batched_s": batched,
            "serial_s_estimated": serial, "serial_candidates_timed": serial_samples, "ratio": serial / batched,
-           "best_cost": plan.cost, "torch_threads": torch.get_num_threads()}
+           "best_cost": plan.cost, "torch_threads": torch.get_num_threads(), "pruned": prune}
     print(json.dumps(res, indent=1))
     return res
 
@@ -143,13 +144,14 @@ def main(argv: list[str]) -> int:
     lat.add_argument("--device", default="cpu")
     lat.add_argument("--object-particles", type=int, default=300)
     lat.add_argument("--serial-samples", type=int, default=20)
+    lat.add_argument("--no-prune", action="store_true", help="keep every hand particle (the model's rollout_samples)")
     lat.add_argument("--out")
     a = ap.parse_args(argv)
     if a.what == "reach":
         res = reach(a.hands, a.seeds, a.per_seed, a.steps, a.preset, a.no_descent)
     else:
         res = latency(a.samples, a.iterations, a.horizon, a.steps, a.hand, a.device, a.object_particles,
-                      a.serial_samples)
+                      a.serial_samples, not a.no_prune)
     if a.out:
         with open(a.out, "w") as fh:
             json.dump(res, fh, indent=1)

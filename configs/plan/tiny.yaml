@@ -7,7 +7,7 @@ target: {kind: letter, letter: X, size: 0.04, height: 0.03, depth: 0.01, n_point
 dynamics: simulator
 sim_batch: 4
 cost: chamfer
-action: {horizon: 1, steps: 4, return_steps: 0}
+action: {horizon: 1, steps: 4, return_steps: 2}   # back to the start pose after each primitive: presses do not pile up
 planner: {method: cem, samples: 8, iterations: 2, elite_fraction: 0.25}
 replans: 2
 execute: 1

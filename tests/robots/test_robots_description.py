@@ -33,6 +33,10 @@ def test_decode_fills_defaults_and_overrides():
     ({"particles": {"geometry": "surface"}}, "particles.geometry"),
     ({"primitives": {"PalmPress": {"bounds": {"yaw": [0, 1], "dz": [-0.01, 0]}, "start_pitch": 2.0}}},
      "PalmPress.start_pitch"),
+    # a pinch without its descent (the maps written before pinches had one) is refused by name
+    ({"primitives": {"ThumbPinch": {"bounds": {"yaw": [0, 1], "close": [0, 1]}}}}, r"\['close', 'dz', 'yaw'\]"),
+    ({"primitives": {"ThumbPinch": {"bounds": {"yaw": [0, 1], "close": [0, 1], "dz": [-0.02, -0.01]},
+                                    "yaw_pivot": [0.1]}}}, "ThumbPinch.yaw_pivot"),
 ])
 def test_bad_descriptions_name_the_key(extra, words):
     with pytest.raises(ConfigError, match=words):
