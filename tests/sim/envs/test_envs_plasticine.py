@@ -234,19 +234,20 @@ def test_the_dough_starts_settled(env):
 
     SETTLED = 1e-5
 
-    def first_frame_motion(e) -> list[float]:
+    def first_frame_motion(e, touch_free: bool) -> list[float]:
         obs = e.reset(5)
         hold = Action(obs.qpos.copy(), obs.wrist_pose.copy())
         x = [e.dough_particles(0)]
         for _ in range(3):
-            assert not e.step(hold).contact.any()
+            touched = e.step(hold).contact.any()
+            assert not (touch_free and touched)
             x.append(e.dough_particles(0))
         return [float(np.abs(b - a).max()) for a, b in zip(x, x[1:])]
 
-    moved = first_frame_motion(env)
+    moved = first_frame_motion(env, touch_free=True)
     assert max(moved) < SETTLED, moved
     raw = make_env(load_env_config(TINY, ["dough.settle_time=0"]))
-    try:
-        assert first_frame_motion(raw)[0] > 100 * SETTLED
+    try:  # (its bouncing dough even pushes on the hand a centimetre above it, through the grid)
+        assert first_frame_motion(raw, touch_free=False)[0] > 100 * SETTLED
     finally:
         raw.close()
