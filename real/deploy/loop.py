@@ -85,11 +85,12 @@ def build_sim_env(cfg: DeployConfig):
     return make_env(env_cfg)
 
 
-def sim_devices(cfg: DeployConfig, rig, env, owns_env: bool = True) -> Devices:
-    """SimRobot + one SimCamera per camera of the rig, on `env` (reset by the robot's connect)."""
+def sim_devices(cfg: DeployConfig, rig, env, owns_env: bool = True, start_state=None) -> Devices:
+    """SimRobot + one SimCamera per camera of the rig, on `env` (reset by the robot's connect, or
+    set to start_state)."""
     from crosshand.real.drivers.sim_backend import SimCamera, SimRobot
 
-    robot = SimRobot(env, seed=cfg.sim.seed)
+    robot = SimRobot(env, seed=cfg.sim.seed, start_state=start_state)
     cameras = [SimCamera(env, c, cfg.sim.render, seed=cfg.sim.seed + 1000 + k, hand_occlusion=cfg.sim.hand_occlusion)
                for k, c in enumerate(rig.pinhole_cameras())]
     return Devices(robot, cameras, env.hand, float(env.spec.dt), env, owns_env)

@@ -20,10 +20,13 @@ from crosshand.real.drivers.sim_render import SimDepthConfig, render_depth
 
 
 class SimRobot(Robot):
-    def __init__(self, env, seed: int = 0, scene: int = 0):
+    def __init__(self, env, seed: int = 0, scene: int = 0, start_state=None):
+        """start_state: an EnvState to start from instead of env.reset(seed) (e.g. a saved reset,
+        which skips the dough's settling)."""
         self.env = env
         self.seed = int(seed)
         self.scene = int(scene)
+        self.start_state = start_state
         self.joint_names = list(env.spec.joint_names)
         self._stopped = False
         self._connected = False
@@ -31,7 +34,10 @@ class SimRobot(Robot):
 
     def connect(self) -> None:
         if not self._connected:
-            self.env.reset(self.seed)
+            if self.start_state is not None:
+                self.env.set_state(self.start_state)
+            else:
+                self.env.reset(self.seed)
             self._connected = True
         self._stopped = False
 

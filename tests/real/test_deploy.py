@@ -35,9 +35,17 @@ def _cfg(*overrides):
 
 @pytest.fixture(scope="module")
 def world(ti_backend):
-    env = build_sim_env(_cfg())
-    yield env
+    """The env and its state after one reset (the dough settled): each test starts from that state."""
+    cfg = _cfg()
+    env = build_sim_env(cfg)
+    env.reset(cfg.sim.seed)
+    yield env, env.get_state()
     env.close()
+
+
+def _devices(cfg, world):
+    env, start = world
+    return sim_devices(cfg, load_rig(cfg.rig), env, owns_env=False, start_state=start)
 
 
 def test_deploy_on_the_simulator_lowers_the_chamfer_to_an_easy_target(world, tmp_path):
@@ -47,8 +55,7 @@ def test_deploy_on_the_simulator_lowers_the_chamfer_to_an_easy_target(world, tmp
     more than perception's frame-to-frame scatter, measured on the frames before the hand touches
     (the first command only starts the descent; the dough has not moved)."""
     cfg = _cfg()
-    rig = load_rig(cfg.rig)
-    summary = run_deploy(cfg, tmp_path, log=lambda s: None, devices=sim_devices(cfg, rig, world, owns_env=False))
+    summary = run_deploy(cfg, tmp_path, log=lambda s: None, devices=_devices(cfg, world))
     assert summary["ended"] == "completed"
     cd = np.asarray(summary["chamfer_m"])
     truth = np.asarray(summary["sim_truth_chamfer_m"])
@@ -61,7 +68,7 @@ def test_deploy_on_the_simulator_lowers_the_chamfer_to_an_easy_target(world, tmp
     validate_episode(ep_path)
     ep = read_episode(ep_path)
     assert ep.domain == "real" and ep.n_frames == 5 and ep.embodiment == "ability"
-    assert ep.dt == pytest.approx(world.spec.dt)
+    assert ep.dt == pytest.approx(world[0].spec.dt)
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert on_disk["final_chamfer_m"] == pytest.approx(summary["final_chamfer_m"])
     target = np.load(tmp_path / "target.npy")
@@ -102,8 +109,7 @@ def test_a_stalled_camera_stops_the_robot_and_the_run_is_still_recorded(world, t
     normal quarter-VGA frame takes well under that even on a loaded 2-core CPU). The watchdog stops
     the robot during the stall, the next command is refused, and what was recorded is written."""
     cfg = _cfg("safety.perception_timeout=6.0", "planner.search.samples=2")
-    rig = load_rig(cfg.rig)
-    devices = sim_devices(cfg, rig, world, owns_env=False)
+    devices = _devices(cfg, world)
     devices.cameras[0] = StallingCamera(devices.cameras[0], stall_on=3, seconds=20.0)
     t0 = time.monotonic()
     summary = run_deploy(cfg, tmp_path, log=lambda s: None, devices=devices)
@@ -117,13 +123,13 @@ def test_a_stalled_camera_stops_the_robot_and_the_run_is_still_recorded(world, t
 
 
 def test_dry_run_sends_nothing_to_the_simulated_robot(world, tmp_path):
-    cfg = _cfg("safety.dry_run=true", "planner.search.samples=2", "renders=false")
-    rig = load_rig(cfg.rig)
-    devices = sim_devices(cfg, rig, world, owns_env=False)
+    cfg = _cfg("safety.dry_run=true", "planner.search.samples=2", "renders=false",
+               "planner.action_space.steps=2", "planner.action_space.return_steps=0")
+    devices = _devices(cfg, world)
     lines = []
     summary = run_deploy(cfg, tmp_path, log=lines.append, devices=devices)
-    assert devices.robot.commands_sent == 0 and summary["commands"] == 4
-    assert sum(line.startswith("dry run: would send") for line in lines) == 4
+    assert devices.robot.commands_sent == 0 and summary["commands"] == 2
+    assert sum(line.startswith("dry run: would send") for line in lines) == 2
 
 
 def test_hardware_preset_is_valid_and_simulator_dynamics_are_refused_on_hardware():
@@ -154,3 +160,25 @@ def test_deploy_on_the_robot_dry_run(tmp_path):
     cfg = load_deploy_config(REPO_ROOT / "configs" / "real" / "xarm_ability.yaml", ["safety.dry_run=true", "steps=1"])
     summary = run_deploy(cfg, tmp_path)
     assert summary["ended"] == "completed"
+
+
+def test_world_model_dynamics_plan_from_the_perceived_particles(world, tmp_path):
+    """planner.dynamics = checkpoint (the hardware path): the MPC rolls a world model out from the
+    perceived object, not from the simulator's state. An untrained tiny model is enough to show
+    that the loop runs on it: its predictions have the perception's particle count and start where
+    the cameras saw the dough; whether they are good is the model's business (crosshand train)."""
+    torch = pytest.importorskip("torch")
+    from crosshand.learn.checkpoint import save_checkpoint
+    from crosshand.learn.model.particle_model import ParticleWorldModel, WorldModelConfig
+
+    torch.manual_seed(0)
+    model = ParticleWorldModel(WorldModelConfig(radius_object=0.012, radius_hand=0.015, max_neighbors=8,
+                                                n_clusters=2, hidden=16, pre_steps=1, cluster_steps=1, post_steps=1))
+    ckpt = save_checkpoint(tmp_path / "tiny.pt", model)
+    cfg = _cfg("planner.dynamics=checkpoint", f"planner.checkpoint={ckpt}", "planner.search.samples=4",
+               "renders=false", "planner.action_space.steps=2", "planner.action_space.return_steps=0")
+    summary = run_deploy(cfg, tmp_path / "run", log=lambda s: None, devices=_devices(cfg, world))
+    assert summary["ended"] == "completed" and summary["commands"] == 2
+    assert summary["replans"][0]["evaluations"] == 4
+    ep = read_episode(tmp_path / "run" / summary["episode"])
+    assert ep.object_particles.shape == (3, cfg.perception.count, 3)

@@ -184,3 +184,64 @@ def test_ability_hand_on_the_bench():
     assert np.all(np.abs(q) < np.radians(160))
     hand.stop()
     hand.close()
+
+
+class FakeXHandSDK:
+    """The shape of the vendor's `xhand_control` module as its examples use it: a controller with
+    open_serial / send_command / read_state, and a HandCommand_t of 12 finger commands."""
+
+    class _Err:
+        def __init__(self, code=0):
+            self.error_code, self.error_message = code, "" if code == 0 else "bus error"
+
+    class _Finger:
+        def __init__(self):
+            self.id = self.kp = self.ki = self.kd = self.tor_max = self.mode = 0
+            self.position = 0.0
+
+    class HandCommand_t:
+        def __init__(self):
+            self.finger_command = [FakeXHandSDK._Finger() for _ in range(12)]
+
+    class XHandControl:
+        def __init__(self):
+            self.motors = np.linspace(0.0, 1.1, 12)  # the hand's joint angles, motor order, rad
+            self.sent = []
+
+        def open_serial(self, port, baud):
+            return FakeXHandSDK._Err(0 if port.startswith("/dev/") else 1)
+
+        def send_command(self, hand_id, cmd):
+            self.sent.append([f.position for f in cmd.finger_command])
+            self.motors = np.array(self.sent[-1])
+            return FakeXHandSDK._Err()
+
+        def read_state(self, hand_id, force_update):
+            state = type("S", (), {})()
+            state.finger_state = [type("F", (), {"position": float(p)})() for p in self.motors]
+            return FakeXHandSDK._Err(), state
+
+        def close_device(self):
+            pass
+
+
+def test_xhand_driver_maps_joints_and_holds_on_stop():
+    joints = [f"j{i}" for i in range(12)]
+    motors = joints[6:] + joints[:6]  # a wiring where motor i drives joint (i + 6) % 12
+    hand = XHandDriver(XHandConfig(motor_joints=motors), joints, sdk=FakeXHandSDK)
+    hand.connect()
+    q, _ = hand.read_joints()
+    np.testing.assert_array_equal(q, np.roll(np.linspace(0.0, 1.1, 12), -6))
+    target = np.arange(12) * 0.1
+    hand.send_joint_targets(target)
+    dev = hand._device
+    np.testing.assert_allclose(dev.sent[-1], np.roll(target, 6))  # motor order on the bus
+    assert all(f.mode == 3 for f in hand._command.finger_command)  # position control
+    q, _ = hand.read_joints()
+    hand.stop()
+    np.testing.assert_allclose(dev.sent[-1], np.roll(q, 6))  # stop holds the measured joints
+    with pytest.raises(RobotStopped):
+        hand.send_joint_targets(target)
+    bad = XHandDriver(XHandConfig(port="COM9"), joints, sdk=FakeXHandSDK)
+    with pytest.raises(DriverError, match="open_serial"):
+        bad.connect()
