@@ -47,6 +47,8 @@ class PlanRunConfig:
     planner: CEMConfig = field(default_factory=CEMConfig)
     replans: int = 3                   # K
     execute: int = 1                   # primitives executed per replan
+    hold_if_worse: bool = True         # execute nothing when the best plan's predicted cost (penalties
+                                       # aside) is not below the observed object's (no candidate helps)
     out: str = "runs/plan"
     gif: bool = True
 
@@ -100,6 +102,8 @@ def build_mpc(cfg: PlanRunConfig, env: Any, target: Any, dynamics: Any = None):
 def run(cfg: PlanRunConfig, progress: bool = True, dynamics: Any = None,
         on_step: Optional[Callable[[int, dict], None]] = None) -> dict:
     """The closed loop (module doc); returns the metrics written to metrics.json."""
+    import torch
+
     from crosshand.core.config import save_config
     from crosshand.core.progress import progress_bar
     from crosshand.plan.dynamics import PlanState
@@ -135,12 +139,16 @@ def run(cfg: PlanRunConfig, progress: bool = True, dynamics: Any = None,
                     bar.update(task, advance=1, description=f"replan {k + 1}/{cfg.replans} best {best * 1e3:.2f}e-3")
 
             plan = mpc.replan(state, executed=cfg.execute, on_iteration=tick)
+            now = float(mpc.cost(torch.as_tensor(state.object_particles[None], dtype=torch.float32), target)[0])
+            held = cfg.hold_if_worse and not plan.task_cost < now
             q, w = plan.actions(cfg.execute)
-            for t in range(len(q)):
+            for t in range(0 if held else len(q)):
                 obs = env.step(Action(q[t][None], w[t][None]))
                 recent = (recent + [np.asarray(obs.object_particles[0], np.float64)])[-HISTORY_FRAMES - 1:]
             objs.append(np.asarray(obs.object_particles[0], np.float64))
-            row = {"step": k + 1, **score(objs[-1], target), "predicted_cost": plan.cost,
+            row = {"step": k + 1, **score(objs[-1], target), "predicted_cost": plan.task_cost, "predicted_cost_with_penalties": plan.cost,
+                   "cost_before": now,
+                   "held": held,
                    "plan": [{"name": n, "params": p} for n, p in plan.primitives],
                    "executed": cfg.execute, "replan_s": plan.seconds, "evaluations": plan.evaluations}
             steps.append(row)

@@ -32,6 +32,7 @@ class Plan:
     primitives: list[tuple[str, dict[str, float]]]   # per plan step: name, parameters
     motion: HandMotion                               # its commanded motion (S = 1)
     cost: float                                      # predicted cost (+ penalties) of the whole plan
+    task_cost: float                                 # the predicted cost alone (without the penalties)
     predicted: np.ndarray                            # [No, 3] predicted final object particles
     history: list[float] = field(default_factory=list)  # best cost after each iteration
     seconds: float = 0.0                             # wall time of the replan
@@ -85,5 +86,7 @@ class MPC:
         if "motion" not in best:
             raise SimulationError(f"replan: all {result.evaluations} candidate plans had a non-finite cost")
         motion = best["motion"]
-        return Plan(primitives=motion.primitives(0), motion=motion, cost=best["cost"], predicted=best["pred"],
+        task = float(self.cost(torch.as_tensor(best["pred"][None]), self.target)[0])
+        return Plan(primitives=motion.primitives(0), motion=motion, cost=best["cost"], task_cost=task,
+                    predicted=best["pred"],
                     history=result.history, seconds=time.perf_counter() - t0, evaluations=result.evaluations)
