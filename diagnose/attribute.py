@@ -35,6 +35,7 @@ class AttributeConfig:
     cma_generations: int = 8
     max_rounds: int = 3
     numerical: bool = True          # test the substep pseudo-effect
+    candidates: list[str] | None = None  # restrict the library to these (None: every missing effect)
     unexplained_excess: float = 2.0  # top cell excess above which a residual counts as structured
     unexplained_contrast: float = 1.5  # ... and this many times the median cell
     gates: stats.GateConfig = field(default_factory=stats.GateConfig)
@@ -132,7 +133,7 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
     held = held_out or held0
     ev = Evaluator(replay, floor.sigma)
     base = lib.base_parameters(model)
-    library = {c.name: c for c in lib.library(model)}
+    library = {c.name: c for c in lib.library(model) if cfg.candidates is None or c.name in cfg.candidates}
     accepted: list[tuple[lib.Candidate, np.ndarray]] = []
     log: list[dict[str, Any]] = []
     ranking: list[dict[str, Any]] = []
@@ -225,12 +226,15 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
     final = parts_cur.overrides(fit_cur.theta)
     acc = [{"candidate": c.name, "parameters": {p.name: float(t) for p, t in zip(c.params, th)},
             **next(x for x in log if x["candidate"] == c.name and x["accepted"])} for c, th in accepted]
-    return Attribution(acc, ranking, log, answer, {"calibration": cal, "held_out": held, "kinds": kinds},
-                       {"theta": first_base.theta.tolist(), "loss": first_base.loss,
-                        "parameters": {p.name: float(np.exp(t)) for p, t in zip(base.params, first_base.theta)}},
-                       {k: (list(v) if isinstance(v, tuple) else v) for k, v in final.items()},
-                       loc_before, loc_cur, held_before, float(np.sum(loss_held_cur)), neff,
-                       {"batched_solves": ev.runs, "scene_frames": ev.scene_frames}, numerical)
+    return Attribution(
+        accepted=acc, split={"calibration": cal, "held_out": held, "kinds": kinds}, ranking=ranking, log=log,
+        answer=answer,
+        base_fit={"theta": first_base.theta.tolist(), "loss": first_base.loss,
+                  "parameters": {p.name: float(np.exp(t)) for p, t in zip(base.params, first_base.theta)}},
+        final_overrides={k: (list(v) if isinstance(v, tuple) else v) for k, v in final.items()},
+        localisation_before=loc_before, localisation_after=loc_cur, held_out_before=held_before,
+        held_out_after=float(np.sum(loss_held_cur)), n_eff=neff,
+        cost={"batched_solves": ev.runs, "scene_frames": ev.scene_frames}, numerical=numerical)
 
 
 def _numerical(ev: Evaluator, replay: Replay, parts: Parts, fit: FitResult, held: list[int],

@@ -86,8 +86,8 @@ def library(model: DiagnosisModel) -> list[Candidate]:
     out: list[Candidate] = []
     floor = eff["floor"]
     if floor.mode != "friction" or float(floor.friction) == 0.0:
-        out.append(_scalar("floor_friction", "floor.friction", "-", 0.0, 3.0, 0.1, 0.0, "physical", "near floor",
-                           "Coulomb friction of the table", probe=0.5))
+        out.append(_scalar("floor_friction", "floor.friction", "-", 0.0, 1.2, 0.05, 0.0, "physical", "near floor",
+                           "Coulomb friction of the table", probe=0.3))
     if "damping" not in eff or float(eff["damping"].rate) == 0.0 or not eff["damping"].active:
         out.append(_scalar("damping", "damping.rate", "1/s", 0.0, 200.0, 2.0, 0.0, "physical", "everywhere",
                            "viscous drag of the material's motion", probe=20.0))

@@ -28,7 +28,7 @@ PHASES = ("approach", "load", "hold", "release", "relax")
 class LocaliseConfig:
     hand_radius: float = 0.012     # [m]
     floor_height: float = 0.006    # [m] above the floor
-    contact_gap: float = 0.004     # [m]
+    contact_gap: float = 0.006     # [m]
     hold_speed: float = 0.2        # hold: hand speed below this share of the episode's peak
     max_lag: int = 3               # frames
 

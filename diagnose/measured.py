@@ -74,22 +74,20 @@ def static_frames(m: Measurement, clearance: float = 0.01) -> np.ndarray:
 ACTION_KINDS = ("vertical", "horizontal", "grasp")
 
 
-def action_kind(m: Measurement, contact: float = 0.005) -> str:
-    """What the hand mostly did while touching the object (within `contact` of the cloud), from the
-    measured hand alone: moved vertically (a press), horizontally (a push or slide) or changed the
-    spread of its links (a pinch or grasp). Stratifies the calibration / held-out split and the
-    held-out statistics."""
-    d = hand_object_distance(m)
-    touch = np.flatnonzero(d < contact)
-    if touch.size < 2:
-        touch = np.arange(m.n_frames)
-    c = m.hand[touch].mean(axis=1)
-    vertical = float(np.ptp(c[:, 2]))
-    horizontal = float(np.max(np.linalg.norm(c[:, :2] - c[0, :2], axis=1)))
+def action_kind(m: Measurement, share: float = 0.15) -> str:
+    """What the hand did to the object, from the measured hand alone: moved sideways (a push or a
+    slide: its centroid travels horizontally by more than `share` of the object's width), changed
+    the spread of its links by that much (a pinch or a grasp), or else moved vertically (a press).
+    Stratifies the calibration / held-out split and the held-out statistics."""
+    width = float(np.max(np.ptp(m.points(0)[:, :2], axis=0)))
+    c = m.hand.mean(axis=1)
+    horizontal = float(np.max(np.ptp(c[:, :2], axis=0)))
     spread = 0.0
     links = np.unique(m.link_ids)
     if len(links) > 1:
-        cents = np.stack([m.hand[touch][:, m.link_ids == k].mean(axis=1) for k in links], axis=1)  # [T, L, 3]
+        cents = np.stack([m.hand[:, m.link_ids == k].mean(axis=1) for k in links], axis=1)  # [T, L, 3]
         gap = np.linalg.norm(cents - cents.mean(axis=1, keepdims=True), axis=2).mean(axis=1)
         spread = 2.0 * float(np.ptp(gap))
-    return ACTION_KINDS[int(np.argmax([vertical, horizontal, spread]))]
+    if max(horizontal, spread) < share * width:
+        return "vertical"
+    return "horizontal" if horizontal >= spread else "grasp"

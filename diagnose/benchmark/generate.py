@@ -49,7 +49,7 @@ class RigConfig:
         noise = DepthNoise(sigma_a=self.sigma, sigma_b=0.0, outlier_fraction=self.outlier_fraction,
                            outlier_range=0.01, dropout=self.dropout)
         return DepthObserver(ObserverConfig(cameras=cams, surface_radius=0.0045, hand_occlusion="particles",
-                                            hand_particle_radius=probe.FINGER_RADIUS, noise=noise,
+                                            hand_particle_radius=0.002, noise=noise,
                                             count=self.count, voxel=0.002,
                                             workspace_lo=[-0.1, -0.1, 0.0005], workspace_hi=[0.1, 0.1, 0.1]))
 

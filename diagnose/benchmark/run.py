@@ -28,6 +28,11 @@ FRAME_DT = 0.02
 def specs(size: str) -> list[G.DatasetSpec]:
     out: list[G.DatasetSpec] = []
     fam = ["press", "push_slide"] * 3
+    if size == "test":   # the default test suite's: two datasets, four episodes of ten frames
+        fam2 = ["press", "push_slide"] * 2
+        out.append(G.DatasetSpec("gravity_tilt_10x_s0", 103, hidden=[("gravity_tilt", 10.0)], families=fam2, n_frames=10))
+        out.append(G.DatasetSpec("null_s0", 200, families=fam2, n_frames=10))
+        return out
     if size == "tiny":
         for i, e in enumerate(("floor_friction", "damping", "hardening", "gravity_tilt")):
             out.append(G.DatasetSpec(f"{e}_10x_s0", 100 + i, hidden=[(e, 10.0)], families=fam, n_frames=12))
@@ -83,7 +88,17 @@ def _strengths(model, spec_list: list[G.DatasetSpec], rig: G.RigConfig, cache: P
     return {(k.split("@")[0], float(k.split("@")[1])): v for k, v in known.items()}
 
 
-def _diagnose(model, files: list[Path]) -> tuple[Any, Any, float]:
+def attribute_config(size: str):
+    """The diagnosis settings of a benchmark size (the test size: three candidates, no substep check)."""
+    from crosshand.diagnose.attribute import AttributeConfig
+
+    if size == "test":
+        return AttributeConfig(shortlist=2, iterations=2, numerical=False, max_rounds=2,
+                               candidates=["floor_friction", "damping", "gravity_tilt"])
+    return AttributeConfig()
+
+
+def _diagnose(model, files: list[Path], cfg=None) -> tuple[Any, Any, float]:
     from crosshand.diagnose import noise_floor as nf
     from crosshand.diagnose.attribute import attribute
     from crosshand.diagnose.measured import read_measurement
@@ -93,7 +108,7 @@ def _diagnose(model, files: list[Path]) -> tuple[Any, Any, float]:
     ms = [read_measurement(f) for f in files]
     rp = Replay(model, ms)
     floor = nf.pooled([nf.estimate(m) for m in ms])
-    att = attribute(rp, floor)
+    att = attribute(rp, floor, cfg)
     return att, rp, time.time() - t0
 
 
@@ -228,7 +243,7 @@ def run_benchmark(size: str, out: Path, model_path: str | None = None) -> Iterat
             if not truth_file.is_file():
                 G.write_dataset(model, sp, strengths, data / sp.name, labels, rig, FRAME_DT, G.BenchPrior())
             files = sorted((data / sp.name).glob("*.h5"))
-            att, rp, cost = _diagnose(model, files)
+            att, rp, cost = _diagnose(model, files, attribute_config(size))
             label = json.loads(truth_file.read_text())     # read only now, after the answer
             from crosshand.diagnose import noise_floor as nf
 

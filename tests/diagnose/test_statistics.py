@@ -82,3 +82,45 @@ def test_gates():
     c = np.array([[1e-4, 0, 0.99e-4], [0, 1e-4, 0], [0.99e-4, 0, 1e-4]])
     assert not stats.decide("x", 0.3, 0.05, -10.0, **dict(args, cov=c)).gates["identifiable"]  # collinear
     assert not stats.decide("x", 0.3, 0.05, -10.0, **dict(args, region_after=3.5)).gates["flagged_region_improves"]
+
+
+def _hand_measurement(centres):
+    """Two links of 10 particles each around per-frame centres [T, 2, 3], over a 4 cm object."""
+    T = len(centres)
+    rng = np.random.default_rng(2)
+    offs = rng.normal(0, 1e-3, (10, 3))
+    hand = np.concatenate([centres[:, k, None, :] + offs[None] for k in range(2)], axis=1)
+    obj = np.tile(rng.uniform([-0.02, -0.02, 0], [0.02, 0.02, 0.02], (50, 3)), (T, 1, 1))
+    return Measurement("h", 0.02, obj, np.ones((T, 50), bool), hand, np.repeat([0, 1], 10), ["a", "b"], False, {},
+                       np.zeros((0, 3)))
+
+
+def test_action_kind_and_the_stratified_split():
+    from crosshand.diagnose.attribute import split
+    from crosshand.diagnose.measured import action_kind
+
+    T = 6
+    base = np.zeros((T, 2, 3))
+    base[:, 0, 0], base[:, 1, 0] = -0.01, 0.01
+    press = base.copy()
+    press[:, :, 2] = np.linspace(0.04, 0.01, T)[:, None]
+    push = press.copy()
+    push[:, :, 0] += np.linspace(0, 0.015, T)[:, None]
+    pinch = press.copy()
+    pinch[:, 0, 0] += np.linspace(0, 0.006, T)
+    pinch[:, 1, 0] -= np.linspace(0, 0.006, T)
+    kinds = [action_kind(_hand_measurement(c)) for c in (press, push, pinch, push, press)]
+    assert kinds == ["vertical", "horizontal", "grasp", "horizontal", "vertical"]
+    cal, held = split(kinds)
+    assert cal == [0, 1, 2] and held == [3, 4]     # the first of each kind calibrates
+
+
+def test_stratified_standard_error():
+    # two kinds: the effect helps one kind by 1.0 in both of its episodes, the other by 0:
+    # between-kind spread is design, so the stratified error is 0 where the plain one is large
+    loss_0 = np.array([2.0, 2.0, 2.0, 2.0])
+    loss_c = np.array([1.0, 1.0, 2.0, 2.0])
+    g, se_plain = stats.held_out_gain(loss_c, loss_0)
+    g2, se_strat = stats.held_out_gain(loss_c, loss_0, ["push", "push", "press", "press"])
+    assert g == g2 == pytest.approx(0.25)
+    assert se_plain > 0.1 and se_strat == pytest.approx(0.0, abs=1e-12)

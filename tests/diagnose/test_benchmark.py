@@ -1,0 +1,47 @@
+"""The whole loop on sealed hidden-effect data: attribution, the gate on a null dataset, the fall.
+
+The default suite runs the `test` size (two datasets: gravity tilt at 10x the sensor noise and a
+null, four episodes of ten frames, three candidates); the `tiny` size (floor friction, damping,
+hardening, gravity tilt at 10x, a null and an out-of-library effect, nine candidates) is `slow`:
+tens of minutes on two CPU cores.
+"""
+import json
+
+import pytest
+
+
+def _results(out):
+    return json.loads((out / "results.json").read_text())
+
+
+def _run(size, out):
+    from crosshand.diagnose.benchmark.run import run_benchmark
+
+    return dict(line.split("=", 1) for line in run_benchmark(size, out))
+
+
+def test_small_benchmark_attributes_gates_and_falls(ti_backend, tmp_path):
+    figures = _run("test", tmp_path)
+    res = _results(tmp_path)
+    tilt, null = res["gravity_tilt_10x_s0"], res["null_s0"]
+    # the labels stay out of the data folder, and the diagnosis ran before reading them
+    assert not list((tmp_path / "data").rglob("*.json"))
+    assert tilt["accepted"][:1] == ["gravity_tilt"], tilt["answer"]
+    assert tilt["top1"] == "gravity_tilt"
+    assert null["accepted"] == [], null["answer"]
+    # adding the accepted effect closes at least half of the gap to the true model
+    assert tilt["error_fall"] is not None and tilt["error_fall"] >= 0.5, tilt["error_fall"]
+    assert float(figures["null_no_effect_accepted"].split()[0]) == 1.0
+    assert "benchmark_size" in figures and figures["benchmark_size"].startswith("test: 2 datasets")
+
+
+@pytest.mark.slow
+def test_tiny_benchmark(ti_backend, tmp_path):
+    _run("tiny", tmp_path)
+    res = _results(tmp_path)
+    for name in ("floor_friction_10x_s0", "damping_10x_s0", "hardening_10x_s0", "gravity_tilt_10x_s0"):
+        effect = name.rsplit("_10x", 1)[0]
+        assert res[name]["top1"] == effect, (name, res[name]["answer"])
+    assert res["null_s0"]["accepted"] == []
+    out = res["outside_swelling_10x_s0"]
+    assert out["accepted"] == [] and "unexplained" in out["answer"], out["answer"]
