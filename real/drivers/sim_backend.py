@@ -59,15 +59,10 @@ class SimRobot(Robot):
         self.commands_sent += 1
 
     def stop(self) -> None:
-        """The simulated hand holds where it is: its targets become its measured state (by a
-        teleport to the measured state, which sets the drive targets there) and further sends are
-        refused."""
-        if self._stopped or not self._connected:
-            self._stopped = True
-            return
+        """Refuse further commands. The simulated world advances only when a command is sent, so
+        the hand holds where it is by itself; nothing touches the env here, which makes stop safe
+        from the watchdog's thread while the loop's thread is inside the env."""
         self._stopped = True
-        obs = self.env.observe()
-        self.env.set_hand(obs.qpos, obs.wrist_pose)
 
     @property
     def stopped(self) -> bool:
