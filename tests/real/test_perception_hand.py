@@ -75,5 +75,8 @@ def test_mesh_files_round_trip_with_vertex_order(tmp_path):
     np.testing.assert_array_equal(F2, F)
     np.testing.assert_allclose(V2, V, atol=1e-7)  # ply stores float32 vertices: 0.1 m * 2^-24
     with pytest.raises(ConfigError, match="not a readable mesh"):
-        (tmp_path / "bad.obj").write_text("this is not a mesh\x00\x01")
-        load_mesh_sequence([tmp_path / "nope.ply"])
+        load_mesh_sequence([tmp_path / "nope.ply"])  # missing
+    other = tmp_path / "other.ply"
+    trimesh.creation.icosphere(subdivisions=1, radius=0.05).export(other)
+    with pytest.raises(ConfigError, match="faces differ"):
+        load_mesh_sequence([paths[0], other])
