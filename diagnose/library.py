@@ -103,8 +103,10 @@ def library(model: DiagnosisModel) -> list[Candidate]:
                                  (Param("gravity tilt x", "-", -0.15, 0.15, 0.01, probe=0.03),
                                   Param("gravity tilt y", "-", -0.15, 0.15, 0.01, probe=0.03)),
                                  np.zeros(2), tilt, "gravity off vertical: direction (tx, ty, -1)"))
-        out.append(_scalar("gravity_scale", "gravity.g", "m/s^2", 2.0, 20.0, 0.5, float(g.g), "physical",
-                           "everywhere", "magnitude of gravity", probe=2.0))
+        # bounds: a plausible calibration error of an accelerometer-levelled rig, not any value (a
+        # gravity far off 9.81 would only absorb other misfits, e.g. the normal force of friction)
+        out.append(_scalar("gravity_scale", "gravity.g", "m/s^2", 0.6 * float(g.g), 1.4 * float(g.g), 0.5,
+                           float(g.g), "physical", "everywhere", "magnitude of gravity", probe=2.0))
     if hasattr(mat, "hardening") and float(mat.hardening) == 0.0:
         out.append(_scalar("hardening", f"{mat_name}.hardening", "Pa", 0.0, 5e5, 2e4, 0.0, "physical",
                            "near hand", "linear strain hardening of the yield stress", probe=1e5))

@@ -147,7 +147,7 @@ def calibrate(model: DiagnosisModel, name: str, worlds: list[dict], frame_dt: fl
         cand = {c.name: c for c in lib.library(model)}[name]
         p0 = cand.params[0]
         off = float(cand.off[0])
-        span = max(abs(p0.hi - off), abs(p0.lo - off)) if name != "gravity_scale" else 0.5 * off
+        span = max(abs(p0.hi - off), abs(p0.lo - off))
         sign = 1.0 if (p0.hi - off) >= (off - p0.lo) else -1.0
         grid = np.geomspace(span * 1e-3, span, n_grid)
         thetas = []

@@ -1,9 +1,9 @@
 """The whole loop on sealed hidden-effect data: attribution, the gate on a null dataset, the fall.
 
-The default suite runs the `test` size (two datasets: gravity tilt at 10x the sensor noise and a
-null, four episodes of ten frames, three candidates); the `tiny` size (floor friction, damping,
-hardening, gravity tilt at 10x, a null and an out-of-library effect, nine candidates) is `slow`:
-tens of minutes on two CPU cores.
+The `test` size (two datasets: gravity tilt at 10x the sensor noise and a null, four episodes of
+ten frames, three candidates) takes minutes on two shared CPU cores, the `tiny` size (floor
+friction, damping, hardening, gravity tilt at 10x, a null and an out-of-library effect, nine
+candidates) about twenty: both are `slow` (make test-all), above the default suite's budget.
 """
 import json
 
@@ -20,6 +20,7 @@ def _run(size, out):
     return dict(line.split("=", 1) for line in run_benchmark(size, out))
 
 
+@pytest.mark.slow
 def test_small_benchmark_attributes_gates_and_falls(ti_backend, tmp_path):
     figures = _run("test", tmp_path)
     res = _results(tmp_path)

@@ -45,6 +45,7 @@ def _scene():
     return x, path, shape
 
 
+@pytest.mark.slow  # two engines compile: minutes on two shared CPU cores
 def test_augmented_model_at_off_values_equals_the_model(ti_backend):
     import copy
 
