@@ -142,5 +142,3 @@ def proxy_surface_points(pr: LinkProxy, spacing: float) -> np.ndarray:
     return np.concatenate([side, caps])
 
 
-def rotation_of(q: np.ndarray) -> np.ndarray:
-    return quat_to_matrix(np.asarray(q, np.float64))
