@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from crosshand.core.errors import SchemaError
-from crosshand.core.frames import matrix_to_quat, quat_to_matrix
+from crosshand.core.frames import matrix_to_quat
 
 
 @dataclass

@@ -12,7 +12,7 @@ Numerical pseudo-effects (substeps; grid resolution is a different compiled mode
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 import numpy as np

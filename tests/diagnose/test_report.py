@@ -1,5 +1,4 @@
 """The HTML report: self-contained, every section present; rendered in headless Chromium."""
-import shutil
 import subprocess
 from pathlib import Path
 
