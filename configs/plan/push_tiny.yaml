@@ -5,6 +5,9 @@ seed: 0
 target: {kind: box, position: [0.03, 0.0], yaw: 0.0}
 dynamics: simulator
 sim_batch: 8
+# Push curls the idle fingers down past the palm: commanded into the table, where SAPIEN stops them.
+# Penalised, every push with fewer than all fingers would cost centimetres; the simulator has the table.
+table_penalty: 0.0
 action: {horizon: 1, steps: 6, return_steps: 0}
 planner: {method: cem, samples: 16, iterations: 2, elite_fraction: 0.25}
 replans: 2
