@@ -199,9 +199,9 @@ def main(argv: list[str] | None = None) -> int:
             results["runs"][f"{task}/{held}"] = {"train_hands": train_hands, "train_s": times, "eval": ev}
             Path(a.json).parent.mkdir(parents=True, exist_ok=True)
             Path(a.json).write_text(json.dumps(results, indent=1))
-    md = markdown(results, a, ["bench/acceptance.py", *argv])
-    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(md)
+            md = markdown(results, a, ["bench/acceptance.py", *argv])  # after every task: a cut-off run keeps it
+            Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+            Path(a.out).write_text(md)
     print(md)
     return 0
 
