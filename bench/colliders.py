@@ -53,7 +53,7 @@ def build(kind: str, B: int, R: int, n: int, S: int, guard: bool = True):
     cfg = SolverConfig(grid=GridConfig(res=(R, R, R), dx=dx), dt=2e-4 * (32 / R),
                        materials={"dough": VonMises()}, effects=effects)
     x, vol = sample_box(centre, (side,) * 3, dx / 2)
-    state = assemble_state([[ParticleSet(x, vol, "dough")]] * B, ["dough"])
+    state = assemble_state([[ParticleSet(x, vol, "dough")]] * B, cfg.materials)
     solver = Solver(cfg, batch=B, n_particles=state.n_particles)
     solver.set_state(state)
     if kind != "none":

@@ -198,8 +198,7 @@ def build_state(cfg: SceneConfig) -> MPMState:
             x, vol = body.sample(cfg.grid.dx, rng)
             sets.append(ParticleSet(x, vol, body.material, tuple(body.velocity)))
         scenes.append(sets)
-    jp0 = {name: type(m).INITIAL_JP for name, m in cfg.materials.items()}
-    return assemble_state(scenes, list(cfg.materials), jp0, cfg.n_particles)
+    return assemble_state(scenes, cfg.materials, n_particles=cfg.n_particles)
 
 
 def apply_moves(solver: Any, moves: list[MoveConfig], t: float) -> None:

@@ -1,7 +1,7 @@
 # A quasi-2D column of Drucker-Prager sand (aspect ratio 2) collapsing between two slip walls
 # 2 cells apart (y), onto a rough floor (x: runout direction).
 grid: {res: [96, 10, 32], dx: 0.005, lo: [0.0, 0.0, 0.0], padding: 3}
-dt: 2.0e-4
+dt: 1.5e-4                 # < 0.5 dx / c (c = 14.7 m/s for this sand): the stability limit 1.7e-4 s
 materials:
   sand: {type: drucker_prager, density: 2200.0, E: 3.537e5, nu: 0.3, friction_angle: 30.0}
 effects:
@@ -10,6 +10,6 @@ effects:
   walls: {type: boundary, faces: [x-, x+, y-, y+, z+], mode: slip}
 bodies:
   - {type: box, material: sand, center: [0.04, 0.0225, 0.055], size: [0.05, 0.015, 0.07], jitter: 0.3}
-substeps_per_frame: 100
+substeps_per_frame: 133
 frames: 20
 output: {color_by: height, azimuth_deg: -90.0, elevation_deg: 5.0}

@@ -34,13 +34,20 @@ and one kernel hook, inlined into the solver's substep kernel for the nodes / pa
                     p: particle index in scene b; m: particle mass [kg] (density x rest volume)
 
 Host hooks `begin_step(n_substeps, dt)` / `end_step()` run around every `solver.step(n)` call.
+
+Order within a stage: by `order` (the config's; None: the class's ORDER), ties in config order;
+`after: [names]` places the effect after the named effects of its stage (a config can put its own
+effect after an env's floor: `after: [floor]`). `bind_effects(built)` hands every effect the
+solver's built effects by name before compilation, so a hook may read another effect's per-scene
+parameters (resolve `self.peer("floor")` in bind_effects into an attribute, read `self.floor_ref.prm.lo[b]`;
+see walls.Adhesion.boundary).
 A hook that wants to report something (a collider's reaction impulse) accumulates it itself into its
 own fields with atomic adds: grid nodes are processed in parallel.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, ClassVar
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Mapping, Optional
 
 import numpy as np
 from draccus.choice_types import ChoiceType
@@ -58,6 +65,8 @@ class Effect(ParamHost, RegistryChoice, ChoiceType, registry=EFFECTS):
     """Base of all effects. Subclasses: register with `@Effect.register("key")`."""
 
     active: bool = True  # initial run-time flag for every scene
+    order: Optional[int] = None   # position within the stage; None: the class's ORDER
+    after: list[str] = field(default_factory=list)  # effects (by name) this one runs after
 
     STAGE: ClassVar[str] = "grid"
     ORDER: ClassVar[int] = 0
@@ -86,6 +95,24 @@ class Effect(ParamHost, RegistryChoice, ChoiceType, registry=EFFECTS):
     def max_speed(self) -> float:
         """Fastest speed [m/s] this effect imposes on the material (a moving collider), for the CFL check."""
         return 0.0
+
+    @property
+    def stage_order(self) -> int:
+        """The order used within the stage: the config's `order`, else the class's ORDER."""
+        return self.ORDER if self.order is None else int(self.order)
+
+    def bind_effects(self, built: Mapping[str, "Effect"]) -> None:
+        """Called by the solver with every built effect by name before the kernels are compiled.
+        Extend it to look up the effects whose parameters a hook reads (`self.peer(name)`)."""
+        self.peers = dict(built)
+
+    def peer(self, name: str) -> "Effect":
+        """Another built effect of the same solver (after bind_effects), or a ConfigError."""
+        peers = self.__dict__.get("peers", {})
+        if name not in peers:
+            raise ConfigError(f"{self.__dict__.get('name', type(self).__name__)}: no effect {name!r} to read "
+                              f"parameters from; effects: {', '.join(peers) or '(none)'}")
+        return peers[name]
 
     def bind_particles(self, particles: Any) -> None:
         """Called once by the solver with its particle fields (`particles.x, v, C, F, Jp, vol, mat,

@@ -45,7 +45,21 @@ class Gravity(Effect):
 @dataclass
 class Damping(Effect):
     """Viscous (linear drag) damping of the material's velocity, dv/dt = -rate v, integrated exactly:
-    v *= exp(-rate dt). Off: rate = 0."""
+    v *= exp(-rate dt). Off: rate = 0.
+
+    It is a drag relative to the world frame (not to walls or colliders), applied to the grid
+    velocity after gravity (both ORDER 0: config order, gravity first in every preset) and before
+    walls and colliders (ORDER 100). So at rest it carries part of the weight: at the floor's nodes
+    it shrinks the downward velocity the floor would have removed, and on the nodes above them the
+    resting material's small node velocities; the floor's reaction falls short of the weight by
+    about DAMPING_DEFICIT rate dt (a fluid at rest, rate 20/s, dt 2e-4 s: 1.4%). Ordered after the
+    walls (`after: [floor]` in the config) the shortfall is DAMPING_DEFICIT_AFTER_WALLS rate dt
+    (1%): smaller, not zero (tests/sim/effects/test_effects_walls.py). Material moving with a
+    collider is slowed too."""
+
+    # (1 - floor reaction / weight) / (rate dt) at rest, measured: before / after the walls
+    DAMPING_DEFICIT: ClassVar[float] = 3.5
+    DAMPING_DEFICIT_AFTER_WALLS: ClassVar[float] = 2.5
 
     rate: float = param(1.0, "1/s", bounds=(0.0, 1e9), off=0.0, doc="drag rate")
 

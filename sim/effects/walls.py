@@ -9,6 +9,8 @@ beyond a face (x_d < lo_d, or x_d > hi_d) belongs to that wall.
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Optional  # no "from __future__ import annotations": taichi reads ti.template() annotations
 
+import numpy as np
+
 from crosshand.core.errors import ConfigError
 from crosshand.sim.backend import ti
 from crosshand.sim.effects.base import Effect
@@ -55,7 +57,20 @@ class Boundary(WallGeometry):
         slip      the normal velocity into the wall is removed, the tangential kept
         friction  slip plus Coulomb friction: the tangential speed drops by friction * |v_n removed|,
                   to zero if that is more (static friction)
-    Off values: friction = 0 (a frictionless wall; only the active flag removes the wall itself)."""
+    Off values: friction = 0 (a frictionless wall; only the active flag removes the wall itself).
+
+    Where the wall is: the condition acts on the grid nodes beyond a face (x_d < lo_d, x_d > hi_d),
+    and particles feel a node up to 1.5 cells away (quadratic B-splines), so material at rest
+    against a face reaches past it: the effective wall lies EFFECTIVE_OFFSET = 0.7 cells outside
+    lo / hi (a fluid filled wall to wall spreads 0.6-0.75 dx beyond each face;
+    tests/sim/effects/test_effects_walls.py). A stiffer material sinks less into the wall layer (a
+    soft elastic block on the floor: 0.3-0.4 dx, tests/sim/materials/test_materials_template.py).
+    Place material by lo / hi; compare positions against lo - 0.7 dx / hi + 0.7 dx.
+
+    Reaction: the impulse m (v_in - v_out) the wall nodes take from the material is accumulated
+    per scene and face like a collider's (`reaction()`, `face_reaction()`, `reset_reaction()`)."""
+
+    EFFECTIVE_OFFSET: ClassVar[float] = 0.7   # [cells] outward of lo / hi, see the class doc
 
     OFF_IS_NO_OP: ClassVar[bool] = False
     mode: str = "slip"
@@ -74,6 +89,56 @@ class Boundary(WallGeometry):
     def off_values(self) -> dict[str, Any]:
         return {"friction": 0.0} if self.mode == "friction" else {}
 
+    # ---- reaction readout ------------------------------------------------------------------------
+    def build(self, name: str, info: ModelInfo) -> None:
+        from crosshand.sim import backend
+
+        ti_ = backend.require()
+        super().build(name, info)
+        self.impulse = ti_.Vector.field(3, ti_.f32, shape=(info.batch, len(FACES)))  # [N s] per face
+        self.reset_reaction()
+
+    def rebind(self, config: "Boundary", info: ModelInfo) -> None:
+        super().rebind(config, info)
+        self.reset_reaction()
+
+    def begin_step(self, n_substeps: int, dt: float) -> None:
+        self._window += n_substeps * dt
+
+    def reset_reaction(self) -> None:
+        """Zero the reaction accumulators and start a new window."""
+        self.impulse.fill(0.0)
+        self._window = 0.0
+
+    @property
+    def reaction_window(self) -> float:
+        """Simulated time [s] accumulated since the last reset."""
+        return self._window
+
+    def reaction_impulse(self) -> np.ndarray:
+        """Impulse [N s] the material gave each face over the window: [B, 6, 3] in FACES order
+        (x-, x+, y-, y+, z-, z+; zero for faces this boundary does not have), world frame."""
+        return self.impulse.to_numpy().astype(np.float64)
+
+    def face_reaction(self) -> dict[str, np.ndarray]:
+        """Mean force [N] on each of this boundary's faces over the window: {face: [B, 3]}."""
+        if self._window <= 0.0:
+            raise ConfigError(f"{self.name}: the reaction window is empty (no step since the last reset)")
+        J = self.reaction_impulse() / self._window
+        return {f: J[:, FACES.index(f)] for f in self.faces}
+
+    def reaction(self) -> np.ndarray:
+        """Mean total force [N] the material exerts on the walls over the window, [B, 3]."""
+        if self._window <= 0.0:
+            raise ConfigError(f"{self.name}: the reaction window is empty (no step since the last reset)")
+        return self.reaction_impulse().sum(axis=1) / self._window
+
+    def pop_reaction(self) -> np.ndarray:
+        out = self.reaction()
+        self.reset_reaction()
+        return out
+
+    # ---- kernel side -----------------------------------------------------------------------------
     @ti.func
     def _respond(self, v, d: ti.template(), sign: ti.template(), mu):
         # inward normal n = sign * e_d; vn < 0 means moving into the wall
@@ -99,10 +164,14 @@ class Boundary(WallGeometry):
         for d in ti.static(range(3)):
             if ti.static(self.has_face(d, -1)):
                 if x[d] < lo[d]:
-                    v = self._respond(v, d, 1.0, mu)
+                    v_out = self._respond(v, d, 1.0, mu)
+                    self.impulse[b, 2 * d] += m * (v - v_out)  # atomic: nodes run in parallel
+                    v = v_out
             if ti.static(self.has_face(d, +1)):
                 if x[d] > hi[d]:
-                    v = self._respond(v, d, -1.0, mu)
+                    v_out = self._respond(v, d, -1.0, mu)
+                    self.impulse[b, 2 * d + 1] += m * (v - v_out)
+                    v = v_out
         return v
 
 
@@ -121,8 +190,20 @@ class Adhesion(WallGeometry):
 
     faces: list[str] = field(default_factory=lambda: ["z-"])
     traction: float = param(100.0, "Pa", bounds=(0.0, 1e12), off=0.0, doc="tensile strength of the bond")
+    # name of a boundary effect whose per-scene lo / hi this adhesion uses instead of its own (the
+    # bond follows a fitted or moved floor); None: its own lo / hi
+    boundary: Optional[str] = None
 
     STAGE: ClassVar[str] = "particle"
+
+    def bind_effects(self, built) -> None:
+        super().bind_effects(built)
+        self._geometry = self
+        if self.boundary is not None:
+            geo = self.peer(self.boundary)
+            if not isinstance(geo, WallGeometry):
+                raise ConfigError(f"{self.name}.boundary: {self.boundary!r} is a {type(geo).__name__}, not a boundary")
+            self._geometry = geo
 
     @ti.func
     def _hold(self, v, d: ti.template(), sign: ti.template(), dv_max):
@@ -133,8 +214,9 @@ class Adhesion(WallGeometry):
 
     @ti.func
     def apply_particle(self, b, p, x, v, m, dt, t, alpha):
-        lo = self.prm.lo[b]
-        hi = self.prm.hi[b]
+        # this effect's own lo / hi, or those of the boundary it reads (resolved in bind_effects)
+        lo = self._geometry.prm.lo[b]
+        hi = self._geometry.prm.hi[b]
         size = ti.pow(self.particles.vol[b, p], 1.0 / 3.0)
         dv_max = self.prm.traction[b] * size * size * dt / ti.max(m, 1e-30)
         for d in ti.static(range(3)):

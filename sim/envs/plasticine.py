@@ -100,7 +100,7 @@ class PlasticineEnv(HandEnv):
             start = int(rng.integers(len(x)))
             self._object_index[b] = np.sort(fpsample.fps_sampling(x, self.config.n_object_particles, start_idx=start))
         mat = self.solver.materials[MATERIAL]
-        state = assemble_state(sets, [MATERIAL], {MATERIAL: getattr(mat, "INITIAL_JP", 1.0)}, n_particles=self.capacity)
+        state = assemble_state(sets, {MATERIAL: mat}, n_particles=self.capacity)
         self.solver.set_state(state)
         self._settle_dough()
         for b, x in enumerate(self.dough_particles_all()):  # placement sees the settled dough

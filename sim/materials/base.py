@@ -9,16 +9,20 @@ A material is a config dataclass (a registry choice: YAML `type: von_mises`) who
                                            plastic state (its meaning is documented per material)
     stress(F, Jp, b) -> tau                Kirchhoff stress tau = J sigma = P F^T [Pa]
 
-`update(F_trial, C, Jp, b) -> (F, Jp, tau)` is what the kernel calls; by default it is project then
-stress, and a material may override it to share one SVD between the two, or to use the velocity
-gradient C (viscosity). Units are SI; `wave_speed()` gives the elastic wave speed per scene for the
+`update(F_trial, C, Jp, b) -> (F, Jp, tau)`: by default project then stress; a material may
+override it to share one SVD between the two, or to use the velocity gradient C (viscosity).
+`update_particle(F_trial, C, Jp, b, p)` is what the kernel calls (default: `update`): a material
+whose law varies from particle to particle overrides it and reads its per-particle inputs,
+`self.particles.x0[b, p]` (the particle's position when the state was built [m]) and
+`self.particles.particle_param[b, p]` (a per-particle parameter the material defines; its rest
+values come from the host hook `particle_init(x0)`, or a ParticleSet's `param`). Units are SI; `wave_speed()` gives the elastic wave speed per scene for the
 time-step limit. Kernels never name a material: the solver loops over the scene's materials with
 `ti.static` and compares the particle's material id.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 from draccus.choice_types import ChoiceType
@@ -42,10 +46,13 @@ class Material(ParamHost, RegistryChoice, ChoiceType, registry=MATERIALS):
     # rest mass density rho; particle mass = rho * V0
     density: float = param(1000.0, "kg/m^3", bounds=DENSITY_BOUNDS)
 
-    # initial value of the scalar plastic state Jp for new particles
+    # the rest value of the scalar plastic state Jp (a new particle's); every state built from a
+    # material (assemble_state, Solver.empty_state / rest_jp, scenes, envs) takes it from here
     INITIAL_JP: ClassVar[float] = 1.0
     # what Jp means for this material (reports, docs)
     JP_MEANING: ClassVar[str] = "unused (1)"
+    # what the per-particle parameter means for this material ("unused": nothing reads it)
+    PARTICLE_PARAM_MEANING: ClassVar[str] = "unused"
 
     def __post_init__(self) -> None:
         self.validate()
@@ -68,6 +75,18 @@ class Material(ParamHost, RegistryChoice, ChoiceType, registry=MATERIALS):
         """An extra time-step limit [s] per scene with its name (e.g. viscosity), or None."""
         return None
 
+    def particle_init(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rest values of new particles at positions x0 [n, 3] m: (Jp [n], particle_param [n]).
+        Default: INITIAL_JP and 0 everywhere. Override for a spatially varying material (a hard
+        skin over a soft core: the parameter from the position)."""
+        n = len(x0)
+        return np.full(n, type(self).INITIAL_JP), np.zeros(n)
+
+    def bind_particles(self, particles: Any) -> None:
+        """Called by the solver with its particle fields ([B, N] each: x, v, C, F, Jp, vol, mat,
+        active, x0, particle_param) before compilation; hooks read them as self.particles.<f>[b, p]."""
+        self.particles = particles
+
     # ---- kernel side ------------------------------------------------------------------------
     @ti.func
     def project(self, F_trial, Jp, b):
@@ -81,6 +100,10 @@ class Material(ParamHost, RegistryChoice, ChoiceType, registry=MATERIALS):
     def update(self, F_trial, C, Jp, b):
         F, Jp_new = self.project(F_trial, Jp, b)
         return F, Jp_new, self.stress(F, Jp_new, b)
+
+    @ti.func
+    def update_particle(self, F_trial, C, Jp, b, p):
+        return self.update(F_trial, C, Jp, b)
 
 
 def lame(E, nu):

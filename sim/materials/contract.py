@@ -21,6 +21,7 @@ import numpy as np
 from crosshand.sim.params import ModelInfo
 
 _KERNELS: dict[int, Any] = {}
+_MAX_INPUTS = 4096  # per-particle input slots of one evaluation
 
 
 def built_copy(material: Any, name: str = "m", dt: float = 1e-4) -> Any:
@@ -33,8 +34,13 @@ def built_copy(material: Any, name: str = "m", dt: float = 1e-4) -> Any:
 
 
 def evaluate_update(material: Any, F: np.ndarray, C: np.ndarray | None = None,
-                    Jp: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Run `material.update(F_trial, C, Jp, b=0)` on n inputs; material must be built (built_copy)."""
+                    Jp: np.ndarray | None = None, x0: np.ndarray | None = None,
+                    particle_param: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Run `material.update_particle(F_trial, C, Jp, b=0, p=i)` on n inputs i (what the solver
+    calls); material must be built (built_copy). x0 [n, 3] and particle_param [n] are the
+    per-particle inputs (defaults: 0; at most 4096 inputs per call)."""
+    from types import SimpleNamespace
+
     from crosshand.sim import backend
 
     ti = backend.require()
@@ -42,22 +48,34 @@ def evaluate_update(material: Any, F: np.ndarray, C: np.ndarray | None = None,
     n = len(F)
     C = np.zeros((n, 3, 3), np.float32) if C is None else np.ascontiguousarray(C, np.float32).reshape(n, 3, 3)
     Jp = np.full(n, type(material).INITIAL_JP, np.float32) if Jp is None else np.ascontiguousarray(Jp, np.float32)
+    if n > _MAX_INPUTS:
+        raise ValueError(f"evaluate_update takes at most {_MAX_INPUTS} inputs per call, got {n}")
     key = id(material)
     if key not in _KERNELS:
         mat = material
+        mat.bind_particles(SimpleNamespace(x0=ti.Vector.field(3, ti.f32, shape=(1, _MAX_INPUTS)),
+                                           particle_param=ti.field(ti.f32, shape=(1, _MAX_INPUTS))))
 
         @ti.kernel
         def run(Fi: ti.types.ndarray(dtype=ti.math.mat3, ndim=1), Ci: ti.types.ndarray(dtype=ti.math.mat3, ndim=1),
                 Ji: ti.types.ndarray(dtype=ti.f32, ndim=1), Fo: ti.types.ndarray(dtype=ti.math.mat3, ndim=1),
                 Jo: ti.types.ndarray(dtype=ti.f32, ndim=1), To: ti.types.ndarray(dtype=ti.math.mat3, ndim=1)):
             for i in range(Fi.shape[0]):
-                f, j, tau = mat.update(Fi[i], Ci[i], Ji[i], 0)
+                f, j, tau = mat.update_particle(Fi[i], Ci[i], Ji[i], 0, i)
                 Fo[i] = f
                 Jo[i] = j
                 To[i] = tau
 
         _KERNELS[key] = (material, run)  # keep the material alive with its kernel
     run = _KERNELS[key][1]
+    X0 = np.zeros((1, _MAX_INPUTS, 3), np.float32)
+    Q = np.zeros((1, _MAX_INPUTS), np.float32)
+    if x0 is not None:
+        X0[0, :n] = np.asarray(x0, np.float32).reshape(n, 3)
+    if particle_param is not None:
+        Q[0, :n] = np.broadcast_to(np.asarray(particle_param, np.float32), (n,))
+    material.particles.x0.from_numpy(X0)
+    material.particles.particle_param.from_numpy(Q)
     Fo = np.zeros_like(F)
     Jo = np.zeros_like(Jp)
     To = np.zeros_like(F)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Mapping
 
 from crosshand.core.errors import ConfigError
 from crosshand.sim.effects import Boundary, Effect, Gravity
@@ -78,3 +79,40 @@ class SolverConfig:
         for name in list(self.materials) + list(self.effects):
             if not name.isidentifier():
                 raise ConfigError(f"material/effect name {name!r} must be an identifier (letters, digits, _)")
+        for stage in ("grid", "particle"):
+            stage_order(self.effects, stage)  # unknown `after` names and cycles are errors here
+
+
+def stage_order(effects: Mapping[str, Effect], stage: str) -> list[str]:
+    """Names of the effects of `stage` ("grid" or "particle"; STAGE "both" is in both) in the order
+    the substep runs them: by `order` (None: the class's ORDER), ties in config order, then each
+    effect moved after the effects its `after` names (names of the other stage, or of effects not
+    in the config, are ConfigErrors; so is a cycle)."""
+    index = {name: i for i, name in enumerate(effects)}
+    names = [n for n, e in effects.items() if e.STAGE in (stage, "both")]
+    names.sort(key=lambda n: (effects[n].stage_order, index[n]))
+    for n in names:
+        for a in effects[n].after:
+            if a not in effects:
+                raise ConfigError(f"effects.{n}.after: no effect {a!r}; effects: {', '.join(effects)}")
+            if effects[a].STAGE not in (stage, "both") and effects[n].STAGE != "both":
+                raise ConfigError(f"effects.{n}.after: {a!r} runs in the {effects[a].STAGE} stage, "
+                                  f"{n!r} in the {effects[n].STAGE} stage")
+    out: list[str] = []
+    placing: set[str] = set()
+
+    def place(n: str) -> None:  # depth-first: everything n must follow goes first
+        if n in out:
+            return
+        if n in placing:
+            raise ConfigError(f"effects: `after` makes a cycle through {n!r}")
+        placing.add(n)
+        for a in effects[n].after:
+            if a in names:
+                place(a)
+        placing.discard(n)
+        out.append(n)
+
+    for n in names:
+        place(n)
+    return out

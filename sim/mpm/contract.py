@@ -91,8 +91,7 @@ def moving_block_state(config: Any, batch: int, n_particles: int = 512) -> Any:
     rng = np.random.default_rng(0)
     x, vol = sample_box((0.075, 0.075, 0.04), (0.04, 0.04, 0.04), config.grid.dx / 2, 0.0, rng)
     sets = [[ParticleSet(x, vol, "jelly", (0.3, 0.1, -0.2))] for _ in range(batch)]
-    jp0 = {name: m.INITIAL_JP for name, m in config.materials.items()}
-    return assemble_state(sets, list(config.materials), jp0, n_particles)
+    return assemble_state(sets, config.materials, n_particles=n_particles)
 
 
 def check_effects_contract(effects: dict[str, Any], steps: int = 60) -> Any:

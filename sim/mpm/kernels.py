@@ -95,12 +95,12 @@ def p2g(P: ti.template(), G: ti.template(), materials: ti.template(), geo: ti.te
             rho = 0.0
             mid = P.mat[b, p]
             if ti.static(len(materials) == 1):  # a single material needs no dispatch branch
-                F_new, Jp_new, tau = materials[0].update(F_trial, Cp, Jp, b)
+                F_new, Jp_new, tau = materials[0].update_particle(F_trial, Cp, Jp, b, p)
                 rho = materials[0].prm.density[b]
             else:
                 for k in ti.static(range(len(materials))):
                     if mid == k:
-                        F_new, Jp_new, tau = materials[k].update(F_trial, Cp, Jp, b)
+                        F_new, Jp_new, tau = materials[k].update_particle(F_trial, Cp, Jp, b, p)
                         rho = materials[k].prm.density[b]
             P.F[b, p] = F_new
             P.Jp[b, p] = Jp_new

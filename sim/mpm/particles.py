@@ -7,7 +7,7 @@ usual choice is s = dx / 2 (8 particles per cell).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Mapping, Sequence
+from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 
@@ -23,6 +23,7 @@ class ParticleSet:
     vol: np.ndarray                # [n] rest volumes [m^3]
     material: str                  # material instance name
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)   # initial velocity [m/s]
+    param: Optional[Any] = None    # [n] (or one value) per-particle material parameter; None: the material's
 
 
 def _lattice(lo: np.ndarray, hi: np.ndarray, spacing: float, jitter: float, rng: np.random.Generator) -> np.ndarray:
@@ -84,11 +85,21 @@ def from_points(points: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndar
     return pts, np.full(len(pts), float(spacing) ** 3)
 
 
-def assemble_state(scenes: Sequence[Sequence[ParticleSet]], material_names: Sequence[str],
+def assemble_state(scenes: Sequence[Sequence[ParticleSet]], materials: Mapping[str, Any] | Sequence[str],
                    initial_jp: Mapping[str, float] | None = None, n_particles: int | None = None) -> MPMState:
-    """Pad per-scene particle sets into one MPMState [B, N]. initial_jp: material name -> Jp at rest
-    (Material.INITIAL_JP; default 1). N defaults to the largest scene."""
-    initial_jp = initial_jp or {}
+    """Pad per-scene particle sets into one MPMState [B, N]; N defaults to the largest scene.
+
+    materials: the scene's materials {name: Material} in solver order: each particle's rest values
+    come from its material (`Material.particle_init(x0)`: Jp at rest, the per-particle parameter;
+    a ParticleSet's own `param` takes precedence). A plain list of names needs `initial_jp`
+    {name: Jp at rest} for every material used (a missing one is an error, not a silent 1)."""
+    if isinstance(materials, Mapping):
+        material_names = list(materials)
+        mats: Mapping[str, Any] = materials
+    else:
+        material_names = list(materials)
+        mats = {}
+    initial_jp = dict(initial_jp or {})
     counts = [sum(len(s.x) for s in bodies) for bodies in scenes]
     N = n_particles if n_particles is not None else max(max(counts, default=1), 1)
     if max(counts, default=0) > N:
@@ -98,6 +109,7 @@ def assemble_state(scenes: Sequence[Sequence[ParticleSet]], material_names: Sequ
     v = np.zeros((B, N, 3))
     F = np.broadcast_to(np.eye(3), (B, N, 3, 3)).copy()
     Jp = np.ones((B, N))
+    param = np.zeros((B, N))
     mat = np.zeros((B, N), np.int32)
     vol = np.zeros((B, N))
     active = np.zeros((B, N), bool)
@@ -112,7 +124,18 @@ def assemble_state(scenes: Sequence[Sequence[ParticleSet]], material_names: Sequ
             v[b, i:i + n] = s.velocity
             vol[b, i:i + n] = s.vol
             mat[b, i:i + n] = list(material_names).index(s.material)
-            Jp[b, i:i + n] = initial_jp.get(s.material, 1.0)
+            if s.material in mats:
+                jp_rest, param_rest = mats[s.material].particle_init(np.asarray(s.x, np.float64))
+                Jp[b, i:i + n] = jp_rest
+                param[b, i:i + n] = param_rest
+            elif s.material in initial_jp:
+                Jp[b, i:i + n] = initial_jp[s.material]
+            else:
+                raise ConfigError(f"the rest value of Jp for material {s.material!r} is unknown: pass the "
+                                  f"materials as {{name: Material}} (or initial_jp for every material)")
+            if s.param is not None:
+                param[b, i:i + n] = np.broadcast_to(np.asarray(s.param, np.float64), (n,))
             active[b, i:i + n] = True
             i += n
-    return MPMState(x=x, v=v, C=np.zeros((B, N, 3, 3)), F=F, Jp=Jp, material=mat, vol=vol, active=active)
+    return MPMState(x=x, v=v, C=np.zeros((B, N, 3, 3)), F=F, Jp=Jp, material=mat, vol=vol, active=active,
+                    x0=x.copy(), particle_param=param)

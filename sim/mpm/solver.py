@@ -25,7 +25,7 @@ from crosshand.core.errors import ConfigError, SchemaError
 from crosshand.sim.effects.base import Effect
 from crosshand.sim.materials.base import Material
 from crosshand.sim.mpm import kernels, stability
-from crosshand.sim.mpm.config import SolverConfig
+from crosshand.sim.mpm.config import SolverConfig, stage_order
 from crosshand.sim.params import ModelInfo
 from crosshand.sim.mpm.state import MPMState
 
@@ -56,8 +56,9 @@ def engine_key(config: SolverConfig, batch: int, n_particles: int, layout: Layou
 
 
 def _particle_fields(ti, B: int, N: int) -> SimpleNamespace:
-    """x, v [B, N] 3-vectors; C, F [B, N] 3x3; Jp, vol f32; mat, active i32. Each field is its own
-    array (structure of arrays), scene-major."""
+    """x, v, x0 [B, N] 3-vectors; C, F [B, N] 3x3; Jp, vol, particle_param f32; mat, active i32.
+    Each field is its own array (structure of arrays), scene-major. x0 and particle_param are
+    inputs of the materials (never written by the kernels)."""
 
     def make(kind: str, dtype):
         if kind == "s":
@@ -69,7 +70,8 @@ def _particle_fields(ti, B: int, N: int) -> SimpleNamespace:
     hi = ti.field(ti.i32, shape=())  # particle loop bound (kernels.particle_at), set by set_state
     return SimpleNamespace(x=make("v", ti.f32), v=make("v", ti.f32), C=make("m", ti.f32), F=make("m", ti.f32),
                            Jp=make("s", ti.f32), vol=make("s", ti.f32), mat=make("s", ti.i32),
-                           active=make("s", ti.i32), hi=hi, B=B)
+                           active=make("s", ti.i32), x0=make("v", ti.f32), particle_param=make("s", ti.f32),
+                           hi=hi, B=B)
 
 
 class _Engine:
@@ -87,16 +89,15 @@ class _Engine:
             m = copy.deepcopy(mat)  # the config objects stay plain dataclasses
             m.build(name, info)
             self.materials[name] = m
-        order = {name: i for i, name in enumerate(config.effects)}
         self.effects: dict[str, Effect] = {}
         for name, eff in config.effects.items():
             e = copy.deepcopy(eff)
             e.build(name, info)
             self.effects[name] = e
-        self.grid_effects = sorted((e for e in self.effects.values() if e.STAGE in ("grid", "both")),
-                                   key=lambda e: (e.ORDER, order[e.name]))
-        self.particle_effects = sorted((e for e in self.effects.values() if e.STAGE in ("particle", "both")),
-                                       key=lambda e: (e.ORDER, order[e.name]))
+        for e in self.effects.values():
+            e.bind_effects(self.effects)
+        self.grid_effects = [self.effects[n] for n in stage_order(config.effects, "grid")]
+        self.particle_effects = [self.effects[n] for n in stage_order(config.effects, "particle")]
         B, N, res = info.batch, n_particles, info.res
         self.P = _particle_fields(ti, B, N)
         self.G = SimpleNamespace(v=ti.Vector.field(3, ti.f32, shape=(B,) + res), m=ti.field(ti.f32, shape=(B,) + res))
@@ -107,6 +108,8 @@ class _Engine:
             self.G.touched.fill(-1)
             self.G.stamp = ti.field(ti.i32, shape=())
         self.geo = SimpleNamespace(dx=info.dx, inv_dx=1.0 / info.dx, lo=info.lo, res=res)
+        for m in self.materials.values():
+            m.bind_particles(self.P)
         for e in self.effects.values():
             e.bind_particles(self.P)
         self.report = ti.field(ti.i32, shape=(B, 9))  # see kernels.build_check
@@ -181,11 +184,19 @@ class Solver:
 
     # ---- state ---------------------------------------------------------------------------------
     def empty_state(self) -> MPMState:
+        """All slots inactive, of the first material, at its rest Jp (`rest_jp` gives the rest Jp
+        of other material ids when slots are filled by hand)."""
         B, N = self.batch, self.n_particles
         F = np.broadcast_to(np.eye(3, dtype=np.float32), (B, N, 3, 3)).copy()
+        material = np.zeros((B, N), np.int32)
         return MPMState(x=np.zeros((B, N, 3)), v=np.zeros((B, N, 3)), C=np.zeros((B, N, 3, 3)), F=F,
-                        Jp=np.ones((B, N)), material=np.zeros((B, N)), vol=np.zeros((B, N)),
+                        Jp=self.rest_jp(material), material=material, vol=np.zeros((B, N)),
                         active=np.zeros((B, N), bool))
+
+    def rest_jp(self, material_ids: Any) -> np.ndarray:
+        """Jp at rest (each material's INITIAL_JP) for an array of material ids."""
+        rest = np.array([type(self.materials[n]).INITIAL_JP for n in self.material_names], np.float32)
+        return rest[np.asarray(material_ids, np.int64)]
 
     def set_state(self, state: MPMState) -> None:
         state.validate()
@@ -205,6 +216,8 @@ class Solver:
         P.vol.from_numpy(state.vol)
         P.mat.from_numpy(state.material)
         P.active.from_numpy(state.active.astype(np.int32))
+        P.x0.from_numpy(state.x0)
+        P.particle_param.from_numpy(state.particle_param)
         live = np.flatnonzero(state.active.any(axis=0))
         P.hi[None] = int(live[-1]) + 1 if live.size else 0
         self.time = float(state.time)
@@ -218,7 +231,8 @@ class Solver:
         P = self.P
         return MPMState(x=P.x.to_numpy(), v=P.v.to_numpy(), C=P.C.to_numpy(), F=P.F.to_numpy(),
                         Jp=P.Jp.to_numpy(), material=P.mat.to_numpy(), vol=P.vol.to_numpy(),
-                        active=P.active.to_numpy().astype(bool), time=self.time, substep=self.substep_count)
+                        active=P.active.to_numpy().astype(bool), time=self.time, substep=self.substep_count,
+                        x0=P.x0.to_numpy(), particle_param=P.particle_param.to_numpy())
 
     @classmethod
     def from_state(cls, config: SolverConfig, state: MPMState) -> "Solver":

@@ -15,7 +15,7 @@ import numpy as np
 
 from crosshand.core.errors import SchemaError
 
-STATE_VERSION = 1
+STATE_VERSION = 2  # 2: x0 and particle_param (version 1 files load with their defaults)
 
 # name -> (dtype, trailing shape)
 _LAYOUT: dict[str, tuple[type, tuple[int, ...]]] = {
@@ -27,7 +27,11 @@ _LAYOUT: dict[str, tuple[type, tuple[int, ...]]] = {
     "material": (np.int32, ()),       # index into the solver's material names
     "vol": (np.float32, ()),          # rest volume V0 [m^3]; mass = material density * V0
     "active": (np.bool_, ()),         # False for padding
+    "x0": (np.float32, (3,)),         # position when the state was built [m] (a material input)
+    "particle_param": (np.float32, ()),  # per-particle parameter the material defines (a material input)
 }
+# fields a state may be built without: their defaults (x0: the current x; particle_param: 0)
+OPTIONAL = ("x0", "particle_param")
 
 
 @dataclass
@@ -42,8 +46,14 @@ class MPMState:
     active: np.ndarray    # [B, N] bool
     time: float = 0.0     # simulated time [s]
     substep: int = 0      # substeps taken
+    x0: np.ndarray | None = None              # [B, N, 3] float32; None: a copy of x
+    particle_param: np.ndarray | None = None  # [B, N] float32; None: 0
 
     def __post_init__(self) -> None:
+        if self.x0 is None:
+            self.x0 = np.array(self.x, dtype=np.float32, copy=True)
+        if self.particle_param is None:
+            self.particle_param = np.zeros(np.shape(self.x)[:2], np.float32)
         for name, (dtype, _) in _LAYOUT.items():
             setattr(self, name, np.ascontiguousarray(getattr(self, name), dtype=dtype))
         self.validate()
@@ -114,14 +124,14 @@ class MPMState:
     def load(path: str | os.PathLike) -> "MPMState":
         p = Path(path)
         try:
-            with np.load(p) as z:
+            with np.load(p, allow_pickle=False) as z:  # plain arrays only: never unpickle a data file
                 version = int(z["version"]) if "version" in z else None
-                if version != STATE_VERSION:
-                    raise SchemaError(f"{p}: MPM state version {version}, this code reads {STATE_VERSION}")
-                missing = [n for n in _LAYOUT if n not in z]
+                if version not in (1, STATE_VERSION):
+                    raise SchemaError(f"{p}: MPM state version {version}, this code reads 1 and {STATE_VERSION}")
+                missing = [n for n in _LAYOUT if n not in z and not (version == 1 and n in OPTIONAL)]
                 if missing:
                     raise SchemaError(f"{p}: MPM state lacks {', '.join(missing)}")
-                arrays = {n: z[n] for n in _LAYOUT}
+                arrays = {n: z[n] for n in _LAYOUT if n in z}
                 return MPMState(**arrays, time=float(z["time"]), substep=int(z["substep"]))
         except FileNotFoundError:
             raise SchemaError(f"MPM state file not found: {p}") from None

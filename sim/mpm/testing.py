@@ -22,14 +22,14 @@ LAB_RES = 24          # nodes per axis: domain 0 .. 0.23 m, walls at 0.03 and 0.
 def lab_config(dt: float = 2e-4, check_every: int = 50) -> SolverConfig:
     """Two materials (a soft elastic solid 'elastic', the default plasticine 'plasticine') and five
     effects: gravity; damping (inactive); a Coulomb floor 'floor' (mu 0.5); adhesion to the floor
-    (inactive); frictionless side walls and ceiling 'walls'."""
+    (inactive; it reads the floor's per-scene lo / hi); frictionless side walls and ceiling 'walls'."""
     return SolverConfig(
         grid=GridConfig(res=(LAB_RES,) * 3, dx=LAB_DX, lo=(0.0, 0.0, 0.0), padding=3),
         dt=dt,
         materials={"elastic": FixedCorotated(density=1000.0, E=2.0e4, nu=0.3), "plasticine": VonMises()},
         effects={"gravity": Gravity(), "damping": Damping(rate=5.0, active=False),
                  "floor": Boundary(faces=["z-"], mode="friction", friction=0.5),
-                 "adhesion": Adhesion(faces=["z-"], traction=200.0, active=False),
+                 "adhesion": Adhesion(faces=["z-"], traction=200.0, active=False, boundary="floor"),
                  "walls": Boundary(faces=["x-", "x+", "y-", "y+", "z+"], mode="slip")},
         stability=StabilityConfig(check_every=check_every))
 
@@ -44,5 +44,4 @@ def block_state(scenes: list[list[dict]], config: SolverConfig, n_particles: int
         sets.append([ParticleSet(*sample_box(b["center"], b["size"], s, jitter, rng), material=b["material"],
                                  velocity=tuple(b.get("velocity", (0.0, 0.0, 0.0))))
                      for b in bodies])
-    jp0 = {name: type(m).INITIAL_JP for name, m in config.materials.items()}
-    return assemble_state(sets, list(config.materials), jp0, n_particles)
+    return assemble_state(sets, config.materials, n_particles=n_particles)

@@ -33,7 +33,7 @@ def bake_pseudo_normal(mesh: wp.uint64, origin: wp.vec3, spacing: float, ny: int
 def bake_winding(mesh: wp.uint64, origin: wp.vec3, spacing: float, ny: int, nz: int, max_dist: float,
                  nodes: wp.array(dtype=int), out: wp.array(dtype=float)):
     """out[t] = signed distance at flat node nodes[t], signed by the generalized winding number
-    (inside where > 0.5): robust at ties and tolerant of holes, ~10x slower than the pseudo-normal."""
+    (inside where > 0.5): robust at ties and tolerant of holes, slower than the pseudo-normal."""
     t = wp.tid()
     p = _node(origin, spacing, ny, nz, nodes[t])
     d = max_dist

@@ -98,6 +98,27 @@ def test_adhesion_holds_against_pull_iff_traction_exceeds_rho_g_h(batched):
     batched.set_param("gravity.direction", [0.0, 0.0, -1.0])
 
 
+def test_adhesion_reads_the_floors_per_scene_position(batched):
+    """An effect reading another's parameters: the lab's adhesion takes lo / hi from the floor
+    (`boundary: floor`), so moving the floor's face 2 cm down in scene 1 moves the bond with it:
+    pulled off by reversed gravity, the block stays bonded in scene 0 only."""
+    _reset(batched)
+    batched.set_param("gravity.direction", [0.0, 0.0, 1.0])
+    batched.set_active("adhesion", True)
+    batched.set_param("adhesion.traction", 3 * 1500.0 * 9.81 * 0.03)
+    lo = batched.get_param("floor.lo").astype(np.float64)
+    moved = lo.copy()
+    moved[1, 2] -= 0.02
+    batched.set_param("floor.lo", moved)
+    st = block_state([[BLOCK]] * 3, lab_config())
+    batched.set_state(st)
+    batched.step(250)
+    rise = (batched.get_state().x[:, :, 2] - st.x[:, :, 2])[:, st.active[0]].mean(axis=1)
+    assert abs(rise[0]) < 1e-3 and rise[1] > 8e-3, rise
+    batched.set_param("floor.lo", lo)
+    batched.set_param("gravity.direction", [0.0, 0.0, -1.0])
+
+
 def test_effect_config_errors():
     from crosshand.sim.effects import Adhesion, Boundary, Gravity
 

@@ -152,3 +152,18 @@ def test_unknown_material_type_in_yaml_lists_the_valid_names(tmp_path):
         load_scene_config(REPO_ROOT / "configs" / "sim" / "elastic_drop.yaml", ["materials.jelly.type=von_mises2"])
     with pytest.raises(ConfigError, match=r"effects\.floor: unknown effect 'bondary'; known effects: .*boundary"):
         load_scene_config(REPO_ROOT / "configs" / "sim" / "elastic_drop.yaml", ["effects.floor.type=bondary"])
+
+
+@pytest.mark.parametrize("phi", [20.0, 45.0])
+def test_drucker_prager_yields_at_the_mohr_coulomb_ratio_in_triaxial_compression(ti_backend, phi):
+    """The cone matches Mohr-Coulomb on the compression meridian at every friction angle: an axial
+    compression with far too much shear is returned to q / p = 6 sin(phi) / (3 - sin(phi))
+    (q = |tau_1 - tau_2|, p = -tr(tau) / 3), so a weak pile at high phi is not the point-wise law."""
+    m = check_material_contract(DruckerPrager(E=3.5e5, nu=0.3, friction_angle=phi), n=4)
+    a, b = 0.01, 0.05  # volumetric compression a per axis, shear b (outside the cone): axial -a - 2b, lateral -a + b
+    F = np.diag(np.exp([-a - 2 * b, -a + b, -a + b]))[None]
+    _, _, tau = evaluate_update(m, F)
+    s = np.linalg.eigvalsh(tau[0])
+    q, p = s[-1] - s[0], -s.sum() / 3
+    sphi = np.sin(np.radians(phi))
+    assert q / p == pytest.approx(6 * sphi / (3 - sphi), rel=2e-3)

@@ -62,6 +62,10 @@ def test_sagging_block_recipe_holds(ti_backend):
     assert np.all((ratio > 0.95) & (ratio < 1.15)), ratio
     top_drop = z0[top].mean() - z[:, top].mean(axis=1)
     assert np.all(top_drop > 2.5 * (1000.0 * 9.81 * H * H / (2 * E))), top_drop  # why the recipe measures layers
+    # where that drop comes from: the block's bottom face (bottom layer - half a spacing) rests
+    # 0.3-0.4 cells below the floor face (Boundary's documented wall layer; measured 0.39, 0.30)
+    below = (base - (z[:, bottom].mean(axis=1) - cfg.grid.dx / 4)) / cfg.grid.dx
+    assert np.all((below > 0.2) & (below < 0.5)), below
 
 
 def _steps(text: str, pattern: str) -> dict[int, str]:

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from crosshand.core.errors import SchemaError
+from crosshand.core.errors import ConfigError, SchemaError
 from crosshand.sim.mpm.particles import ParticleSet, assemble_state, sample_box, sample_cylinder, sample_sphere
 from crosshand.sim.mpm.state import MPMState
 
@@ -11,11 +11,12 @@ def _random_state(B=2, N=7, seed=0) -> MPMState:
     r = np.random.default_rng(seed)
     return MPMState(x=r.random((B, N, 3)), v=r.normal(size=(B, N, 3)), C=r.normal(size=(B, N, 3, 3)),
                     F=r.normal(size=(B, N, 3, 3)), Jp=r.random((B, N)), material=r.integers(0, 2, (B, N)),
-                    vol=r.random((B, N)), active=r.random((B, N)) > 0.3, time=0.125, substep=17)
+                    vol=r.random((B, N)), active=r.random((B, N)) > 0.3, time=0.125, substep=17,
+                    x0=r.random((B, N, 3)), particle_param=r.normal(size=(B, N)))
 
 
 def _assert_equal(a: MPMState, b: MPMState) -> None:
-    for name in ("x", "v", "C", "F", "Jp", "material", "vol", "active"):
+    for name in ("x", "v", "C", "F", "Jp", "material", "vol", "active", "x0", "particle_param"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     assert a.time == b.time and a.substep == b.substep
 
@@ -24,7 +25,17 @@ def test_npz_round_trip_is_exact(tmp_path):
     s = _random_state()
     p = s.save(tmp_path / "s" / "state.npz")
     _assert_equal(MPMState.load(p), s)
-    assert not list(p.parent.glob(".*tmp"))  # atomic write leaves no temporary
+    assert [q.name for q in p.parent.iterdir()] == ["state.npz"]  # atomic write leaves no temporary
+
+
+def test_version_1_files_load_with_the_per_particle_defaults(tmp_path):
+    """Files written before x0 / particle_param existed: x0 = x, particle_param = 0."""
+    s = _random_state()
+    old = {n: getattr(s, n) for n in ("x", "v", "C", "F", "Jp", "material", "vol", "active")}
+    np.savez(tmp_path / "v1.npz", version=np.int64(1), time=np.float64(s.time), substep=np.int64(s.substep), **old)
+    t = MPMState.load(tmp_path / "v1.npz")
+    np.testing.assert_array_equal(t.x0, s.x.astype(np.float32))
+    assert not t.particle_param.any() and t.substep == s.substep
 
 
 def test_load_rejects_bad_files(tmp_path):
@@ -63,7 +74,10 @@ def test_sampling_volumes_and_assembly():
     xc, vc = sample_cylinder((0, 0, 0), 0.05, 0.1, 0.005, axis="x")
     assert np.all(np.abs(xc[:, 0]) <= 0.05) and np.all(np.hypot(xc[:, 1], xc[:, 2]) <= 0.05)
     st = assemble_state([[ParticleSet(x[:5], vol[:5], "b", (1, 2, 3))], [ParticleSet(x[:3], vol[:3], "a")]],
-                        ["a", "b"], {"b": 0.0})
+                        ["a", "b"], {"a": 1.0, "b": 0.0})
     assert st.x.shape == (2, 5, 3) and st.counts().tolist() == [5, 3]
     assert st.material[0, 0] == 1 and st.Jp[0, 0] == 0.0 and st.Jp[1, 0] == 1.0
+    np.testing.assert_array_equal(st.x0, st.x)  # the per-particle rest position
+    with pytest.raises(ConfigError, match="rest value of Jp for material 'a'"):
+        assemble_state([[ParticleSet(x[:3], vol[:3], "a")]], ["a", "b"], {"b": 0.0})
     np.testing.assert_array_equal(st.v[0, 0], [1, 2, 3])

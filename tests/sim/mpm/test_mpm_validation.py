@@ -192,3 +192,42 @@ def test_sand_column_runout_follows_lube_2005(ti_backend):
     print("SAND", [(a, round(r, 3), round(lube_runout(a), 3)) for a, r in zip(ratios, runouts)])
     for a, r in zip(ratios, runouts):
         assert r == pytest.approx(lube_runout(a), rel=0.30), (a, r, lube_runout(a))
+
+
+def deposit_slope(x: np.ndarray, dx: float) -> float:
+    """Flank slope [deg] of a quasi-2D deposit (particles [n, 3], runout along +x): the top surface
+    (95th percentile of z per dx-wide column), fitted by a line between 20 and 80 % of the
+    deposit's height on the side away from its highest column."""
+    bins = np.arange(x[:, 0].min(), x[:, 0].max() + dx, dx)
+    idx = np.digitize(x[:, 0], bins)
+    cols = [(x[idx == k, 0].mean(), np.percentile(x[idx == k, 2], 95)) for k in np.unique(idx) if (idx == k).sum() >= 3]
+    xs, hs = np.array(cols).T
+    floor = x[:, 2].min()
+    height = hs.max() - floor
+    band = (hs - floor > 0.2 * height) & (hs - floor < 0.8 * height) & (xs > xs[np.argmax(hs)])
+    return float(np.degrees(np.arctan(-np.polyfit(xs[band], hs[band], 1)[0])))
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="Drucker-Prager piles are too flat above phi = 30 deg (cause not found; "
+                                        "not the floor friction, not the point-wise cone: see the report)")
+def test_sand_deposit_slope_follows_the_friction_angle(ti_backend):
+    """Angle of repose over phi = 20-45 deg: the configs/sim/sand_column.yaml collapse (aspect 1.4,
+    rough floor mu = 2 so the base cannot slide) for six friction angles in one batched run,
+    0.45 s. Measured on CPU: slopes 14.8, 21.0, 25.2, 28.4, 28.7, 29.2 deg for phi = 20 ... 45
+    (floor mu 0.5: 15.6, 21.5, 25.0, 27.9, 29.0, 29.2). Expected: within 4 deg of phi."""
+    from crosshand.sim.mpm.solver import Solver
+    from crosshand.sim.scene import build_state, load_scene_config
+
+    phis = np.array([20.0, 25.0, 30.0, 35.0, 40.0, 45.0])
+    cfg = load_scene_config(REPO_ROOT / "configs" / "sim" / "sand_column.yaml",
+                            [f"batch={len(phis)}", "effects.floor.friction=2.0"])
+    st = build_state(cfg)
+    s = Solver(cfg, batch=len(phis), n_particles=st.n_particles)
+    s.set_param("sand.friction_angle", phis)
+    s.set_state(st)
+    s.step(int(0.45 / cfg.dt))
+    out = s.get_state()
+    slopes = np.array([deposit_slope(out.x[b][out.active[b]], cfg.grid.dx) for b in range(len(phis))])
+    print("SLOPES", dict(zip(phis.tolist(), np.round(slopes, 1).tolist())))
+    np.testing.assert_allclose(slopes, phis, atol=4.0)

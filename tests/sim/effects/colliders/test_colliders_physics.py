@@ -88,7 +88,7 @@ def world(ti_backend):
                        materials={"dough": VonMises(), "jelly": FixedCorotated(density=1000.0, E=5e4)},
                        effects={"gravity": Gravity(), "tools": Colliders(shapes=shapes)})
     bodies = _scene_bodies()
-    state = assemble_state(bodies, ["dough", "jelly"])
+    state = assemble_state(bodies, cfg.materials)
     B = len(bodies)
     solver = Solver(cfg, batch=B, n_particles=state.n_particles)
     solver.set_state(state)
