@@ -2,8 +2,8 @@
 # cotrain_ratio = amount of simulated data relative to the real data (1.0 was best in the paper).
 data:
   sources:
-    - {path: runs/data/plasticine/sim, domain: sim, weight: 1.0}
-    - {path: runs/data/plasticine/real, domain: real, weight: 1.0}
+    - {path: "runs/data/sim/*/plasticine", domain: sim, weight: 1.0}
+    - {path: "runs/data/real/*/plasticine", domain: real, weight: 1.0}
   cotrain_ratio: 1.0
   val_fraction: 0.2
   rotate_z: true

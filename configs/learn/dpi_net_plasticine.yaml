@@ -9,7 +9,7 @@
 # Data, budget (steps, batch) and evaluation are the same as for configs/learn/plasticine.yaml.
 data:
   sources:
-    - {path: runs/data/plasticine/sim, domain: sim, weight: 1.0}
+    - {path: "runs/data/sim/*/plasticine", domain: sim, weight: 1.0}
   val_fraction: 0.2
   rotate_z: true
   history: 3

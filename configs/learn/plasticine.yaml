@@ -1,7 +1,7 @@
 # Plasticine reshaping (the paper's Plasticine Reshaping), simulated hands only.
 data:
   sources:
-    - {path: runs/data/plasticine/sim, domain: sim, weight: 1.0}
+    - {path: "runs/data/sim/*/plasticine", domain: sim, weight: 1.0}
   val_fraction: 0.2
   rotate_z: true
   history: 1

@@ -1,7 +1,7 @@
 # Rigid box pushing (the paper's Object Pushing): all simulated hands of a generated dataset.
 data:
   sources:
-    - {path: runs/data/push/sim, domain: sim, weight: 1.0}
+    - {path: "runs/data/sim/*/push", domain: sim, weight: 1.0}
   val_fraction: 0.2
   rotate_z: true
   history: 1

@@ -34,6 +34,9 @@ def test_list_episodes_dir_glob_file_and_no_temp(tmp_path):
     assert list_episodes(tmp_path) == sorted(paths)
     assert list_episodes(str(tmp_path / "leap" / "**" / "*.h5")) == sorted(paths[2:])
     assert list_episodes(paths[1]) == [paths[1]]
+    # a glob that matches the generator's task folders lists every hand's episodes (temp file excluded)
+    assert list_episodes(str(tmp_path / "*" / "push")) == sorted(paths)
+    assert list_episodes(str(tmp_path / "*" / "pinch")) == []
     with pytest.raises(SchemaError, match="neither a directory, a glob nor a file"):
         list_episodes(tmp_path / "missing")
 

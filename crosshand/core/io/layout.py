@@ -55,14 +55,21 @@ def _is_episode_file(p: Path) -> bool:
 
 
 def list_episodes(glob_or_dir: str | os.PathLike) -> list[Path]:
-    """Episode files of a dataset, sorted: a directory (all *.h5 below it), a glob (`**` recurses) or
-    one file. Temporary files of unfinished writes are never listed."""
+    """Episode files of a dataset, sorted: a directory (all *.h5 below it), a glob (`**` recurses;
+    directories it matches count as datasets, so `runs/data/sim/*/push` lists every hand's push
+    episodes) or one file. Temporary files of unfinished writes are never listed."""
     s = os.fspath(glob_or_dir)
     p = Path(s).expanduser()
     if p.is_dir():
         return sorted(f for f in p.rglob(f"*{EPISODE_SUFFIX}") if _is_episode_file(f))
     if any(ch in s for ch in "*?["):
-        return sorted(Path(f) for f in glob.glob(os.path.expanduser(s), recursive=True) if _is_episode_file(Path(f)))
+        found: set[Path] = set()
+        for match in map(Path, glob.glob(os.path.expanduser(s), recursive=True)):
+            if match.is_dir():
+                found.update(f for f in match.rglob(f"*{EPISODE_SUFFIX}") if _is_episode_file(f))
+            elif _is_episode_file(match):
+                found.add(match)
+        return sorted(found)
     if p.is_file():
         return [p]
     raise SchemaError(f"no episode files: {s} is neither a directory, a glob nor a file")
