@@ -9,7 +9,7 @@ Layout under out_dir:
 
 One failed trial never stops the sweep; the report lists the failures.
 
-Placement (issue 6): each trial is a Ray task that asks for cpus_per_trial CPUs and
+Placement: each trial is a Ray task that asks for cpus_per_trial CPUs and
 gpus_per_trial GPUs. With gpus_per_trial=1 on a host with G GPUs, Ray runs G trials at once, one
 per GPU, and sets CUDA_VISIBLE_DEVICES in each trial's worker to its GPU alone, so the trial's
 device "auto"/"cuda" is that GPU (cuda:0 inside the trial); a fraction (0.5, 0.25) packs 2 or 4

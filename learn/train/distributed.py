@@ -1,4 +1,4 @@
-"""Data-parallel training across processes: torch DDP launched by torchrun (issue 6).
+"""Data-parallel training across processes: torch DDP launched by torchrun.
 
     torchrun --nproc-per-node N -m crosshand.cli train --config configs/learn/<preset>.yaml [a.b=c ...]
     crosshand train --nproc N --config ...        # the same: spawns torchrun itself

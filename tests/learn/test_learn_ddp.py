@@ -1,5 +1,5 @@
 """Data-parallel training (torch DDP, gloo on CPU processes, launched by torchrun) and sweep placement
-on fake GPUs (issue 6). Two processes must take the optimiser steps of one process with the
+on fake GPUs. Two processes must take the optimiser steps of one process with the
 effective batch, to float tolerance; a test that would pass with un-synchronised ranks, wrongly
 sharded data, gradients summed instead of averaged or per-rank validation metrics fails here."""
 from __future__ import annotations

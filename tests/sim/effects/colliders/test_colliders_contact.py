@@ -7,6 +7,7 @@ import trimesh
 
 from crosshand.core.errors import ConfigError
 from crosshand.core.frames import axis_angle_to_quat, quat_to_matrix
+from support.tolerance import rounding_atol
 
 DX = 0.01
 DT = 1e-4
@@ -206,8 +207,10 @@ def test_set_motion_interpolates_in_the_kernel_and_ends_exactly(rig):
     T, n = 0.2, 2000  # one physics step of 2000 substeps
     col.set_motion(p1, q1, duration=T, start_position=p0, start_quaternion=q0)
     pos, R = pose_at(1.0, n)
-    # the end pose, bit for bit (the float32 inputs, no rounding in the interpolation)
-    assert np.array_equal(pos[0, 0], p1.astype(np.float32))
+    # the end pose: the kernel evaluates p0 + alpha (p1 - p0) in float32 at alpha = 1, exact on
+    # this CPU but free to fuse or reorder elsewhere (CUDA's FMA): 3 roundings of values <= |p|
+    end_atol = rounding_atol(np.float32, float(np.abs(np.r_[p0, p1]).max()), 3)
+    np.testing.assert_allclose(pos[0, 0], p1.astype(np.float32), rtol=0, atol=end_atol)
     np.testing.assert_allclose(R[0, 0], quat_to_matrix(q1), atol=2e-7)
     pos, R = pose_at(0.5, n)
     np.testing.assert_allclose(pos[0, 0], 0.5 * (p0 + p1), atol=1e-7)
@@ -227,12 +230,13 @@ def test_set_motion_interpolates_in_the_kernel_and_ends_exactly(rig):
         col.begin_step(333, DT)
         col.end_step()
     pos, R = pose_at(1.0, 333)
-    assert np.array_equal(pos[0, 0], p0.astype(np.float32))
+    np.testing.assert_allclose(pos[0, 0], p0.astype(np.float32), rtol=0, atol=end_atol)
     col.end_step()
     pos, quat = col.pose()
+    # the host snaps to the end pose when the window is used up (a rule, not arithmetic): exact
     assert np.array_equal(pos[0, 0], p0) and np.array_equal(quat[0, 0], q0 / np.linalg.norm(q0))
     pos, R = pose_at(1.0, n // 4)
-    assert np.array_equal(pos[0, 0], p0.astype(np.float32))
+    np.testing.assert_allclose(pos[0, 0], p0.astype(np.float32), rtol=0, atol=end_atol)
     v, w = col.velocity()
     assert np.all(v[0, 0] == 0) and np.all(w[0, 0] == 0)
 
