@@ -18,6 +18,7 @@ import numpy as np
 
 from crosshand.core.errors import ConfigError, SchemaError
 from crosshand.core.frames import matrix_to_pose, pose_to_matrix, quat_multiply, quat_normalize, quat_slerp
+from crosshand.robots.primitives import working_links
 from crosshand.sim.envs.base import Action, ActionSequence, Env, EnvSpec, EnvState, Observation
 from crosshand.sim.envs.config import EnvConfig
 
@@ -200,21 +201,8 @@ class HandEnv(Env):
         first joint and every link below it). Placement centres these over the object, not the
         whole hand: Shadow's 25 cm forearm put the bounding box's centre, and so the forearm,
         over the dough. A hand without finger semantics: every particle."""
-        urdf, fingers = self.hand.urdf, self.hand.description.fingers
-        palms = {urdf.joints[f.joints[0]].parent for f in fingers.values() if f.joints}
-        if not palms:
-            return np.ones(len(self.spec.hand_link_ids), bool)
-
-        def below_a_palm(link: str) -> bool:
-            while link not in palms:
-                j = urdf.parent_joint(link)
-                if j is None:
-                    return False
-                link = j.parent
-            return True
-
-        working = [below_a_palm(n) for n in self.link_names]
-        return np.asarray(working)[self.spec.hand_link_ids]
+        working = set(working_links(self.hand))
+        return np.array([n in working for n in self.link_names])[self.spec.hand_link_ids]
 
     def start_particles(self, quaternion: Sequence[float]) -> np.ndarray:
         """[Ne, 3] hand particles in the start pose (start_q) for a wrist at the origin with this
