@@ -25,13 +25,20 @@ def depth_to_points(depth: np.ndarray, cam) -> np.ndarray:
     """A depth image [H, W] (m, z in the camera frame; 0 or NaN: no return) -> world points [M, 3]
     through the pixel centres (crosshand.sim.observe.PinholeCamera.backproject). Returns outside
     (near, far) are discarded, as the sensor would."""
+    pix, z = valid_returns(depth, cam)
+    return cam.backproject(pix, z)
+
+
+def valid_returns(depth: np.ndarray, cam) -> tuple[np.ndarray, np.ndarray]:
+    """The flat pixel indices [M] with a return inside (near, far), and their depths [M] (m); the
+    image's shape is checked against the calibration."""
     depth = np.asarray(depth, dtype=np.float64)
     if depth.shape != (cam.height, cam.width):
         raise ConfigError(f"camera {cam.name}: depth image is {depth.shape}, calibration says "
                           f"{(cam.height, cam.width)} (height, width)")
     flat = depth.ravel()
     pix = np.flatnonzero(np.isfinite(flat) & (flat > cam.near) & (flat < cam.far))
-    return cam.backproject(pix, flat[pix])
+    return pix, flat[pix]
 
 
 def hand_pixels(cam, pix: np.ndarray, depth: np.ndarray, hand_mesh, tolerance: float) -> np.ndarray:
@@ -55,19 +62,14 @@ def fuse_depth(depths: Sequence[np.ndarray], cameras: Sequence, lo: Optional[Seq
         raise ConfigError(f"{len(depths)} depth images for {len(cameras)} cameras")
     pts, cams, returns = [], [], []
     for k, (d, cam) in enumerate(zip(depths, cameras)):
-        d = np.asarray(d, dtype=np.float64)
-        if d.shape != (cam.height, cam.width):
-            raise ConfigError(f"camera {cam.name}: depth image is {d.shape}, calibration says "
-                              f"{(cam.height, cam.width)} (height, width)")
-        flat = d.ravel()
-        pix = np.flatnonzero(np.isfinite(flat) & (flat > cam.near) & (flat < cam.far))
+        pix, z = valid_returns(d, cam)
         returns.append(len(pix))
-        p = cam.backproject(pix, flat[pix])
+        p = cam.backproject(pix, z)
         if lo is not None:
             keep = crop_box(p, lo, hi)
-            pix, p = pix[keep], p[keep]
+            pix, z, p = pix[keep], z[keep], p[keep]
         if hand_mesh is not None:
-            keep = ~hand_pixels(cam, pix, flat[pix], hand_mesh, hand_tolerance)
+            keep = ~hand_pixels(cam, pix, z, hand_mesh, hand_tolerance)
             p = p[keep]
         pts.append(p)
         cams.append(np.full(len(p), k, dtype=np.int64))
