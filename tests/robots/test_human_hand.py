@@ -16,6 +16,7 @@ from crosshand.robots.human.hand import FINGERS, HumanHandParams, human_hand_spe
 from crosshand.robots.procedural.build import build_hand
 from crosshand.robots.procedural.checks import link_poses, mesh_overlaps
 from crosshand.robots.registry import get_description
+from support.urdf_loading import load_in_pk_and_sapien, worst_fk_gap
 
 
 pytestmark = pytest.mark.usefixtures("isolated_cache")
@@ -172,32 +173,10 @@ def test_thumb_tip_reaches_the_index_tip():
 
 
 def test_loads_in_pytorch_kinematics_and_sapien_with_agreeing_fk(human):
-    import pytorch_kinematics as pk
-    import sapien
-    import torch
-
-    chain = pk.build_chain_from_urdf(Path(human.urdf).read_bytes()).to(dtype=torch.float64)
-    names = chain.get_joint_parameter_names()
+    chain, names, _, art = load_in_pk_and_sapien(human.urdf)
     assert sorted(names) == sorted(human.joints)
-    scene = sapien.Scene([sapien.physx.PhysxCpuSystem()])
-    loader = scene.create_urdf_loader()
-    loader.fix_root_link = True
-    art = loader.load(human.urdf)
     assert art.dof == 20
-    sj = [j.name for j in art.active_joints]
-    lim = np.array([j.limit[0] for j in art.active_joints])
-    rng = np.random.default_rng(3)
-    worst = 0.0
-    for _ in range(8):
-        q = rng.uniform(lim[:, 0], lim[:, 1])
-        art.set_qpos(q.astype(np.float32))
-        qd = dict(zip(sj, art.qpos.astype(np.float64)))
-        fk = chain.forward_kinematics(torch.tensor([[qd[n] for n in names]], dtype=torch.float64))
-        base = art.links[0].entity_pose.inv()
-        for link in art.links:
-            p = (base * link.entity_pose).p
-            worst = max(worst, float(np.abs(fk[link.name].get_matrix()[0, :3, 3].numpy() - p).max()))
-    assert worst < 1e-5
+    assert worst_fk_gap(chain, names, art, np.random.default_rng(3), 8) < 1e-5
 
 
 def test_wrist_mount_puts_palm_down_and_fingers_forward(human):

@@ -15,6 +15,7 @@ from crosshand.robots.procedural.checks import link_poses, mesh_overlaps
 from crosshand.robots.procedural.generator import ProceduralHandConfig, procedural_hand_spec
 from crosshand.robots.procedural.hands import procedural_description
 from crosshand.robots.registry import get_description
+from support.urdf_loading import load_in_pk_and_sapien, worst_fk_gap
 
 DEG = math.pi / 180
 
@@ -112,34 +113,14 @@ def test_description_semantics_match_the_urdf():
 
 
 def _sapien_vs_pk(d, rng, n_configs=3) -> float:
-    import pytorch_kinematics as pk
-    import sapien
-    import torch
-
-    chain = pk.build_chain_from_urdf(Path(d.urdf).read_bytes()).to(dtype=torch.float64)
-    names = chain.get_joint_parameter_names()
+    chain, names, scene, art = load_in_pk_and_sapien(d.urdf)
     assert sorted(names) == sorted(d.joints)
-    scene = sapien.Scene([sapien.physx.PhysxCpuSystem()])
-    loader = scene.create_urdf_loader()
-    loader.fix_root_link = True
-    art = loader.load(d.urdf)
     assert art is not None and art.dof == d.dof
     # At rest nothing interpenetrates: one step produces no contact impulse.
     art.set_qpos(np.zeros(art.dof, dtype=np.float32))
     scene.step()
     assert all(np.abs(p.impulse).max() == 0 for c in scene.get_contacts() for p in c.points), d.uid
-    sj = [j.name for j in art.active_joints]
-    lim = np.array([j.limit[0] for j in art.active_joints])
-    worst = 0.0
-    for _ in range(n_configs):
-        art.set_qpos(rng.uniform(lim[:, 0], lim[:, 1]).astype(np.float32))
-        qd = dict(zip(sj, art.qpos.astype(np.float64)))
-        fk = chain.forward_kinematics(torch.tensor([[qd[n] for n in names]], dtype=torch.float64))
-        base = art.links[0].entity_pose.inv()
-        for link in art.links:
-            p = (base * link.entity_pose).p
-            worst = max(worst, float(np.abs(fk[link.name].get_matrix()[0, :3, 3].numpy() - p).max()))
-    return worst
+    return worst_fk_gap(chain, names, art, rng, n_configs)
 
 
 @pytest.mark.parametrize("seeds", [
