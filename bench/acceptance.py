@@ -175,17 +175,9 @@ SECTION_BEGIN, SECTION_END = "<!-- bench/acceptance.py: begin -->", "<!-- bench/
 def write_section(path: Path, md: str) -> None:
     """Write md into `path` between this script's markers: the rest of the file (other sections)
     is kept; a file without the markers gets the section appended, a missing file is created."""
-    from crosshand.core.atomic import write_bytes_atomic
+    from crosshand.core.sections import write_section as write_marked
 
-    block = f"{SECTION_BEGIN}\n{md}{SECTION_END}\n"
-    old = path.read_text() if path.is_file() else ""
-    if SECTION_BEGIN in old and SECTION_END in old:
-        head, rest = old.split(SECTION_BEGIN, 1)
-        text = head + block + rest.split(SECTION_END, 1)[1].lstrip("\n")
-    else:
-        text = old + ("\n" if old and not old.endswith("\n") else "") + block
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_bytes_atomic(path, text.encode())
+    write_marked(path, SECTION_BEGIN, SECTION_END, md)
 
 
 def main(argv: list[str] | None = None) -> int:
