@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import shlex
 import subprocess
 import sys
@@ -149,14 +148,11 @@ def section(fig: str, scale_name: str, scale: dict, commands: list[str], seconds
 
 def write_sections(results: Path, sections: dict[str, str]) -> None:
     """Replace (or append) each `<!-- reproduce:<name> -->` ... section; the rest of the file stays."""
-    from crosshand.core.atomic import write_bytes_atomic
+    from crosshand.core.sections import write_section
 
-    text = results.read_text() if results.is_file() else "# Results\n\nWritten by `bench/reproduce.py`.\n"
     for name, body in sections.items():
-        block = f"<!-- reproduce:{name} -->\n{body.rstrip()}\n<!-- /reproduce:{name} -->"
-        pat = re.compile(rf"<!-- reproduce:{name} -->.*?<!-- /reproduce:{name} -->", re.S)
-        text = pat.sub(lambda _m: block, text) if pat.search(text) else text.rstrip() + "\n\n" + block + "\n"
-    write_bytes_atomic(results, text.encode())
+        write_section(results, f"<!-- reproduce:{name} -->", f"<!-- /reproduce:{name} -->", body,
+                      new_file="# Results\n\nWritten by `bench/reproduce.py`.\n")
 
 
 def main(argv: list[str] | None = None) -> int:
