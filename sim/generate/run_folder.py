@@ -89,3 +89,40 @@ def refuse_unrecorded(folder: Path, recorded: Path, has_outputs: bool, hint: str
     """ConfigError if `folder` holds outputs but no recorded config."""
     if has_outputs and not recorded.is_file():
         raise ConfigError(f"{folder} holds outputs but no {recorded.name}: which config wrote them is unknown; {hint}")
+
+
+HAND_MODELS_FILE = "hand_models.yaml"  # {hand uid: digest of its description, URDF and meshes}
+
+
+def refuse_changed_hands(recorded: Path, digests: dict[str, str], folder: Path, hint: str) -> None:
+    """ConfigError if `recorded` (a YAML {uid: digest}) gives another digest for a hand in
+    `digests`: the hand model changed since the folder was written (its rest pose, limits, gains,
+    particles, primitives, URDF or meshes), so new episodes would not be of the hand the old ones
+    are. A hand the file does not list (a folder from before digests were recorded, or a hand new to
+    the run: its config difference is reported by the config check) is not refused here."""
+    import yaml
+
+    if not recorded.is_file():
+        return
+    try:
+        old = yaml.safe_load(recorded.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{recorded}: unreadable ({e}); the folder's hand models cannot be checked, {hint}") from None
+    if not isinstance(old, dict):
+        raise ConfigError(f"{recorded}: expected a mapping of hand uid -> digest; {hint}")
+    changed = sorted(uid for uid, d in digests.items() if uid in old and old[uid] != d)
+    if changed:
+        raise ConfigError(f"{folder} was written with other hand models of {', '.join(changed)} (their description, "
+                          f"URDF or meshes changed since; {recorded.name} records the old digests): new episodes "
+                          f"would mix two hands under one name; {hint}")
+
+
+def hand_models_text(recorded: Path, digests: dict[str, str]) -> str:
+    """The YAML to record: the folder's earlier hands (kept, so a run over fewer hands forgets none)
+    updated with this run's."""
+    import yaml
+
+    old = {}
+    if recorded.is_file():
+        old = yaml.safe_load(recorded.read_text()) or {}
+    return yaml.safe_dump({**old, **digests}, sort_keys=True)

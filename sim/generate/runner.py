@@ -162,13 +162,30 @@ def check_run_folder(cfg: GenerateConfig) -> None:
     import yaml
 
     from crosshand.core.io import completed_episodes
-    from crosshand.sim.generate.run_folder import refuse_other_config, refuse_unrecorded
+    from crosshand.sim.generate.run_folder import (HAND_MODELS_FILE, refuse_changed_hands, refuse_other_config,
+                                                   refuse_unrecorded)
 
     recorded = _recorded_configs(cfg)
     has_episodes = bool(completed_episodes(cfg.out, remove_stale=False).paths)
     refuse_unrecorded(Path(cfg.out), recorded[0][0], has_episodes, HINT)
     for path, text, show in recorded:
         refuse_other_config(path, yaml.safe_load(text), path.parent, EXECUTION_KEYS, HINT, show_values=show)
+    refuse_changed_hands(Path(cfg.out) / HAND_MODELS_FILE, hand_digests(cfg), Path(cfg.out), HINT)
+
+
+def hand_digests(cfg: GenerateConfig) -> dict[str, str]:
+    """{hand uid: digest of its model} for the run's hands the hand registry knows
+    (robots/fingerprint.py); a hand only a custom env factory knows is that factory's business."""
+    from crosshand.core.errors import RegistryError
+    from crosshand.robots.fingerprint import hand_digest
+
+    out = {}
+    for uid in cfg.hands:
+        try:
+            out[uid] = hand_digest(uid)
+        except RegistryError:
+            continue
+    return out
 
 
 def run(cfg: GenerateConfig, console: Any = None) -> Summary:
@@ -181,6 +198,7 @@ def run(cfg: GenerateConfig, console: Any = None) -> Summary:
 
     from crosshand.core.atomic import write_bytes_atomic
     from crosshand.core.progress import progress_bar
+    from crosshand.sim.generate.run_folder import HAND_MODELS_FILE, hand_models_text
     from crosshand.sim.generate.sealed import SUMMARY_FILE as LABELS_SUMMARY
     from crosshand.sim.generate.sealed import resolve_secret, write_secret
 
@@ -205,6 +223,8 @@ def run(cfg: GenerateConfig, console: Any = None) -> Summary:
         cfg = replace(cfg, domain=replace(cfg.domain, secret=secret))  # the workers' key of the hidden draws
     for path, text, _ in recorded:
         write_bytes_atomic(path, text.encode())
+    hands_file = Path(cfg.out) / HAND_MODELS_FILE
+    write_bytes_atomic(hands_file, hand_models_text(hands_file, hand_digests(cfg)).encode())
     owed = sum(len(u.indices) for u in units)
     summary = Summary(requested=cfg.episodes * len(cfg.hands) * len(cfg.tasks), already_complete=n_done,
                       removed_temp=[str(p) for p in removed], backend=cfg.backend)
