@@ -94,17 +94,56 @@ def evaluate_models(task: str, held_out: str, trained: dict, a) -> dict:
         raise SystemExit(f"no episodes of {held_out}/{task} under {a.data}")
     models = {label: load_world_model(res.best_checkpoint, device) for label, (res, _, _) in trained.items()}
     first = max(m.cfg.history for m in models.values())
-    out = {"episodes": len(episodes), "first_frame": first, "predictors": {}}
-    baselines = {}
+    out = {"episodes": len(episodes), "first_frame": first, "predictors": {}, "per_episode": {}}
+    baselines, baseline_rows = {}, {}
     for label, m in models.items():
         t0 = time.perf_counter()
         ev = evaluate_episodes(m, episodes, horizons=(5, 10), device=device, emd=True, first_frame=first)
         print(f"  evaluated {label} in {time.perf_counter() - t0:.0f} s", flush=True)
         out["predictors"][label] = ev["all"]["model"]
+        out["per_episode"][label] = _episode_values(ev["episodes"], "model")
         for b, name in BASELINE_LABELS.items():
             baselines[name] = ev["all"][b]  # the same frames for every model: the same values
+            baseline_rows[name] = _episode_values(ev["episodes"], b)
     out["predictors"].update(baselines)
+    out["per_episode"].update(baseline_rows)
     return out
+
+
+def _episode_values(rows: list[dict], predictor: str) -> dict[str, list]:
+    """column -> the per-episode values of one predictor (episode order), for paired comparisons."""
+    return {key: [r["values"][predictor].get(key) for r in rows] for key, _ in COLUMNS}
+
+
+def paired_difference(mine: list, other: list) -> dict:
+    """Mean and 95% interval of the per-episode difference mine - other (the same episodes, so the
+    episode-to-episode spread that both share cancels): negative with an interval below 0 is a
+    significant win."""
+    from crosshand.learn.evaluate.stats import mean_ci95
+
+    d = [None if a is None or b is None else a - b for a, b in zip(mine, other)]
+    mean, ci, n = mean_ci95(d)
+    return {"mean": mean, "ci95": ci, "n": n}
+
+
+def paired_lines(r: dict, label: str, against: list[str]) -> list[str]:
+    """Markdown lines: per column, the paired difference of `label` to its nearest rival in `against`."""
+    per = r["eval"].get("per_episode", {})
+    preds = r["eval"]["predictors"]
+    if label not in per or not all(o in per for o in against):
+        return []
+    cells, sig = [], 0
+    for key, name in COLUMNS:
+        rivals = [o for o in against if preds[o][key]["n"]]
+        if not rivals or not preds[label][key]["n"]:
+            continue
+        best = min(rivals, key=lambda o: preds[o][key]["mean"])
+        d = paired_difference(per[label][key], per[best][key])
+        won = d["n"] > 1 and d["mean"] + d["ci95"] < 0
+        sig += won
+        cells.append(f"{name.split(' [')[0]} vs {best}: {d['mean']:+.2e} ± {d['ci95']:.0e}" + (" (significant)" if won else ""))
+    return [f"{label}, paired per-episode differences to the best rival of each column (negative: lower error; "
+            f"significant where the 95% interval excludes 0, {sig} of {len(cells)}): " + "; ".join(cells) + ".", ""]
 
 
 def _cell(s: dict) -> str:
@@ -162,6 +201,7 @@ def markdown(results: dict, a, argv: list[str]) -> str:
             lines += [f"{label} beats {what} on {len(won)} of {len(COLUMNS)} columns"
                       + ("" if len(won) == len(COLUMNS) else
                          f" (not on: {', '.join(k for k, _ in COLUMNS if k not in won)})") + ".", ""]
+            lines += paired_lines(r, label, against)
         if "ours" in preds and "ours, no history" in preds:
             hist = wins(preds, "ours", ["ours, no history"])
             lines += [f"History (velocity) input: ours with history beats ours without on {len(hist)} of "

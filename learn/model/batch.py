@@ -28,6 +28,7 @@ class ParticleBatch:
     future_obj [K-1, No, 3] m  optional (multi-step training): object particles at t+2 .. t+K
     obj_base [No, 3] m         optional: the model's base displacement (physics_prior.py), set by the
                                model itself so that its features and its output use one computation
+    obj_prior [No, 3k] m       optional: displacements of the model's prior_inputs predictors, set by the model
     meta                       per scene dicts (embodiment, domain, episode, t) for evaluation
     """
 
@@ -45,6 +46,7 @@ class ParticleBatch:
     future_hand_disp: torch.Tensor | None = None
     future_obj: torch.Tensor | None = None
     obj_base: torch.Tensor | None = None
+    obj_prior: torch.Tensor | None = None
     meta: list[dict[str, Any]] = field(default_factory=list)
 
     def to(self, device: torch.device | str, non_blocking: bool = False) -> "ParticleBatch":

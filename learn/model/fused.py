@@ -206,7 +206,7 @@ def fused_forward(model, b: ParticleBatch) -> torch.Tensor:
 
 
 _INPUTS = ("obj_pos", "obj_batch", "hand_pos", "hand_disp", "hand_batch", "obj_hist", "obj_cluster",
-           "obj_base")  # obj_base: the model's base displacement (physics_prior.py), a node input
+           "obj_base", "obj_prior")  # the model's base and prior-input displacements (physics_prior.py), node inputs
 _GRAPH_CACHE_SIZE = 4
 
 

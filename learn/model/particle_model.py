@@ -43,7 +43,7 @@ the checkpoint); relative positions by the relation radius.
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import torch
 from torch import nn
@@ -77,6 +77,10 @@ class WorldModelConfig:
                                   # constant_velocity | follows_hand | follows_hand_rigid
     base_contact_distance: float = 0.01  # m, contact of the follows-hand bases
     rigid_projection: bool = False  # project the prediction onto a rigid motion (rigid objects)
+    prior_inputs: list[str] = field(default_factory=list)  # further simple-physics predictors whose
+                                  # displacements are node inputs only (not added to the output), e.g.
+                                  # [follows_hand_rigid] under base=constant_velocity: the network
+                                  # corrects the velocity guess and sees what the touching hand does
 
     def validate(self) -> None:
         for name in ("radius_object", "radius_hand"):
@@ -92,6 +96,17 @@ class WorldModelConfig:
             raise ValueError("model.base=constant_velocity needs model.history >= 1 (the last displacement)")
         if self.base.startswith("follows_hand") and not self.base_contact_distance > 0:
             raise ValueError(f"model.base_contact_distance must be > 0 m, got {self.base_contact_distance}")
+        for name in self.prior_inputs:
+            if name not in BASES or name == "none":
+                raise ValueError(f"model.prior_inputs: unknown predictor {name!r}; known: {', '.join(BASES[1:])}")
+            if name == self.base:
+                raise ValueError(f"model.prior_inputs: {name!r} is already the base (its displacement is an input)")
+            if name == "constant_velocity" and self.history < 1:
+                raise ValueError("model.prior_inputs=[constant_velocity] needs model.history >= 1")
+            if name.startswith("follows_hand") and not self.base_contact_distance > 0:
+                raise ValueError(f"model.base_contact_distance must be > 0 m, got {self.base_contact_distance}")
+        if len(set(self.prior_inputs)) != len(self.prior_inputs):
+            raise ValueError(f"model.prior_inputs names a predictor twice: {self.prior_inputs}")
 
 
 def feature_spec(cfg: WorldModelConfig) -> dict:
@@ -102,16 +117,19 @@ def feature_spec(cfg: WorldModelConfig) -> dict:
         node.append("height_above_floor/radius_object (clipped to [0, 1])")
     if cfg.base != "none":
         node += [f"base_disp_{a}/s_o" for a in "xyz"]
+    node += [f"{name}_disp_{a}/s_o" for name in cfg.prior_inputs for a in "xyz"]
     edge = ["dx/r", "dy/r", "dz/r", "|d|/r", "dx_next/r", "dy_next/r", "dz_next/r", "is_object_object", "is_hand_object"]
     hier = ["dx/radius_object", "dy/radius_object", "dz/radius_object", "|d|/radius_object"]
     spec = {"version": FEATURE_SPEC_VERSION, "node": node, "edge": edge, "hierarchy": hier,
             "output": ["obj_disp_x/s_o", "obj_disp_y/s_o", "obj_disp_z/s_o"],
             "relations": {"object_object": "radius_object, no self loops",
                           "hand_object": "radius_hand from the hand's next position"}}
-    if cfg.base != "none" or cfg.rigid_projection:  # only then: specs of earlier checkpoints stay equal
+    if cfg.base != "none" or cfg.rigid_projection or cfg.prior_inputs:  # only then: earlier specs stay equal
         spec["prior"] = {"base": cfg.base, "base_contact_distance_m": cfg.base_contact_distance,
                          "rigid_projection": cfg.rigid_projection,
                          "output": "(base displacement + s_o f) projected onto a rigid motion if rigid_projection"}
+        if cfg.prior_inputs:
+            spec["prior"]["inputs"] = list(cfg.prior_inputs)
     return spec
 
 
@@ -191,7 +209,16 @@ class ParticleWorldModel(nn.Module):
         if cfg.base != "none":  # the network sees the guess it corrects (e.g. to scale it down under friction)
             base = b.obj_base if b.obj_base is not None else self.base_displacement(b)
             parts.append(torch.cat([base.to(dt) / self.obj_disp_scale, torch.zeros(Nh, 3, device=dev, dtype=dt)]))
+        if cfg.prior_inputs:
+            prior = b.obj_prior if b.obj_prior is not None else self.prior_input_displacements(b)
+            parts.append(torch.cat([prior.to(dt) / self.obj_disp_scale,
+                                    torch.zeros(Nh, prior.shape[1], device=dev, dtype=dt)]))
         return torch.cat(parts, 1)
+
+    def prior_input_displacements(self, b: ParticleBatch) -> torch.Tensor:
+        """[No, 3k] m: the displacements of the k predictors of model.prior_inputs, side by side."""
+        return torch.cat([base_displacement(name, b, self.cfg.base_contact_distance, self.cfg.neighbor_backend)
+                          for name in self.cfg.prior_inputs], 1)
 
     def base_displacement(self, b: ParticleBatch) -> torch.Tensor | None:
         """[No, 3] m: the base predictor's displacement (None without a base)."""
@@ -229,6 +256,8 @@ class ParticleWorldModel(nn.Module):
 
         if self.cfg.base != "none" and b.obj_base is None:
             b = b.replace(obj_base=self.base_displacement(b))
+        if self.cfg.prior_inputs and b.obj_prior is None:
+            b = b.replace(obj_prior=self.prior_input_displacements(b))
         if fused_supported(self, b):
             raw = graphed_forward(self, b) if self.cuda_graphs and b.obj_pos.is_cuda else fused_forward(self, b)
         else:
@@ -275,7 +304,8 @@ class ParticleWorldModel(nn.Module):
         dead = torch.zeros(b.num_graphs, dtype=torch.bool, device=obj.device)
         out = []
         for k in range(hand_disps.shape[0]):
-            cur = b.replace(obj_pos=obj, hand_pos=hand, hand_disp=hand_disps[k], obj_hist=hist, obj_base=None)
+            cur = b.replace(obj_pos=obj, hand_pos=hand, hand_disp=hand_disps[k], obj_hist=hist, obj_base=None,
+                            obj_prior=None)
             d = self.predict_displacement(cur).to(obj.dtype)
             bad = ~torch.isfinite(d).all(1)
             dead = dead | (torch.zeros_like(dead, dtype=torch.long).index_add_(0, b.obj_batch, bad.long()) > 0)

@@ -80,7 +80,8 @@ def unrolled_loss(net, b: ParticleBatch, scale: torch.Tensor, no_corr: str = "si
             hist = torch.cat([disp[:, None].to(hist.dtype), hist[:, :-1]], 1)
         cur = cur.replace(obj_pos=cur.obj_pos + disp.to(cur.obj_pos.dtype), hand_pos=cur.hand_pos + cur.hand_disp,
                           hand_disp=b.future_hand_disp[j], obj_hist=hist, obj_next=b.future_obj[j], next_batch=None,
-                          future_obj=None, future_hand_disp=None, obj_base=None)
+                          future_obj=None, future_hand_disp=None, obj_base=None,
+                          obj_prior=None)
         pred = net(cur)
         total = total + scene_losses(pred, cur, scale, no_corr, sinkhorn_eps)[0].mean()
     return total / (steps + 1)

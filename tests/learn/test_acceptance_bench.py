@@ -38,3 +38,20 @@ def test_variants_are_rows_of_the_task_preset_with_their_overrides():
     assert list(table) == ["ours", "unroll3", "both"]
     assert table["unroll3"] == ("configs/learn/{task}.yaml", ["loss.unroll=3"])
     assert table["both"][1] == ["a=1", "b=2"]
+
+
+def test_paired_difference_cancels_the_shared_episode_spread():
+    """Two predictors whose per-episode errors differ by a constant 1e-3 on episodes spread over
+    two orders of magnitude: the paired interval is 0 (the spread cancels), while the difference of
+    the two unpaired means would carry the whole spread; a missing value drops its episode."""
+    import numpy as np
+
+    a = _bench()
+    base = [1e-3, 5e-2, 2e-1, 1e-2]
+    mine = [v - 1e-3 for v in base]
+    d = a.paired_difference(mine, base)
+    # differences of float64 values below 0.2: each carries at most one rounding of 0.2
+    assert d["n"] == 4 and abs(d["mean"] + 1e-3) < 4 * np.finfo(float).eps * 0.2 and d["ci95"] < 1e-15
+    d = a.paired_difference([None, 2.0, 4.0], [1.0, 1.0, 1.0])
+    # mean 2, sample std sqrt(2), t(0.975, 1) = 12.706: half-width 12.706 * sqrt(2) / sqrt(2)
+    assert d["n"] == 2 and d["mean"] == 2.0 and abs(d["ci95"] - 12.7062047) < 1e-6

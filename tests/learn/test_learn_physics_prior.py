@@ -194,3 +194,66 @@ def test_the_base_is_a_node_input_of_the_object_particles():
     np.testing.assert_array_equal(feat[:No, cols].numpy(), (base / m.obj_disp_scale).numpy())
     assert float(feat[No:, cols].abs().max()) == 0.0  # hand nodes carry no base
     assert "prior" not in _model().describe()["feature_spec"]  # default models keep their old spec
+
+
+def test_prior_inputs_are_node_inputs_compared_with_the_numpy_baseline():
+    """model.prior_inputs: the follows-hand displacement of every object particle (numpy reference,
+    learn/evaluate/baselines.py) appears in its own three node columns, while the output stays the
+    constant-velocity base (the prior input is not added)."""
+    m = _model(base="constant_velocity", history=1, prior_inputs=["follows_hand_rigid"])
+    b, samples = _contact_batch(history=1)
+    spec = m.describe()["feature_spec"]
+    cols = [i for i, name in enumerate(spec["node"]) if name.startswith("follows_hand_rigid_disp_")]
+    assert len(cols) == 3 and spec["prior"]["inputs"] == ["follows_hand_rigid"]
+    with torch.no_grad():
+        feat = m.node_features(b)
+        pred = m.predict_displacement(b)
+    No = b.obj_pos.shape[0]
+    moved = 0
+    for k, s in enumerate(samples):
+        want = follow_displacement(s.obj_pos.astype(np.float64), s.hand_pos.astype(np.float64),
+                                   s.hand_disp.astype(np.float64), CONTACT, True)
+        got = feat[:No][b.obj_batch == k][:, cols].numpy() * float(m.obj_disp_scale)
+        # float64 mean of the same hand displacements, then (x / s_o) * s_o: 2 float64 roundings
+        np.testing.assert_allclose(got, want, rtol=0, atol=rounding_atol(np.float64, np.abs(want).max() + 1e-12, 2))
+        moved += bool(np.abs(want).max() > 0)
+    assert moved >= 3
+    assert float(feat[No:, cols].abs().max()) == 0.0  # hand nodes carry none
+    want_out = np.concatenate([s.obj_hist[:, 0] for s in samples])  # the base alone (zero correction)
+    np.testing.assert_allclose(pred.numpy(), want_out, rtol=0, atol=rounding_atol(np.float32, np.abs(want_out).max(), 2))
+
+
+def test_prior_inputs_change_the_prediction_and_are_recomputed_along_a_rollout():
+    """The extra columns reach the network (a model that dropped them would predict the same with
+    and without), and a rollout recomputes them every step from the moved scene (a rollout that
+    kept the first step's value would differ from stepping the model by hand)."""
+    m = _model(base="constant_velocity", history=1, prior_inputs=["follows_hand_rigid"])
+    torch.nn.init.normal_(m.net.decoder[-1].weight, std=0.1)
+    b, _ = _contact_batch(history=1)
+    b = b.replace(obj_prior=m.prior_input_displacements(b))  # as a caller that cached it would pass
+    disps = torch.stack([b.hand_disp, 0.5 * b.hand_disp])
+    with torch.no_grad():
+        zeroed = m.predict_displacement(b.replace(obj_prior=torch.zeros_like(b.obj_prior)))
+        assert float((m.predict_displacement(b) - zeroed).abs().max()) > 1e-6
+        traj = m.rollout(b, disps)
+        x1 = m.step(b)
+        b2 = b.replace(obj_pos=x1, hand_pos=b.hand_pos + b.hand_disp, hand_disp=disps[1],
+                       obj_hist=(x1 - b.obj_pos)[:, None], obj_prior=None)
+        x2 = m.step(b2)
+        stale = m.step(b2.replace(obj_prior=b.obj_prior))
+    assert float((b.obj_prior - m.prior_input_displacements(b2)).abs().max()) > 1e-6  # the prior changes
+    assert float((x2 - stale).abs().max()) > 1e-6  # so a stale one would show
+    # the same float64 operations in the same order, but the rollout's x1 + d is added in float64
+    # while step returns float32-rounded displacements: a few float32 roundings of a 1 cm step
+    np.testing.assert_allclose(traj[1].numpy(), x2.numpy(), rtol=0, atol=rounding_atol(np.float32, 0.1, 4))
+
+
+def test_prior_input_configuration_errors():
+    with pytest.raises(ValueError, match="unknown predictor"):
+        WorldModelConfig(prior_inputs=["gravity"]).validate()
+    with pytest.raises(ValueError, match="already the base"):
+        WorldModelConfig(base="follows_hand", prior_inputs=["follows_hand"]).validate()
+    with pytest.raises(ValueError, match="history >= 1"):
+        WorldModelConfig(prior_inputs=["constant_velocity"]).validate()
+    with pytest.raises(ValueError, match="twice"):
+        WorldModelConfig(history=1, prior_inputs=["constant_velocity", "constant_velocity"]).validate()
