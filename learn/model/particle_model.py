@@ -52,7 +52,7 @@ from crosshand.learn.model.batch import ParticleBatch
 from crosshand.learn.model.clusters import clusters_torch, global_cluster_ids
 from crosshand.learn.model.graph_net import Graph, GraphNetConfig, Hierarchy, PropagationNetwork
 from crosshand.learn.model.neighbors import all_pairs_within, radius_edges
-from crosshand.learn.model.physics_prior import BASES, base_displacement, rigid_projection
+from crosshand.learn.model.physics_prior import BASES, NEEDS_HISTORY, base_displacement, rigid_projection
 
 FEATURE_SPEC_VERSION = 2  # 2: hand nodes skip the node update
 
@@ -74,7 +74,8 @@ class WorldModelConfig:
     layer_norm: bool = False      # LayerNorm after MLPs; off: faster convergence on the toy pushing data
     neighbor_backend: str = "auto"  # auto (kdtree on CPU, dense on GPU) | kdtree | dense
     base: str = "none"            # residual on a simple-physics predictor (physics_prior.py): none |
-                                  # constant_velocity | follows_hand | follows_hand_rigid
+                                  # constant_velocity | follows_hand | follows_hand_rigid |
+                                  # velocity_or_follows_hand | velocity_or_follows_hand_rigid
     base_contact_distance: float = 0.01  # m, contact of the follows-hand bases
     rigid_projection: bool = False  # project the prediction onto a rigid motion (rigid objects)
     prior_inputs: list[str] = field(default_factory=list)  # further simple-physics predictors whose
@@ -92,18 +93,18 @@ class WorldModelConfig:
             raise ValueError(f"model.neighbor_backend {self.neighbor_backend!r}; known: auto, kdtree, dense")
         if self.base not in BASES:
             raise ValueError(f"model.base {self.base!r}; known: {', '.join(BASES)}")
-        if self.base == "constant_velocity" and self.history < 1:
-            raise ValueError("model.base=constant_velocity needs model.history >= 1 (the last displacement)")
-        if self.base.startswith("follows_hand") and not self.base_contact_distance > 0:
+        if self.base in NEEDS_HISTORY and self.history < 1:
+            raise ValueError(f"model.base={self.base} needs model.history >= 1 (the last displacement)")
+        if "follows_hand" in self.base and not self.base_contact_distance > 0:
             raise ValueError(f"model.base_contact_distance must be > 0 m, got {self.base_contact_distance}")
         for name in self.prior_inputs:
             if name not in BASES or name == "none":
                 raise ValueError(f"model.prior_inputs: unknown predictor {name!r}; known: {', '.join(BASES[1:])}")
             if name == self.base:
                 raise ValueError(f"model.prior_inputs: {name!r} is already the base (its displacement is an input)")
-            if name == "constant_velocity" and self.history < 1:
-                raise ValueError("model.prior_inputs=[constant_velocity] needs model.history >= 1")
-            if name.startswith("follows_hand") and not self.base_contact_distance > 0:
+            if name in NEEDS_HISTORY and self.history < 1:
+                raise ValueError(f"model.prior_inputs=[{name}] needs model.history >= 1")
+            if "follows_hand" in name and not self.base_contact_distance > 0:
                 raise ValueError(f"model.base_contact_distance must be > 0 m, got {self.base_contact_distance}")
         if len(set(self.prior_inputs)) != len(self.prior_inputs):
             raise ValueError(f"model.prior_inputs names a predictor twice: {self.prior_inputs}")

@@ -17,7 +17,11 @@ bases are the evaluation's baselines
                          position takes the displacement of its nearest hand particle (deformable);
 * ``follows_hand_rigid`` every particle of a scene takes the mean displacement of the hand
                          particles whose next position lies within ``base_contact_distance`` of
-                         the object (a rigid object moved as a whole by the touching hand).
+                         the object (a rigid object moved as a whole by the touching hand);
+* ``velocity_or_follows_hand`` (and ``..._rigid``) the follows-hand displacement where the hand is
+                         in contact (per particle; rigid: the whole scene), the object's last
+                         displacement elsewhere: a free particle keeps its velocity, a touched one
+                         goes with the hand (history >= 1).
 
 Rigid projection (``WorldModelConfig.rigid_projection``, for rigid objects). The predicted
 displacement field d_i at particle positions p_i (centroid c, r_i = p_i - c) is replaced by the
@@ -38,7 +42,9 @@ import torch
 
 from crosshand.learn.model.neighbors import radius_edges
 
-BASES = ("none", "constant_velocity", "follows_hand", "follows_hand_rigid")
+BASES = ("none", "constant_velocity", "follows_hand", "follows_hand_rigid", "velocity_or_follows_hand",
+         "velocity_or_follows_hand_rigid")
+NEEDS_HISTORY = ("constant_velocity", "velocity_or_follows_hand", "velocity_or_follows_hand_rigid")
 
 
 def _scatter_mean(v: torch.Tensor, index: torch.Tensor, n: int) -> torch.Tensor:
@@ -51,10 +57,12 @@ def _scatter_mean(v: torch.Tensor, index: torch.Tensor, n: int) -> torch.Tensor:
 @torch.no_grad()
 def follows_hand_displacement(obj_pos: torch.Tensor, obj_batch: torch.Tensor, hand_pos: torch.Tensor,
                               hand_disp: torch.Tensor, hand_batch: torch.Tensor, num_graphs: int,
-                              contact_distance: float, rigid: bool, backend: str = "auto") -> torch.Tensor:
-    """[No, 3] m: the follows-the-hand-in-contact displacement of every object particle (module docstring)."""
+                              contact_distance: float, rigid: bool, backend: str = "auto",
+                              otherwise: torch.Tensor | None = None) -> torch.Tensor:
+    """[No, 3] m: the follows-the-hand-in-contact displacement of every object particle (module
+    docstring); particles out of contact get `otherwise` [No, 3] (default 0)."""
     hand_next = hand_pos + hand_disp
-    out = torch.zeros_like(obj_pos)
+    out = torch.zeros_like(obj_pos) if otherwise is None else otherwise.to(obj_pos.dtype).clone()
     if rigid:
         # hand particles with an object particle within the contact distance of their next position
         _, touching = radius_edges(hand_next, hand_batch, obj_pos, obj_batch, contact_distance, 1,
@@ -82,6 +90,12 @@ def base_displacement(base: str, b, contact_distance: float, backend: str = "aut
     if base in ("follows_hand", "follows_hand_rigid"):
         return follows_hand_displacement(b.obj_pos, b.obj_batch, b.hand_pos, b.hand_disp, b.hand_batch, b.num_graphs,
                                          contact_distance, rigid=base == "follows_hand_rigid", backend=backend)
+    if base in ("velocity_or_follows_hand", "velocity_or_follows_hand_rigid"):
+        if b.obj_hist is None or b.obj_hist.shape[1] < 1:
+            raise ValueError(f"the {base} base needs history >= 1 (batch.obj_hist)")
+        return follows_hand_displacement(b.obj_pos, b.obj_batch, b.hand_pos, b.hand_disp, b.hand_batch, b.num_graphs,
+                                         contact_distance, rigid=base.endswith("_rigid"), backend=backend,
+                                         otherwise=b.obj_hist[:, 0])
     raise ValueError(f"unknown model.base {base!r}; known: {', '.join(BASES)}")
 
 

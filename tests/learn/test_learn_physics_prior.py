@@ -257,3 +257,40 @@ def test_prior_input_configuration_errors():
         WorldModelConfig(prior_inputs=["constant_velocity"]).validate()
     with pytest.raises(ValueError, match="twice"):
         WorldModelConfig(history=1, prior_inputs=["constant_velocity", "constant_velocity"]).validate()
+
+
+@pytest.mark.parametrize("rigid", [True, False])
+def test_velocity_or_follows_hand_base_against_numpy(rigid):
+    """Zero correction: particles in contact (rigid: every particle of a touched scene) move with
+    the hand as in the numpy baseline, the others keep their last displacement; both cases occur."""
+    from crosshand.learn.evaluate.baselines import _nearest, hand_in_contact
+
+    import dataclasses
+
+    name = "velocity_or_follows_hand" + ("_rigid" if rigid else "")
+    m = _model(base=name, history=1)
+    _, samples = _contact_batch(history=1)
+    # a moving object with the hand 1 m away: untouched, with a non-zero last displacement (a base
+    # that left free particles at rest would fail here)
+    samples = samples + [dataclasses.replace(samples[-1], hand_pos=samples[-1].hand_pos + 1.0)]
+    b = collate(samples)
+    b = b.replace(obj_pos=b.obj_pos.double(), hand_pos=b.hand_pos.double(), hand_disp=b.hand_disp.double(),
+                  obj_hist=b.obj_hist.double())
+    with torch.no_grad():
+        pred = m.predict_displacement(b).double()
+    kinds, free_motion = set(), 0.0
+    for k, s in enumerate(samples):
+        obj, hand, disp = (s.obj_pos.astype(np.float64), s.hand_pos.astype(np.float64), s.hand_disp.astype(np.float64))
+        follow = follow_displacement(obj, hand, disp, CONTACT, rigid)
+        if rigid:
+            touched = np.full(len(obj), hand_in_contact(obj, hand, disp, CONTACT).any())
+        else:
+            touched = _nearest(hand + disp, obj)[0] <= CONTACT
+        want = np.where(touched[:, None], follow, s.obj_hist[:, 0].astype(np.float64))
+        kinds |= set(touched.tolist())
+        free_motion = max(free_motion, float(np.abs(s.obj_hist[~touched, 0]).max(initial=0.0)))
+        got = pred[b.obj_batch == k].numpy()
+        np.testing.assert_allclose(got, want, rtol=0, atol=rounding_atol(np.float32, np.abs(want).max() + 1e-12, 2))
+    assert kinds == {True, False} and free_motion > 1e-4  # both branches, with free particles that move
+    with pytest.raises(ValueError, match="history >= 1"):
+        WorldModelConfig(base=name).validate()
