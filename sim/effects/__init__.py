@@ -11,11 +11,12 @@ import importlib.util
 from crosshand.sim.effects.base import EFFECTS, Effect
 from crosshand.sim.effects.forces import Damping, Gravity
 from crosshand.sim.effects.walls import Adhesion, Boundary
+from crosshand.sim.effects.collider_adhesion import ColliderAdhesion
 
 if importlib.util.find_spec("crosshand.sim.effects.colliders") is not None:
     import crosshand.sim.effects.colliders  # noqa: F401  (registers the collider effects)
 
-__all__ = ["EFFECTS", "Effect", "Gravity", "Damping", "Boundary", "Adhesion", "effect_class"]
+__all__ = ["EFFECTS", "Effect", "Gravity", "Damping", "Boundary", "Adhesion", "ColliderAdhesion", "effect_class"]
 
 
 def effect_class(key: str) -> type[Effect]:

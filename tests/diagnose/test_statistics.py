@@ -8,12 +8,12 @@ from crosshand.diagnose import stats
 from crosshand.diagnose.measured import Measurement
 
 
-def _static_plane_measurement(sigma, T=4, M=400, seed=0):
+def _static_plane_measurement(sigma, T=4, M=400, seed=0, drift=0.0):
     rng = np.random.default_rng(seed)
     clouds = np.zeros((T, M, 3))
     for t in range(T):
         clouds[t, :, :2] = rng.uniform(-0.02, 0.02, (M, 2))
-        clouds[t, :, 2] = 0.02 + rng.normal(0, sigma, M)
+        clouds[t, :, 2] = 0.02 - drift * t + rng.normal(0, sigma, M)
     hand = np.tile(np.array([[0.0, 0.0, 0.3]]), (T, 10, 1)) + rng.normal(0, 1e-3, (T, 10, 3))
     return Measurement("plane", 0.02, clouds, np.ones((T, M), bool), hand, np.zeros(10, int), ["h"], False, {},
                        np.zeros((0, 3)))
@@ -28,6 +28,16 @@ def test_noise_floor_of_a_noisy_plane():
     # about 1.17 / sqrt(n) = 3.4%; the plane through 12 noisy neighbours is accounted for in the
     # sqrt(1 + 1/k) factor; 15% covers 4 standard errors
     assert f.sigma == pytest.approx(sigma, rel=0.15)
+
+
+def test_noise_floor_does_not_absorb_motion_in_the_static_frames():
+    # the object sinks 2 mm per "static" frame (4x the noise), as an unsettled dough does: the
+    # scatter about the surface is still the sensor's. A floor from each frame's distance to the
+    # other frames' surface alone would hold the drop (about 2.6 mm here, 5x sigma): the plane of
+    # a point's nearest neighbours of its own frame does not move with the object
+    sigma = 5e-4
+    f = nf.estimate(_static_plane_measurement(sigma, drift=2e-3))
+    assert f.sigma == pytest.approx(sigma, rel=0.2)
 
 
 def test_noise_floor_without_static_frames_or_sensor_is_an_error():
