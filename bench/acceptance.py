@@ -209,6 +209,40 @@ def markdown(results: dict, a, argv: list[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
+MERGE_KEYS = ("data", "hands", "steps", "epochs", "batch", "seed", "hand_points")
+
+
+def merge_results(runs: list[dict], names: list[str]) -> dict:
+    """One results dict from several (bench --merge): the rows of every run, per task and held-out
+    hand. Refused unless the runs share the data, hands, budget and seed (MERGE_KEYS) and, per
+    task, the episodes and first evaluated frame; the baselines are then the same numbers."""
+    first = runs[0]
+    for r, name in zip(runs[1:], names[1:]):
+        diff = [k for k in MERGE_KEYS if r["args"].get(k) != first["args"].get(k)]
+        if diff:
+            raise SystemExit(f"--merge: {name} differs from {names[0]} in {', '.join(diff)}")
+    out = {"machine": first["machine"], "args": dict(first["args"]), "runs": {}, "merged_from": list(names)}
+    for r, name in zip(runs, names):
+        if r["machine"] != out["machine"]:
+            out["machine"] += f"; {r['machine']}"
+        for key, run in r["runs"].items():
+            have = out["runs"].get(key)
+            if have is None:
+                out["runs"][key] = json.loads(json.dumps(run))
+                continue
+            ev, new = have["eval"], run["eval"]
+            if (ev["episodes"], ev["first_frame"]) != (new["episodes"], new["first_frame"]):
+                raise SystemExit(f"--merge: {name} evaluated {key} on other frames ({new['episodes']} episodes "
+                                 f"from t = {new['first_frame']}, not {ev['episodes']} from t = {ev['first_frame']})")
+            baselines = set(BASELINE_LABELS.values())
+            models = {k: v for k, v in ev["predictors"].items() if k not in baselines}
+            models.update({k: v for k, v in new["predictors"].items() if k not in baselines})
+            ev["predictors"] = {**models, **{k: v for k, v in ev["predictors"].items() if k in baselines}}
+            ev.setdefault("per_episode", {}).update(new.get("per_episode", {}))
+            have["train_s"].update(run["train_s"])
+    return out
+
+
 SECTION_BEGIN, SECTION_END = "<!-- bench/acceptance.py: begin -->", "<!-- bench/acceptance.py: end -->"
 
 
@@ -242,7 +276,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--work", default="runs/acceptance/work", help="run folders of the trainings")
     p.add_argument("--out", default="docs/results.md")
     p.add_argument("--json", default="runs/acceptance/results.json")
+    p.add_argument("--merge", nargs="+", metavar="JSON",
+                   help="train nothing: one table from the rows of earlier runs' --json files (the same data, "
+                        "hands, budget and evaluation frames), written to --out and --json")
     a = p.parse_args(argv)
+    if a.merge:
+        results = merge_results([json.loads(Path(f).read_text()) for f in a.merge], a.merge)
+        merged = argparse.Namespace(**results["args"])
+        Path(a.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.json).write_text(json.dumps(results, indent=1))
+        md = markdown(results, merged, ["bench/acceptance.py", *argv])
+        write_section(Path(a.out), md)
+        print(md)
+        return 0
     import torch
 
     from crosshand.learn.checkpoint import resolve_device

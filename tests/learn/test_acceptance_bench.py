@@ -55,3 +55,27 @@ def test_paired_difference_cancels_the_shared_episode_spread():
     d = a.paired_difference([None, 2.0, 4.0], [1.0, 1.0, 1.0])
     # mean 2, sample std sqrt(2), t(0.975, 1) = 12.706: half-width 12.706 * sqrt(2) / sqrt(2)
     assert d["n"] == 2 and d["mean"] == 2.0 and abs(d["ci95"] - 12.7062047) < 1e-6
+
+
+def _run(rows: dict, first_frame: int = 1, steps: int = 300) -> dict:
+    stat = {"mean": 1.0, "ci95": 0.1, "n": 4, "nonfinite": 0, "applicable": 4}
+    preds = {label: {"one_step_mse": dict(stat, mean=v)} for label, v in rows.items()}
+    return {"machine": "cpu", "args": {"data": "d", "hands": ["a", "b"], "steps": steps, "epochs": 3, "batch": 8,
+                                       "seed": 0, "hand_points": 64},
+            "runs": {"push/b": {"train_hands": ["a"], "train_s": {k: 1.0 for k in rows if k != "nothing moves"},
+                                "eval": {"episodes": 4, "first_frame": first_frame, "predictors": preds}}}}
+
+
+def test_merge_unions_the_model_rows_and_keeps_the_baselines_last():
+    import pytest
+
+    a = _bench()
+    m = a.merge_results([_run({"ours": 1.0, "nothing moves": 3.0}), _run({"DPI-Net config": 2.0, "nothing moves": 3.0})],
+                        ["x.json", "y.json"])
+    preds = m["runs"]["push/b"]["eval"]["predictors"]
+    assert list(preds) == ["ours", "DPI-Net config", "nothing moves"]
+    assert preds["DPI-Net config"]["one_step_mse"]["mean"] == 2.0 and set(m["runs"]["push/b"]["train_s"]) == {"ours", "DPI-Net config"}
+    with pytest.raises(SystemExit, match="other frames"):  # models scored on other windows: no common table
+        a.merge_results([_run({"ours": 1.0}), _run({"DPI-Net config": 2.0}, first_frame=3)], ["x", "y"])
+    with pytest.raises(SystemExit, match="steps"):  # another budget
+        a.merge_results([_run({"ours": 1.0}), _run({"DPI-Net config": 2.0}, steps=600)], ["x", "y"])
