@@ -93,7 +93,7 @@ def evaluate_models(task: str, held_out: str, trained: dict, a) -> dict:
     if not episodes:
         raise SystemExit(f"no episodes of {held_out}/{task} under {a.data}")
     models = {label: load_world_model(res.best_checkpoint, device) for label, (res, _, _) in trained.items()}
-    first = max(m.cfg.history for m in models.values())
+    first = max([a.first_frame] + [m.cfg.history for m in models.values()])
     out = {"episodes": len(episodes), "first_frame": first, "predictors": {}, "per_episode": {}}
     baselines, baseline_rows = {}, {}
     for label, m in models.items():
@@ -272,6 +272,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--hand-points", type=int, default=0,
                    help="keep this many hand particles per episode (reduced size for CPUs; 0: all)")
+    p.add_argument("--first-frame", type=int, default=0,
+                   help="score windows and rollouts from this frame on (at least the largest model history), "
+                        "so that runs of models with other history lengths can be merged")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     p.add_argument("--work", default="runs/acceptance/work", help="run folders of the trainings")
     p.add_argument("--out", default="docs/results.md")
