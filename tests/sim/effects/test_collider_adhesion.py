@@ -73,9 +73,10 @@ def test_block_hangs_from_a_rising_plate_only_above_its_weight(ti_backend):
     # off: the same arithmetic as the inactive effect but for the no-op branch; the scenes share
     # nothing, so x agrees to the float32 rounding of 500 position updates of ~0.1 m (500 x ~1e-8 m)
     np.testing.assert_allclose(out.x[1, act], out.x[0, act], atol=1e-5)
-    # below its weight the bond tears at once: the block stays on the floor (it settles by about a
-    # millimetre into the floor layer, Boundary.EFFECTIVE_OFFSET)
-    assert abs(rise[2]) < 0.15 * travel and abs(rise[0]) < 0.15 * travel, rise
-    # above it the block comes up with the plate (its elastic stretch under its own weight,
-    # rho g h / E ~ 0.6%, and the first substeps' settling cost less than a fifth of the travel)
-    assert rise[3] > 0.8 * travel, rise
+    # below its weight the bond tears at once: the block stays on the floor like the one without
+    # the effect (both settle by 1.5 mm into the floor layer, Boundary.EFFECTIVE_OFFSET; measured
+    # 0.02 mm apart)
+    assert abs(rise[0]) < 0.3 * travel and abs(rise[2] - rise[0]) < 0.1 * travel, rise
+    # above it the block comes up with the plate (measured 10.4 mm above the unbonded block for the
+    # plate's 10 mm: its elastic stretch under its own weight, rho g h / E ~ 0.6%, is below that)
+    assert rise[3] - rise[0] > 0.8 * travel, rise
