@@ -71,9 +71,15 @@ def test_object_particles_are_a_fixed_fps_subset(env):
     assert pdist(x[idx]).min() > pdist(env.dough_particles(0)[rand]).min()
 
 
-@pytest.mark.skipif(fast_compile(), reason="under CROSSHAND_TI_FAST_COMPILE the first replay after a restore differs "
-                    "by 3.1e-5 rad in one joint (a kernel reading a value it has not written is suspected, "
-                    "docs/benchmarks.md); this test runs with kernels compiled as in production (make test-all)")
+# Why not under fast compile: SAPIEN restores the joints exactly, but recomputes the link poses from
+# them, up to 1.2e-7 m away from the poses its integration had reached. The fast-compiled run of this
+# press passes close to a switch in SAPIEN's step: at the 17th replayed physics step a 3e-5 N
+# difference of the lagged MPM reaction moves one joint by 2.4e-5 rad in that one step (a 1e-6 m
+# nudge of the restored wrist gives the same jump, 1e-7 m does not). Replays from the restored state
+# agree to 5e-7, and the kernels read nothing out of bounds (ti debug mode gives the same gap).
+@pytest.mark.skipif(fast_compile(), reason="under CROSSHAND_TI_FAST_COMPILE this press passes a switch in SAPIEN's "
+                    "step that its restored link poses (1.2e-7 m off) flip: continued and restored runs differ by "
+                    "3.1e-5 rad; it runs with kernels compiled as in production (make test-all)")
 def test_get_state_set_state_replays_the_same_steps(env, tmp_path):
     from crosshand.sim.envs.base import EnvState
 
@@ -233,7 +239,6 @@ def test_the_dough_starts_settled(env):
     first frames move no particle by more than SETTLED per frame (10 um: under 1% of the 1.2 mm
     drop an unsettled dough makes, and 1/20 of the depth sensor's 0.2 mm noise floor). An
     unsettled dough (settle_time 0) fails the same check."""
-    from crosshand.sim.envs import load_env_config, make_env
     from crosshand.sim.envs.base import Action
 
     SETTLED = 1e-5
@@ -250,8 +255,11 @@ def test_the_dough_starts_settled(env):
 
     moved = first_frame_motion(env, touch_free=True)
     assert max(moved) < SETTLED, moved
-    raw = make_env(load_env_config(TINY, ["dough.settle_time=0"]))
+    # the unsettled twin: the same env with dough.settle_time = 0 (read at every reset), so no second
+    # solver of the same model is compiled beside the module's
+    settle_time = env.config.dough.settle_time
+    env.config.dough.settle_time = 0.0
     try:  # (its bouncing dough even pushes on the hand a centimetre above it, through the grid)
-        assert first_frame_motion(raw, touch_free=False)[0] > 100 * SETTLED
+        assert first_frame_motion(env, touch_free=False)[0] > 100 * SETTLED
     finally:
-        raw.close()
+        env.config.dough.settle_time = settle_time
