@@ -18,6 +18,40 @@ def _cuda() -> bool:
         return False
 
 
+# Modules that build the same compiled solver model. A model's kernels compile once per process (a
+# cold compile costs 10-30 s of CPU; a later solver of the same model reuses them), so under
+# pytest-xdist (`make test` runs `-n 2 --dist loadfile`) these modules go to one worker instead of
+# compiling the model on both (see pytest_xdist_make_scheduler).
+SHARED_MODEL_MODULES = {
+    # configs/envs/plasticine_tiny.yaml, Ability hand, one scene
+    "plasticine_tiny": ("tests/sim/envs/test_envs_plasticine.py", "tests/sim/envs/test_envs_placement.py",
+                        "tests/sim/coupling/test_coupling_press.py", "tests/sim/coupling/test_coupling_stall.py",
+                        "tests/real/test_deploy.py"),
+    # crosshand.sim.mpm.testing.lab_config() at one, two and three scenes
+    "lab_config": ("tests/sim/mpm/test_mpm_batch.py", "tests/sim/mpm/test_mpm_physics.py",
+                   "tests/sim/mpm/test_mpm_errors.py", "tests/sim/mpm/test_mpm_layout.py",
+                   "tests/sim/mpm/test_mpm_parity.py", "tests/sim/effects/test_effects_basic.py",
+                   "tests/sim/materials/test_materials_particle_inputs.py", "tests/cli/test_mpm_cli.py"),
+}
+_GROUP_OF_MODULE = {m: g for g, mods in SHARED_MODEL_MODULES.items() for m in mods}
+
+
+@pytest.hookimpl(optionalhook=True)  # a pytest-xdist hook: ignored where xdist is not installed
+def pytest_xdist_make_scheduler(config, log):
+    """`--dist loadfile`, with the modules of one SHARED_MODEL_MODULES entry as one unit of work.
+    (Why not xdist's own `loadgroup`: it renames test ids, which pytest 9 no longer lets it do.)"""
+    if config.getvalue("dist") != "loadfile":
+        return None
+    from xdist.scheduler import LoadFileScheduling
+
+    class SharedModelScheduling(LoadFileScheduling):
+        def _split_scope(self, nodeid: str) -> str:
+            module = nodeid.split("::", 1)[0]
+            return _GROUP_OF_MODULE.get(module, module)
+
+    return SharedModelScheduling(config, log)
+
+
 def pytest_collection_modifyitems(config, items):
     if _cuda():
         return
