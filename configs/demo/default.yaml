@@ -3,6 +3,8 @@
 #   crosshand demo --out runs/demo_big sim.episodes=40 measured.episodes=40 train.epochs=40 \
 #       train.steps_per_epoch=50 train.hidden=128 plan.samples=128 plan.iterations=5 plan.replans=4
 out: runs/demo
+env: configs/demo/plasticine.yaml      # the story's plasticine scene (1 cm grid, frictionless table): the
+                                       # robots' simulator, the measured domain's and the planner's
 sim:                                   # crosshand generate on configs/data/tiny.yaml (coarse envs)
   preset: configs/data/tiny.yaml
   hands: [ability, leap]               # the robot hands the models learn from
@@ -12,14 +14,14 @@ sim:                                   # crosshand generate on configs/data/tiny
 measured:                              # crosshand generate, profile real (configs/data/real_standin.yaml)
   preset: configs/data/real_standin.yaml
   hand: human
-  env: configs/envs/plasticine_tiny.yaml   # the robots' env: the only gap is the hidden effect
   episodes: 8
-  steps_per_primitive: 8
+  primitives: 2                        # two random primitives per episode, 6 steps each: the dough moves
+  steps_per_primitive: 6               # ~1.7x the observation noise (one 8-step primitive: 0.9x)
   seed: 1000
   hidden:                              # drawn per episode, sealed in label files outside the data
-    plasticine.hardening: {dist: uniform, low: 1.5e5, high: 2.5e5}   # linear strain hardening [Pa]
-  camera_pixels: [160, 120]            # the preset's four D435-like cameras, same field of view
-  points: 200
+    floor.friction: {dist: uniform, low: 0.8, high: 1.2}   # the real table grips the dough (Coulomb mu)
+  camera_pixels: [320, 240]            # the preset's four D435-like cameras, same field of view
+  points: 600                          # per frame (200 at 160x120: the noise floor was 0.8x the motion)
   surface_radius: 0.003
 train:                                 # crosshand train on configs/learn/cotrain.yaml, same budget for both
   preset: configs/learn/cotrain.yaml
@@ -31,9 +33,9 @@ train:                                 # crosshand train on configs/learn/cotrai
   n_clusters: 2
   max_neighbors: 8
   resample_points: 200
-  val_fraction: 0.25
+  val_fraction: 0.4
   split_seed: 3                        # episodes are split by a hash of their names: with 8 measured episodes
-                                       # seed 3 holds out 2 (seed 0 would hold out 5 of the 8)
+                                       # this holds out 4 (both models are scored on the same 4, paired)
   horizons: [2, 4]
   cpu_threads: 1                       # torch threads (1: robust on shared cores; more on a machine of your own)
   overrides: [model.pre_steps=2, model.cluster_steps=1, model.post_steps=1]   # lighter message passing than the preset
@@ -41,19 +43,20 @@ plan:                                  # crosshand plan on configs/plan/tiny.yam
   preset: configs/plan/tiny.yaml
   hand: xhand                          # neither model saw it
   letter: X
-  samples: 16
-  iterations: 2
-  replans: 2
-  oracle: false                        # true: also plan with the simulator as dynamics
-  hold_if_worse: false                 # execute the best plan even without a predicted gain (else a
-                                       # 1 cm grid's dough mostly holds and the renders show nothing)
-  overrides: []
+  samples: 24
+  iterations: 3
+  replans: 3
+  oracle: true                         # also plan with the simulator itself as dynamics: the reference row
+  hold_if_worse: true                  # a replan whose best plan is predicted not to help executes nothing
+  # the letter as the 1 cm grid can carve it: strokes 30% of the 4 cm slab wide (1.2 cm), pressed
+  # 1.5 cm deep; 100 target points like the scene's 100 observed particles
+  overrides: [target.stroke_width=0.3, target.depth=0.015, target.n_points=100]
 diagnose:
   model: configs/demo/diagnose_model.yaml
   window: 4
   fitter: gauss_newton
-  shortlist: 3
-  max_rounds: 2
+  shortlist: 2                         # candidates fitted after screening (3 x 2 rounds: 27 batched solves;
+  max_rounds: 1                        # 2 x 1 round: 11, and the same answer on this data)
   numerical: false
 min_free_disk_mb: 500
 progress: true

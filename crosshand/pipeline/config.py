@@ -31,13 +31,13 @@ class MeasuredConfig:
     and sealed in label files (crosshand generate, profile real, on configs/data/real_standin.yaml)."""
     preset: str = "configs/data/real_standin.yaml"
     hand: str = "human"
-    env: str = "configs/envs/plasticine_tiny.yaml"
     episodes: int = 8
+    primitives: int = 1                         # random primitives per episode, one after the other
     steps_per_primitive: int = 8
     seed: int = 1000
     # the hidden effect(s), replacing the preset's prior: "<instance>.<param>" -> distribution
     hidden: dict[str, PriorSpec] = field(default_factory=lambda: {
-        "plasticine.hardening": PriorSpec(dist="uniform", low=1.5e5, high=2.5e5)})
+        "floor.friction": PriorSpec(dist="uniform", low=0.8, high=1.2)})
     camera_pixels: list[int] = field(default_factory=lambda: [160, 120])  # per camera (the preset: 640 x 480)
     points: int = 200                           # measured points per frame
     surface_radius: float = 0.003               # m: particle ball radius the cameras see (half the 1 cm grid's spacing)
@@ -92,6 +92,9 @@ class DiagnoseStepConfig:
 @dataclass
 class DemoConfig:
     out: str = "runs/demo"
+    # the plasticine scene of the whole story: the robots' simulator, the measured domain (which adds
+    # only its hidden effect) and the planner's simulator; the diagnosis model is this scene
+    env: str = "configs/demo/plasticine.yaml"
     sim: SimDataConfig = field(default_factory=SimDataConfig)
     measured: MeasuredConfig = field(default_factory=MeasuredConfig)
     train: TrainStepConfig = field(default_factory=TrainStepConfig)
@@ -110,6 +113,7 @@ class DemoConfig:
         if "plasticine" not in self.sim.tasks:
             raise ConfigError(f"sim.tasks {self.sim.tasks} must include plasticine (the models are trained on it)")
         for name, n in (("sim.episodes", self.sim.episodes), ("measured.episodes", self.measured.episodes),
+                        ("measured.primitives", self.measured.primitives),
                         ("train.epochs", self.train.epochs), ("train.steps_per_epoch", self.train.steps_per_epoch),
                         ("plan.samples", self.plan.samples), ("plan.replans", self.plan.replans)):
             if n < 1:

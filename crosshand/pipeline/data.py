@@ -29,6 +29,8 @@ def sim_generate_config(cfg: Any, folder: Path):
     d.update(out=str(folder / SIM), hands=list(cfg.sim.hands), tasks=list(cfg.sim.tasks),
              episodes=int(cfg.sim.episodes), backend="local", progress=bool(cfg.progress))
     d["episode"] = dict(d.get("episode", {}), steps_per_primitive=int(cfg.sim.steps_per_primitive))
+    envs = d.setdefault("envs", {})
+    envs["plasticine"] = dict(envs.get("plasticine") or {}, preset=cfg.env)   # the demo's scene
     _absolute_presets(d, REPO_ROOT)
     return decode_config(GenerateConfig, d, f"{cfg.sim.preset} (demo sim data)")
 
@@ -42,8 +44,8 @@ def measured_generate_config(cfg: Any, folder: Path):
     d = read_yaml(_repo(m.preset, REPO_ROOT))
     d.update(out=str(folder / MEASURED), hands=[m.hand], tasks=["plasticine"], episodes=int(m.episodes),
              seed=int(m.seed), backend="local", progress=bool(cfg.progress))
-    d["episode"] = dict(d.get("episode", {}), steps_per_primitive=int(m.steps_per_primitive))
-    d["envs"] = {"plasticine": {"preset": m.env}}   # the robots' env: the gap is the hidden effect alone
+    d["episode"] = dict(d.get("episode", {}), n_primitives=int(m.primitives), steps_per_primitive=int(m.steps_per_primitive))
+    d["envs"] = {"plasticine": {"preset": cfg.env}}   # the robots' env: the gap is the hidden effect alone
     dom = copy.deepcopy(d.get("domain", {}))
     dom["labels"] = str(folder / LABELS)
     dom["prior"] = {k: {f: v for f, v in config_to_dict(s).items() if v is not None} for k, s in m.hidden.items()}
@@ -106,7 +108,7 @@ def run(ctx: Context) -> StepResult:
     m = ctx.cfg.measured
     hidden = ", ".join(f"{k} ~ {s.dist}[{s.low}, {s.high}]" if s.low is not None else f"{k} ~ {s.dist}"
                        for k, s in m.hidden.items())
-    res.figures["measured frames per episode"] = 1 + m.steps_per_primitive
+    res.figures["measured frames per episode"] = 1 + m.primitives * m.steps_per_primitive
     res.notes.append(f"The measured domain is the {m.hand} hand seen by {m.camera_pixels[0]}x{m.camera_pixels[1]} "
                      f"depth cameras ({m.points} points per frame, no correspondences). Hidden in it, drawn "
                      f"per episode and sealed in label files outside the data: {hidden}. The robots' "

@@ -19,6 +19,7 @@ import numpy as np
 from crosshand.pipeline.data import LABELS, MEASURED
 from crosshand.pipeline.steps import Context, StepResult
 
+VALUE_TOLERANCE = 0.25   # a fitted hidden parameter within 25% of the mean hidden draw counts as recovered
 SUBSTEPS = ("compare the model as given", "localise", "attribute (fit + gates)", "report", "add the effect",
             "compare the new model")
 
@@ -45,10 +46,27 @@ def score(accepted: list[dict[str, Any]], truth: dict[str, float]) -> tuple[bool
     hits = [k for k in truth if k in named]
     if hits:
         parts = [f"{k}: fitted {named[k]:.4g}, hidden {truth[k]:.4g} (mean over episodes)" for k in hits]
-        return True, "the hidden effect was named; " + "; ".join(parts)
+        off = {k: abs(named[k] - truth[k]) / abs(truth[k]) for k in hits if truth[k] != 0}
+        far = {k: e for k, e in off.items() if e > VALUE_TOLERANCE}
+        value = ("its value recovered within " f"{VALUE_TOLERANCE:.0%}" if not far else
+                 "its value NOT recovered (" + ", ".join(f"{k} {e:.0%} off" for k, e in far.items()) + ")")
+        return True, f"the hidden effect was named, {value}; " + "; ".join(parts)
     hidden = ", ".join(f"{k} = {v:.4g}" for k, v in truth.items())
     got = ", ".join(a["candidate"] for a in accepted) or "nothing"
     return False, f"the hidden effect was NOT named (accepted: {got}; hidden: {hidden})"
+
+
+def interval_misses(accepted: list[dict[str, Any]], truth: dict[str, float]) -> list[str]:
+    """'<param> hidden h, interval [lo, hi]' for each accepted one-parameter candidate whose hidden
+    value (mean over episodes) falls outside the interval the fit reports ([[lo], [hi]])."""
+    out = []
+    for a in accepted:
+        names, iv = list((a.get("parameters") or {}).keys()), a.get("interval") or []
+        if len(names) == 1 and names[0] in truth and len(iv) == 2 and all(np.size(b) == 1 for b in iv):
+            lo, hi, h = float(np.ravel(iv[0])[0]), float(np.ravel(iv[1])[0]), truth[names[0]]
+            if not lo <= h <= hi:
+                out.append(f"{names[0]} hidden {h:.4g}, interval [{lo:.4g}, {hi:.4g}]")
+    return out
 
 
 def verdict(rms_before: float, rms_after: float, accepted: list[dict[str, Any]], sentence: str) -> str:
@@ -151,6 +169,11 @@ def run(ctx: Context) -> StepResult:
     elif named is False:
         res.notes.append("The diagnosis accepted an effect that is not the hidden one: the error may fall "
                          "while the explanation is wrong.")
+    outside = interval_misses(jsonable(att.accepted), truth)
+    if outside:
+        res.notes.append("The hidden value lies outside the fit's own interval (" + "; ".join(outside) + "): the "
+                         "effect is named, its size is not measured; the interval is narrower than what the data "
+                         "pin down.")
     res.notes.append("The RMS before/after is over every episode (calibration ones included); the held-out loss "
                      "is over the held-out episodes only, the fairer figure.")
     for name in ("report.html", "attribution.json", "compare_before.json", "compare_after.json", "localise.json",

@@ -22,7 +22,7 @@ def plan_config(cfg: Any, dynamics: str, out: Path):
     p = cfg.plan
     preset = Path(p.preset)
     plan_cfg = load_config(PlanRunConfig, preset if preset.exists() else REPO_ROOT / preset,
-                           [f"hand={p.hand}", f"target.letter={p.letter}", f"dynamics={dynamics}",
+                           [f"env={cfg.env}", f"hand={p.hand}", f"target.letter={p.letter}", f"dynamics={dynamics}",
                             f"planner.samples={p.samples}", f"planner.iterations={p.iterations}",
                             f"replans={p.replans}", f"hold_if_worse={str(p.hold_if_worse).lower()}", f"out={out}",
                             *p.overrides])

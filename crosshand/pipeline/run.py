@@ -21,10 +21,10 @@ from crosshand.pipeline.steps import Context, Step, run_step
 
 STEPS = [
     Step("1_data", "1. Data: simulated robot hands, measured human hand with a hidden effect", data.run,
-         ("sim", "measured")),
+         ("env", "sim", "measured")),
     Step("2_train", "2. World models: co-trained (sim + measured, 1:1) vs measured only", train.run, ("train",),
          ("1_data",)),
-    Step("3_plan", "3. Planning on an unseen robot hand toward a letter", plan.run, ("plan",), ("2_train",)),
+    Step("3_plan", "3. Planning on an unseen robot hand toward a letter", plan.run, ("env", "plan"), ("2_train",)),
     Step("4_diagnose", "4. Diagnosis of the measured data: where, which effect, added, error again", diagnose.run,
          ("diagnose",), ("1_data",)),
 ]

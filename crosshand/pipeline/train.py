@@ -60,6 +60,48 @@ def measured_row(eval_json: dict, horizon: int) -> dict[str, Any]:
     return row
 
 
+def per_episode(eval_json: dict, horizon: int) -> dict[str, float]:
+    """episode file -> the model's measured-domain rollout Chamfer [m] (its value over the episode's
+    rollout starts, as the evaluation averages them) of a final evaluation."""
+    key = f"rollout{horizon}_chamfer"
+    out = {}
+    for ep in eval_json.get("episodes", []):
+        if ep.get("domain") == "real":
+            v = ep.get("values", {}).get("model", {}).get(key)
+            if v is not None and math.isfinite(v):
+                out[Path(ep["episode"]).name] = float(v)
+    return out
+
+
+def paired_difference(a: dict[str, float], b: dict[str, float]) -> tuple[float, float, int]:
+    """(mean of a - b over the episodes both scored, 95% half-width (Student t, n - 1 dof; nan for
+    n < 2), n). Both models are scored on the same held-out episodes, so the difference per episode
+    removes what the episodes share (how much each one moves): a tighter test than two intervals."""
+    import numpy as np
+    from scipy import stats
+
+    common = sorted(set(a) & set(b))
+    d = np.array([a[k] - b[k] for k in common], np.float64)
+    if len(d) == 0:
+        return math.nan, math.nan, 0
+    if len(d) < 2:
+        return float(d.mean()), math.nan, 1
+    return float(d.mean()), float(stats.t.ppf(0.975, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d))), len(d)
+
+
+def paired_sentence(diff: tuple[float, float, int], horizon: int) -> str:
+    """The paired difference in plain words: which way, and whether its interval excludes zero."""
+    m, hw, n = diff
+    if n == 0:
+        return "no held-out measured episode scored by both models"
+    if n < 2 or math.isnan(hw):
+        return f"co-trained minus measured-only {m * 1e3:+.2f} mm on {n} episode (no interval from one)"
+    sig = ("significant: the interval excludes zero" if abs(m) > hw else
+           "not significant: the interval contains zero")
+    return (f"co-trained minus measured-only, paired over {n} held-out episodes: {m * 1e3:+.2f} +- {hw * 1e3:.2f} mm "
+            f"{horizon}-step Chamfer ({sig})")
+
+
 def compare_models(rows: dict[str, dict[str, Any]], horizon: int) -> str:
     """One plain sentence: did the co-trained model beat the measured-only one on held-out measured
     data, and is the difference outside both 95% intervals."""
@@ -83,12 +125,13 @@ def run(ctx: Context) -> StepResult:
     data = ctx.folder("1_data")
     res = StepResult()
     horizon = max(ctx.cfg.train.horizons)
-    rows = {}
+    rows, episodes = {}, {}
     for which, title in MODELS.items():
         run_dir = folder / which
         result = train(train_config(ctx.cfg, data, run_dir, which))
         ev = json.loads((run_dir / "eval.json").read_text())
         rows[which] = measured_row(ev, horizon)
+        episodes[which] = per_episode(ev, horizon)
         row = rows[which]
         if row:
             cells = {p: f"{v[0] * 1e3:.2f} ± {(v[1] or 0) * 1e3:.2f} mm" for p, v in row.items() if p != "episodes"}
@@ -98,7 +141,9 @@ def run(ctx: Context) -> StepResult:
         res.outputs[f"{which} eval.md"] = ctx.rel(run_dir / "eval.md")
         if (run_dir / "loss_curves.png").is_file():
             res.outputs[f"{which} loss plot"] = ctx.rel(run_dir / "loss_curves.png")
-    verdict = compare_models(rows, horizon)
+    paired = paired_sentence(paired_difference(episodes.get("cotrain", {}), episodes.get("human_only", {})), horizon)
+    res.figures["paired difference (the same held-out episodes)"] = paired
+    verdict = compare_models(rows, horizon) + "; " + paired
     res.figures["verdict"] = verdict
     res.notes.append(verdict + ".")
     for which, row in rows.items():

@@ -19,8 +19,8 @@ def test_measured_config_replaces_the_prior_keeps_the_field_of_view_and_seals_la
     cfg = DemoConfig()
     gen = data.measured_generate_config(cfg, tmp_path / "1_data")
     assert gen.domain.profile == "real" and gen.hands == ["human"] and gen.tasks == ["plasticine"]
-    assert set(gen.domain.prior) == {"plasticine.hardening"}          # only the hidden effect differs
-    assert gen.domain.prior["plasticine.hardening"].low == 1.5e5
+    assert set(gen.domain.prior) == {"floor.friction"}          # only the hidden effect differs
+    assert gen.domain.prior["floor.friction"].low == 0.8
     labels, root = Path(gen.domain.labels).resolve(), Path(gen.out).resolve()
     assert root not in labels.parents and labels != root                # labels never inside the data root
     preset = read_yaml(REPO_ROOT / "configs" / "data" / "real_standin.yaml")["domain"]["observe"]["cameras"]
@@ -31,6 +31,32 @@ def test_measured_config_replaces_the_prior_keeps_the_field_of_view_and_seals_la
         assert cam.pose.eye == old["pose"]["eye"]
     assert gen.domain.observe.count == 200
     assert Path(gen.envs["plasticine"]["preset"]).is_file()
+
+
+def test_robots_measured_domain_planner_and_diagnosis_model_share_one_scene(tmp_path):
+    """The gap between the robots' simulator and the measured domain is the hidden effect alone:
+    one env preset for the data, the measured domain and the planner, and the diagnosis model is
+    that scene (same grid, substep, material, table) without the hidden effect."""
+    from crosshand.core.config import read_yaml
+    from crosshand.core.paths import REPO_ROOT
+    from crosshand.sim.envs import load_env_config
+
+    cfg = DemoConfig()
+    sim = data.sim_generate_config(cfg, tmp_path)
+    real = data.measured_generate_config(cfg, tmp_path)
+    ckpt = tmp_path / "best.pt"
+    ckpt.write_bytes(b"x")
+    planner = plan.plan_config(cfg, str(ckpt), tmp_path / "out")
+    presets = {Path(p).resolve() for p in (sim.envs["plasticine"]["preset"], real.envs["plasticine"]["preset"], planner.env)}
+    assert presets == {REPO_ROOT / cfg.env}
+    env = load_env_config(str(REPO_ROOT / cfg.env), [])
+    model = read_yaml(REPO_ROOT / DemoConfig().diagnose.model)["solver"]
+    assert model["grid"]["dx"] == env.mpm.dx and model["dt"] == env.mpm.dt
+    vm = model["materials"]["plasticine"]
+    assert tuple(float(vm[k]) for k in ("E", "yield_stress", "nu")) == (env.material.E, env.material.yield_stress, env.material.nu)
+    assert model["effects"]["floor"]["friction"] == env.floor_friction
+    hidden_keys = {k.split(".")[0] for k in cfg.measured.hidden}
+    assert hidden_keys <= set(model["effects"]) | set(model["materials"])   # the model has the knob, at its off value
 
 
 def test_sim_config_takes_the_knobs(tmp_path):
@@ -99,7 +125,9 @@ def test_diagnosis_is_scored_against_the_sealed_labels_only_by_the_hidden_key(tm
     truth = diagnose.hidden_truth(tmp_path)
     assert truth == {"plasticine.hardening": 2.0e5}     # vectors are not averaged into the truth
     ok, text = diagnose.score([{"candidate": "hardening", "parameters": {"plasticine.hardening": 1.9e5}}], truth)
-    assert ok is True and "fitted 1.9e+05" in text
+    assert ok is True and "fitted 1.9e+05" in text and "recovered within 25%" in text
+    ok, text = diagnose.score([{"candidate": "hardening", "parameters": {"plasticine.hardening": 1.0e5}}], truth)
+    assert ok is True and "NOT recovered (plasticine.hardening 50% off)" in text   # named, the value wrong
     bad, text = diagnose.score([{"candidate": "floor_friction", "parameters": {"floor.friction": 0.9}}], truth)
     assert bad is False and "NOT named" in text and "floor_friction" in text
     none, text = diagnose.score([], truth)
@@ -112,3 +140,36 @@ def test_diagnosis_verdict_does_not_credit_a_base_refit_to_an_effect():
     assert none.startswith("no effect accepted") and "falls" not in none
     assert diagnose.verdict(2.3e-3, 1.5e-3, [{"candidate": "hardening"}], "x").startswith("hardening added: the error falls")
     assert "does NOT fall" in diagnose.verdict(2.3e-3, 2.4e-3, [{"candidate": "damping"}], "x")
+
+
+def test_the_paired_difference_uses_only_episodes_both_models_scored():
+    from scipy import stats
+
+    def ev(values):
+        eps = [{"episode": f"/x/{k}.h5", "domain": "real", "values": {"model": {"rollout4_chamfer": v}}}
+               for k, v in values.items()]
+        return {"episodes": eps + [{"episode": "/x/sim.h5", "domain": "sim",
+                                    "values": {"model": {"rollout4_chamfer": 1.0}}}]}
+    co = train.per_episode(ev({"a": 0.004, "b": 0.006, "c": 0.005, "only_co": 0.1}), 4)
+    hu = train.per_episode(ev({"a": 0.005, "b": 0.008, "c": 0.0065}), 4)
+    assert set(co) == {"a.h5", "b.h5", "c.h5", "only_co.h5"} and "sim.h5" not in co
+    m, hw, n = train.paired_difference(co, hu)
+    # per episode -0.001, -0.002, -0.0015 (the unmatched one is left out)
+    assert n == 3 and m == pytest.approx(-0.0015, abs=1e-15)
+    # closed form: t(0.975, 2) * s / sqrt(3), s = 0.0005 (the sample std of d)
+    assert hw == pytest.approx(stats.t.ppf(0.975, 2) * 0.0005 / 3 ** 0.5, rel=1e-9)
+    assert "significant: the interval excludes zero" in train.paired_sentence((m, hw, n), 4)
+    assert "not significant" in train.paired_sentence((-0.001, 0.002, 3), 4)
+    assert "no interval" in train.paired_sentence(train.paired_difference({"a": 1.0}, {"a": 2.0}), 4)
+    assert "no held-out" in train.paired_sentence(train.paired_difference({}, hu), 4)
+
+
+
+def test_a_hidden_value_outside_the_fits_interval_is_said():
+    truth = {"floor.friction": 1.0}
+    acc = [{"candidate": "floor_friction", "parameters": {"floor.friction": 0.11}, "interval": [[0.08], [0.14]]}]
+    assert diagnose.interval_misses(acc, truth) == ["floor.friction hidden 1, interval [0.08, 0.14]"]
+    acc[0]["interval"] = [[0.7], [1.3]]
+    assert diagnose.interval_misses(acc, truth) == []
+    two = [{"candidate": "gravity_tilt", "parameters": {"a": 0.0, "b": 0.0}, "interval": [[0, 0], [1, 1]]}]
+    assert diagnose.interval_misses(two, {"a": 5.0}) == []          # vector candidates are not judged here
