@@ -30,7 +30,7 @@ REACH_HANDS = ["ability", "allegro", "xhand", "leap", "shadow", "shadow_no_forea
 def reach(hands: list[str], seeds: int, per_seed: int, steps: int, preset: str, no_descent: bool = False) -> dict:
     """no_descent: the pinches' dz set to 0 (the primitives as they were before the descent).
     The measurement is crosshand.plan.reach.primitive_reach (what tests/plan/test_plan_reach.py runs)."""
-    from crosshand.plan.reach import primitive_reach
+    from crosshand.plan.reach import primitive_reach, reach_interval
     from crosshand.sim import backend
     from crosshand.sim.envs import load_env_config, make_env
 
@@ -40,7 +40,13 @@ def reach(hands: list[str], seeds: int, per_seed: int, steps: int, preset: str, 
         t0 = time.perf_counter()
         env = make_env(load_env_config(preset, [f"hand={uid}", "articulation.convex=hull"]))
         print(f"{uid}: env built in {time.perf_counter() - t0:.1f} s", flush=True)
-        out[uid] = primitive_reach(env, seeds, per_seed, steps, no_descent=no_descent)
+        if no_descent:
+            out[uid] = primitive_reach(env, seeds, per_seed, steps, no_descent=True)
+        else:   # the same draws as primitive_reach, plus a 95 % interval over the doughs
+            ci = reach_interval(env, seeds, per_seed, steps)
+            out[uid] = {k: v["mean"] for k, v in ci.items()}
+            print(uid, "95% over doughs:", " ".join(f"{k} {v['low']:.3f}-{v['high']:.3f}" for k, v in ci.items()),
+                  flush=True)
         env.close()
         print(uid, " ".join(f"{k} {v:.2f}" for k, v in out[uid].items()), flush=True)
     return out

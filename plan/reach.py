@@ -62,3 +62,29 @@ def primitive_reach(env: Any, seeds: int | Sequence[int] = 16, per_seed: int = 4
     out = {k: v / n for k, v in hits.items()}
     out["all"] = sum(hits.values()) / (n * len(prims))
     return out
+
+
+def reach_interval(env: Any, seeds: int | Sequence[int] = 16, per_seed: int = 4, steps: int = 10,
+                   rng: Optional[np.random.Generator] = None) -> dict[str, dict[str, float]]:
+    """The reach of `primitive_reach` with a 95 % interval that counts doughs, not draws.
+
+    The draws on one dough share its shape and the hand's placement over it, so they are not
+    independent (a hard dough fails most of its draws together): the unit is the dough. Per
+    primitive, the share on each dough, then their mean and the Student t half-width over the n
+    doughs (n - 1 degrees of freedom). Returns {primitive: {"mean", "half_width", "low", "high",
+    "doughs", "draws"}}, "all" included."""
+    seed_list = list(range(seeds)) if isinstance(seeds, int) else [int(s) for s in seeds]
+    rng = rng if rng is not None else np.random.default_rng(0)
+    rows = [primitive_reach(env, [s], per_seed, steps, rng=rng) for s in seed_list]
+    return {k: clustered_interval([r[k] for r in rows], per_seed) for k in rows[0]}
+
+
+def clustered_interval(shares: Sequence[float], per_seed: int) -> dict[str, float]:
+    """Mean and 95 % Student-t interval of per-dough shares (reach_interval's doc); n = 1: nan."""
+    from scipy import stats
+
+    v = np.asarray(shares, np.float64)
+    n = len(v)
+    hw = float(stats.t.ppf(0.975, n - 1) * v.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan")
+    m = float(v.mean())
+    return {"mean": m, "half_width": hw, "low": m - hw, "high": m + hw, "doughs": n, "draws": n * per_seed}
