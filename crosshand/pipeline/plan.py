@@ -69,11 +69,34 @@ def run(ctx: Context) -> StepResult:
             env.close()
     co, hu = finals["cotrain"]["cd"], finals["human_only"]["cd"]
     word = "lower" if co < hu else ("equal" if co == hu else "not lower")
+    lower = [titles[w].split(" (")[0] for w, f in finals.items() if f["cd"] < start]
+    oracle = (f"; the simulator oracle {finals['simulator']['cd'] * 1e3:.2f} mm" if "simulator" in finals else "")
     res.figures["verdict"] = (f"co-trained final Chamfer {co * 1e3:.2f} mm vs measured-only {hu * 1e3:.2f} mm: "
-                              f"{word}; from {start * 1e3:.2f} mm at the start, "
-                              f"{'lower' if min(co, hu) < start else 'neither lower'} (one trial each, no interval)")
+                              f"{word}{oracle}; from {start * 1e3:.2f} mm at the start, lower for: "
+                              f"{', '.join(lower) if lower else 'none'} (one trial each, no interval)")
     p = ctx.cfg.plan
+    floor = target_floor(plan_config(ctx.cfg, "simulator", folder / "floor").target)
+    res.figures["the target's own scale: two samplings of the letter / the letter vs the unpressed slab [mm]"] = (
+        f"{floor[0] * 1e3:.2f} / {floor[1] * 1e3:.2f} (a final Chamfer can only fall from about the second "
+        f"toward the first)")
     res.notes.append(f"Letter {p.letter} on the {p.hand} hand, {p.replans} replans of CEM with {p.samples} samples x "
                      f"{p.iterations} iterations; one seed, so a single trial each: a difference this size says "
                      f"nothing without repeats (raise plan.* and run again for intervals).")
     return res
+
+
+def target_floor(target_cfg: Any) -> tuple[float, float]:
+    """(Chamfer between two farthest-point samplings of the target letter, Chamfer between the letter
+    and the same slab unpressed) [m]: the range a plan's final Chamfer can move in."""
+    import copy
+
+    from crosshand.plan.costs import chamfer_np
+    from crosshand.plan.targets import make_target
+
+    a = make_target(target_cfg).points
+    other = copy.deepcopy(target_cfg)
+    other.seed = int(target_cfg.seed) + 1
+    b = make_target(other).points
+    other.depth = 0.0
+    flat = make_target(other).points
+    return chamfer_np(a, b), chamfer_np(a, flat)

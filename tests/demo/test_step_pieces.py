@@ -173,3 +173,22 @@ def test_a_hidden_value_outside_the_fits_interval_is_said():
     assert diagnose.interval_misses(acc, truth) == []
     two = [{"candidate": "gravity_tilt", "parameters": {"a": 0.0, "b": 0.0}, "interval": [[0, 0], [1, 1]]}]
     assert diagnose.interval_misses(two, {"a": 5.0}) == []          # vector candidates are not judged here
+
+
+def test_the_target_floor_is_below_the_unpressed_slab_for_the_demo_letter():
+    """The demo's letter (12 mm strokes, 1.5 cm deep, 100 points): two samplings of it lie closer
+    than the letter and the unpressed slab (measured 7.4 vs 8.2 mm), so a plan has room to lower
+    the Chamfer; Table I's 8 mm / 1 cm letter at 50 points has none (the slab is as close as a
+    second sampling, 9.65 vs 10.24 mm)."""
+    from crosshand.core.config import load_config
+    from crosshand.core.paths import REPO_ROOT
+    from crosshand.pipeline.config import load_demo_config
+
+    cfg = load_demo_config(str(REPO_ROOT / "configs" / "demo" / "default.yaml"), [])
+    same, flat = plan.target_floor(plan.plan_config(cfg, "simulator", Path("unused")).target)
+    assert same < flat - 0.5e-3, (same, flat)
+    from crosshand.plan.closed_loop import PlanRunConfig
+
+    toy = load_config(PlanRunConfig, REPO_ROOT / "configs" / "plan" / "tiny.yaml", [])
+    same, flat = plan.target_floor(toy.target)
+    assert flat < same, (same, flat)
