@@ -103,6 +103,10 @@ def run(ctx: Context) -> StepResult:
         if summary.signal_noise:
             res.figures[f"{name} object motion / observation noise"] = {
                 k: round(float(v.get("snr", 0.0)), 2) for k, v in summary.signal_noise.items()}
+            for k, v in summary.signal_noise.items():
+                print(f"[1_data] {k}: the object moves {v.get('motion', 0.0) * 1e3:.2f} mm per episode, the "
+                      f"observation noise is {v.get('noise', 0.0) * 1e3:.2f} mm: SNR {v.get('snr', 0.0):.2f}"
+                      + ("" if v.get("snr", 0.0) > 1 else " (below 1: the motion is within the noise)"), flush=True)
         res.outputs[f"{name} data"] = ctx.rel(folder / name)
         res.outputs[f"{name} summary"] = ctx.rel(folder / name / "generate_summary.json")
     m = ctx.cfg.measured
