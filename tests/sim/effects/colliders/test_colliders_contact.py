@@ -273,7 +273,9 @@ def test_friction_scale_is_a_per_scene_parameter_of_every_shape(ti_backend):
     s = Solver(cfg, batch=3, n_particles=8)
     assert "tool.friction_scale" in s.param_names()
     s.set_param("tool.friction_scale", [1.0, 0.5, 0.0])
-    s.step(1)
+    # what solver.step does first: the effect packs its run-time table for the kernels (calling it
+    # alone, as the rig above does, keeps this solver's substep from compiling for one check)
+    s.effects["tool"].begin_step(1, s.dt)
     mu = s.effects["tool"].motion.to_numpy()[..., M.MU]
     np.testing.assert_allclose(mu[:, 0], [0.4, 0.2, 0.0], rtol=1e-6)
     assert np.all(mu[:, 1] > 1e30)
