@@ -14,7 +14,7 @@ from pathlib import Path
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--size", default="tiny", choices=["tiny", "small", "full"])
+    p.add_argument("--size", default="tiny", choices=["tiny", "tiny_levels", "small", "full"])
     p.add_argument("--out", default=None)
     p.add_argument("--model", default=None, help="base model YAML (default configs/diagnose/tiny.yaml)")
     p.add_argument("--arch", default="cpu", choices=["auto", "cpu", "cuda"])

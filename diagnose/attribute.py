@@ -34,7 +34,8 @@ class AttributeConfig:
     fitter: str = "gauss_newton"    # gauss_newton | cma
     cma_generations: int = 8
     max_rounds: int = 3
-    numerical: bool = True          # test the substep pseudo-effect
+    numerical: bool = True          # test the numerical pseudo-effects (substeps, grid)
+    numerical_grid: bool = True     # ... the grid one too (a second compiled engine)
     candidates: list[str] | None = None  # restrict the library to these (None: every missing effect)
     unexplained_excess: float = 2.0  # top cell excess over the resting excess above which a residual counts as structured
     unexplained_contrast: float = 1.5  # ... and this many times the median cell
@@ -230,7 +231,8 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
                                "accepted": d.accepted} for d, *_ in decisions], key=lambda x: -x["held_out_gain"])
             ranking += [{"candidate": nm, "held_out_gain": None, "accepted": False} for nm in order[cfg.shortlist:]]
             if cfg.numerical:
-                numerical = _numerical(ev, replay, parts_cur, fit_cur, held, loss_held_cur, [kinds[e] for e in held])
+                numerical = _numerical(ev, replay, parts_cur, fit_cur, held, loss_held_cur, [kinds[e] for e in held],
+                                       cfg.numerical_grid)
         passing = [x for x in decisions if x[0].accepted]
         if not passing:
             break
@@ -254,18 +256,35 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
 
 
 def _numerical(ev: Evaluator, replay: Replay, parts: Parts, fit: FitResult, held: list[int],
-               loss_held: np.ndarray, strata: list[str]) -> list[dict[str, Any]]:
-    """Held-out gain of the current fit at a finer substep (no refit): a discretisation check."""
+               loss_held: np.ndarray, strata: list[str], grid: bool = True) -> list[dict[str, Any]]:
+    """Held-out gain of the current fit discretised finer (no refit): half the substep, and half
+    the cell (with the particle spacing and the substep; a second compiled engine holding only
+    the held-out episodes). Only a gain counts against physics: if a finer discretisation alone
+    explains part of the residual (held-out error down by the acceptance gate's max(5%, 2 s.e.)),
+    that part is discretisation error and no physical effect may take credit for it. A finer
+    model that does worse (the base parameters were fitted at the coarse discretisation) says the
+    fit is tied to the discretisation, which is reported, not blamed."""
     out = []
-    for name, factor in lib.numerical_variants():
-        ev2 = Evaluator(replay, ev.sigma, dt=replay.solver_config.dt * factor)
-        raw = ev2.per_frame([parts.overrides(fit.theta)], held)[0]
+    for name, factor in lib.numerical_variants(grid):
+        if name == "substeps":
+            ev2 = Evaluator(replay, ev.sigma, dt=replay.solver_config.dt * factor)
+            fine = None
+        else:
+            fm = lib.refined_model(replay.model, factor)
+            fm.scenes = len(held)
+            fine = Replay(fm, [replay.measurements[e] for e in held])
+            ev2 = Evaluator(fine, ev.sigma)
+        eps = held if fine is None else list(range(len(held)))
+        raw = ev2.per_frame([parts.overrides(fit.theta)], eps)[0]
         loss = ev2.episode_losses(raw)
         gain, se = stats.held_out_gain(loss, loss_held, strata)
         out.append({"variant": name, "factor": factor, "held_out_gain": gain, "gain_se": se,
-                    "blames_discretisation": bool(abs(gain) >= max(0.05, 2 * se))})
+                    "changes_the_error": bool(abs(gain) >= max(0.05, 2 * se)),
+                    "blames_discretisation": bool(gain >= max(0.05, 2 * se))})
         ev.runs += ev2.runs
         ev.scene_frames += ev2.scene_frames
+        if fine is not None:
+            fine.close()
     replay.solver(replay.solver_config.dt)
     return out
 
@@ -303,9 +322,10 @@ def _answer(accepted: list, loc: dict[str, Any], cfg: AttributeConfig, numerical
     if accepted:
         parts.append("missing effect(s): " + ", ".join(c.name for c, _ in accepted))
     num = [n["variant"] for n in numerical if n["blames_discretisation"]]
-    if num and not accepted:
-        parts.append("the model is not converged in " + ", ".join(num) + " (a refinement alone changes the "
-                     "held-out error beyond the gate): refine the discretisation before trusting an attribution")
+    if num:
+        parts.append("discretisation error: a finer " + " and a finer ".join(num) + " alone lowers the held-out "
+                     "error beyond the gate; refine the model before trusting " +
+                     ("the accepted effect" if accepted else "an attribution"))
     top = loc.get("top")
     if top and not accepted and structured(loc, cfg):
         ref = resting_excess(loc)

@@ -6,8 +6,8 @@ prediction). `off` makes it a no-op: the model as configured. The diagnosis fits
 with the base material parameters (`BASE`, in log coordinates: a refit of stiffness and yield
 must not masquerade as a new effect).
 
-Numerical pseudo-effects (substeps; grid resolution is a different compiled model and is run by
-`attribute` as a variant) are candidates too, so that discretisation error is not blamed on physics.
+Numerical pseudo-effects (substeps, and grid resolution: a different compiled model) are checked
+by `attribute` beside the physical candidates, so that discretisation error is not blamed on physics.
 """
 from __future__ import annotations
 
@@ -119,6 +119,11 @@ def library(model: DiagnosisModel) -> list[Candidate]:
     if "adhesion" not in eff or float(eff["adhesion"].traction) == 0.0:
         out.append(_scalar("floor_adhesion", "adhesion.traction", "Pa", 0.0, 5e3, 100.0, 0.0, "physical",
                            "near floor", "tensile bond to the table", probe=1000.0))
+    if "hand_adhesion" not in eff or float(eff["hand_adhesion"].traction) == 0.0:
+        # scale: a bond of rho g h (~300 Pa for 2 cm of plasticine) holds the dough's weight on a
+        # finger's face; the probe is a few times that, where a lifted finger visibly pulls material
+        out.append(_scalar("hand_adhesion", "hand_adhesion.traction", "Pa", 0.0, 5e3, 100.0, 0.0, "physical",
+                           "near hand", "tensile bond of the material to the hand (stickiness)", probe=1000.0))
     out.append(_scalar("hand_friction", "hand.friction_scale", "-", 0.0, 10.0, 0.3, 1.0, "physical", "near hand",
                        "hand-object friction, as a factor on the model's coefficient", probe=1.0))
     out.append(_scalar("time_offset", "observe.time_offset", "s", -0.05, 0.05, 0.004, 0.0, "measurement",
@@ -140,16 +145,41 @@ def library(model: DiagnosisModel) -> list[Candidate]:
     return out
 
 
-def numerical_variants() -> list[tuple[str, float]]:
-    """(name, substep factor): the substep pseudo-effect (the same model at half the substep)."""
-    return [("substeps", 0.5)]
+def numerical_variants(grid: bool = True) -> list[tuple[str, float]]:
+    """(name, factor): the substep pseudo-effect (the same model at half the substep) and the grid
+    resolution one (`refined_model`: half the cell size, particles and substep with it)."""
+    return [("substeps", 0.5)] + ([("grid", 0.5)] if grid else [])
+
+
+def refined_model(model: DiagnosisModel, factor: float = 0.5) -> DiagnosisModel:
+    """The same model discretised finer: cell size, particle spacing and substep times `factor`
+    (the elastic and velocity CFL limits scale with the cell), the same world (grid corner, extent
+    and floor height kept: padding and resolution scaled by 1 / factor), particle capacity scaled
+    by factor^-3. The measured surface lies half a spacing beyond the outermost particle centres
+    plus what the rig adds (the balls' extra radius), so the surface offset loses half the spacing
+    it gains: offset - (1 - factor) spacing / 2."""
+    out = model.copy()
+    g = out.solver.grid
+    inv = 1.0 / factor
+    if abs(inv - round(inv)) > 1e-9:
+        raise ConfigError(f"grid refinement factor must be 1 / an integer, got {factor}")
+    k = int(round(inv))
+    g.dx = float(g.dx) * factor
+    g.res = tuple(int(r) * k for r in g.res)
+    g.padding = int(g.padding) * k
+    out.solver.dt = float(out.solver.dt) * factor
+    out.surface_offset = model.surface - (1.0 - factor) * model.particle_spacing / 2.0
+    out.particle_spacing = model.particle_spacing * factor
+    out.capacity = int(model.capacity) * k ** 3
+    out.validate()
+    return out
 
 
 def augmented_solver_config(model: DiagnosisModel, extra_effects: dict, hand_shapes: list) -> Any:
     """The model's solver config with every library effect present at its off value and the hand
     proxies added, so one compiled engine serves every candidate. The off values are the model:
     a friction floor at mu = 0 is a slip floor, damping at rate 0 and adhesion at traction 0 act not."""
-    from crosshand.sim.effects import Adhesion, Damping
+    from crosshand.sim.effects import Adhesion, ColliderAdhesion, Damping
     from crosshand.sim.effects.colliders.effect import Colliders
 
     cfg = copy.deepcopy(model.solver)
@@ -162,6 +192,8 @@ def augmented_solver_config(model: DiagnosisModel, extra_effects: dict, hand_sha
         cfg.effects["damping"] = Damping(rate=0.0)
     if "adhesion" not in cfg.effects:
         cfg.effects["adhesion"] = Adhesion(faces=["z-"], traction=0.0)
+    if "hand_adhesion" not in cfg.effects:
+        cfg.effects["hand_adhesion"] = ColliderAdhesion(colliders="hand", traction=0.0)
     for name, e in extra_effects.items():
         if name in cfg.effects:
             raise ConfigError(f"extra effect {name!r} is already in the model")
@@ -193,7 +225,7 @@ def combined(model: DiagnosisModel, parts: Sequence[tuple[Candidate, np.ndarray]
 def apply_to_model(model: DiagnosisModel, overrides: dict[str, Any]) -> DiagnosisModel:
     """A copy of the model with parameter overrides written into its config (the "add it" step):
     a missing damping or adhesion effect is added, a slip floor becomes a friction floor."""
-    from crosshand.sim.effects import Adhesion, Damping
+    from crosshand.sim.effects import Adhesion, ColliderAdhesion, Damping
 
     out = model.copy()
     eff = out.solver.effects
@@ -205,6 +237,8 @@ def apply_to_model(model: DiagnosisModel, overrides: dict[str, Any]) -> Diagnosi
             eff["damping"] = Damping(rate=0.0)
         if inst == "adhesion" and "adhesion" not in eff:
             eff["adhesion"] = Adhesion(faces=["z-"], traction=0.0)
+        if inst == "hand_adhesion" and "hand_adhesion" not in eff:
+            eff["hand_adhesion"] = ColliderAdhesion(colliders="hand", traction=0.0)
         if inst == "floor" and p == "friction" and eff["floor"].mode != "friction":
             eff["floor"].mode = "friction"
         if inst == "hand" and p == "friction_scale":

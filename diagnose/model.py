@@ -7,6 +7,7 @@
       hand_friction: 0.5          # Coulomb mu of the hand proxies
       capacity: 400               # particles per scene (padding included): one compiled engine
       scenes: 48                  # scenes per batched solve: one compiled engine for every run
+      settle_time: 0.0            # [s] the filled first frame settles this long before the replay
 
 The material being measured is the first material of `solver.materials`; the floor is the
 `floor` effect (a boundary); the hand is added as a `hand` colliders effect whose shapes are
@@ -34,11 +35,20 @@ class DiagnosisModel:
     capacity: int = 400                  # particles per scene
     scenes: int = 48                     # scenes per batched solve
     material: Optional[str] = None       # the measured material (None: the first)
+    settle_time: float = 0.0             # [s] an episode's first frame (the object at rest) is
+                                         # simulated this long under the model's nominal parameters,
+                                         # the hand's colliders off, before the replay starts from
+                                         # the settled positions (at rest, unstressed): the filled
+                                         # lattice is cut half a spacing above the table, where the
+                                         # floor condition does not hold it, and would otherwise
+                                         # drop in the first frames of every replay
 
     def validate(self) -> None:
         self.solver.validate()
         if not self.particle_spacing > 0:
             raise ConfigError(f"model.particle_spacing must be > 0 m, got {self.particle_spacing}")
+        if not (self.settle_time >= 0.0 and self.settle_time < float("inf")):
+            raise ConfigError(f"model.settle_time must be >= 0 s, got {self.settle_time}")
         if self.capacity < 1 or self.scenes < 1:
             raise ConfigError(f"model.capacity and model.scenes must be >= 1, got {self.capacity}, {self.scenes}")
         if "floor" not in self.solver.effects:

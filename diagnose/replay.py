@@ -85,7 +85,7 @@ def correction_key(params: dict[str, Any] | None) -> tuple:
 
 
 def fill_cloud(points: np.ndarray, spacing: float, floor_z: float = 0.0, floor_margin: float | None = None,
-               offset: float | None = None, align: bool = True) -> np.ndarray:
+               offset: float | None = None, align: bool = True, settle_drop: float = 0.0) -> np.ndarray:
     """Particles [n, 3] on a lattice of `spacing` filling the measured shape (points [m, 3]).
 
     The cameras see the top and the sides, never the bottom: inside the convex hull of the cloud's
@@ -93,8 +93,10 @@ def fill_cloud(points: np.ndarray, spacing: float, floor_z: float = 0.0, floor_m
     particles), each column is filled from the floor if the cloud comes within `floor_margin` of
     it (the object rests there; its bottom is never seen), else from the cloud's lowest point (a
     lifted object), up to the highest point seen near the
-    column, less the surface offset (default half a spacing). Exact for boxes and cylinders on the table; an object with
-    overhangs or a concave footprint is filled too fully."""
+    column, less the surface offset (default half a spacing), plus `settle_drop` for columns on the
+    floor (the lattice is cut as it was before it settled: a model that settles its fill first sinks
+    it by that much into the floor layer again). Exact for boxes and cylinders on the table; an
+    object with overhangs or a concave footprint is filled too fully."""
     from scipy.spatial import ConvexHull, cKDTree
 
     pts = np.asarray(points, np.float64)
@@ -126,10 +128,15 @@ def fill_cloud(points: np.ndarray, spacing: float, floor_z: float = 0.0, floor_m
         if not nb:
             continue
         z = pts[nb, 2]
+        # the top seen over the column: the median of the neighbours in the band within a spacing
+        # below the highest (its 95th percentile: an outlier does not set it), so that side points
+        # among the neighbours of an edge column do not pull it down (a 90th percentile of all
+        # neighbours did: on settled doughs, 1 mm lower than cut, the edge columns lost their top
+        # layer, 4-8% of the particles, and a true model then left 1.2-3x the sensor noise)
+        z_ref = np.percentile(z, 95)
+        top = float(np.median(z[z >= z_ref - spacing])) - off + (settle_drop if bottom == floor_z else 0.0)
         # the layer whose centre lies nearest below the surface seen, less the offset: rounded,
-        # not floored, so that noise on the top surface (or side points among the neighbours of
-        # an edge column, which pull the percentile down) does not drop a whole layer
-        top = np.percentile(z, 90) - off
+        # not floored, so that noise on the top surface does not drop a whole layer
         n_layers = int(np.floor((top - bottom - spacing / 2) / spacing + 0.5)) + 1
         zs = bottom + spacing / 2 + spacing * np.arange(max(n_layers, 0))
         out.append(np.column_stack([np.repeat(c[None], len(zs), 0), zs]))
@@ -187,6 +194,8 @@ class Replay:
         self.poses = [hand_proxy.link_poses(self.proxies, m.hand, m.link_ids, m.link_names) for m in self.measurements]
         self.solver_config = augmented_solver_config(model, extra_effects or {}, hand_proxy.shape_specs(self.proxies, model.hand_friction))
         self._fills: dict[tuple[int, int], np.ndarray] = {}
+        self._settled: dict[tuple, tuple] = {}
+        self._drop: float | None = None     # the model's settling drop (settle_drop), once measured
         self._solver = None
 
     # ---- initial states --------------------------------------------------------------------------
@@ -194,22 +203,126 @@ class Replay:
         """Use known particle positions instead of the fill (a benchmark's true initial state; it
         holds for every measurement parameter set)."""
         self._fills[(episode, frame, None)] = np.asarray(positions, np.float64)
+        self._settled.pop((episode, frame, None), None)
 
-    def initial_positions(self, episode: int, frame: int, params: dict[str, Any] | None = None) -> np.ndarray:
+    def initial_positions(self, episode: int, frame: int, params: dict[str, Any] | None = None,
+                          settle_drop: float = 0.0) -> np.ndarray:
         """The particles filled into the measured cloud of `frame`, corrected for the point
-        corrections of `params` (an extrinsic offset or a depth bias moves the measured shape)."""
+        corrections of `params` (an extrinsic offset or a depth bias moves the measured shape);
+        settle_drop: cut as before settling (fill_cloud)."""
         if (episode, frame, None) in self._fills:
             return self._fills[(episode, frame, None)]
-        key = (episode, frame, correction_key(params))
+        key = (episode, frame, correction_key(params), round(float(settle_drop), 9))
         if key not in self._fills:
             m = self.measurements[episode]
             x = fill_cloud(corrected_points(m, frame, params), self.model.particle_spacing, self.floor_z,
-                           offset=self.model.surface)
+                           offset=self.model.surface, settle_drop=settle_drop)
             if len(x) > self.model.capacity:
                 raise ConfigError(f"{m.name} frame {frame}: {len(x)} particles fill the measured shape; "
                                   f"model.capacity is {self.model.capacity} (raise it or coarsen particle_spacing)")
             self._fills[key] = x
         return self._fills[key]
+
+    def _fill_key(self, episode: int, frame: int, params: dict[str, Any] | None) -> tuple:
+        if (episode, frame, None) in self._fills:
+            return (episode, frame, None)
+        return (episode, frame, correction_key(params))
+
+    def start_positions(self, job: Job) -> np.ndarray:
+        """The particles a job starts from: the fill of its start frame, settled first (model.
+        settle_time) when the job starts an episode (a measured episode begins with the object at
+        rest on the table)."""
+        return self.start_state(job)[0]
+
+    def start_state(self, job: Job) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """(positions [n, 3], deformation gradients [n, 3, 3] or None for F = I, Jp [n] or None)
+        a job starts from."""
+        if not self._settles(job):
+            return self.initial_positions(job.episode, job.start, job.params), None, None
+        self._settle_fills([job])
+        return self._settled[self._fill_key(job.episode, job.start, job.params)]
+
+    def _settles(self, job: Job) -> bool:
+        return self.model.settle_time > 0.0 and job.start == 0
+
+    def settle_drop(self, jobs: Sequence[Job]) -> float:
+        """How far the model sinks a filled object into the floor layer while it settles [m]:
+        the median over the scenes of the mean drop of each fill's top layer (one batched settle of
+        the fills of `jobs`, cut with no drop). Measured on the benchmark's doughs: about 2 mm, the
+        lattice's lowest particles starting half a spacing above the table (Boundary's
+        EFFECTIVE_OFFSET). A fill cut from a settled measured shape without it loses its top layer
+        wherever the settled top lies within that of a layer boundary."""
+        if self._drop is None:
+            jobs = [j for j in jobs if (j.episode, j.start, None) not in self._fills][: self.model.scenes]
+            if not jobs:
+                return 0.0
+            xs = [self.initial_positions(j.episode, j.start, j.params) for j in jobs]
+            settled = self._settle_positions(xs)
+            drops = []
+            for x, (y, _, _) in zip(xs, settled):
+                top = x[:, 2] >= x[:, 2].max() - 0.5 * self.model.particle_spacing
+                drops.append(float(np.mean(x[top, 2] - y[top, 2])))
+            self._drop = max(float(np.median(drops)), 0.0)
+        return self._drop
+
+    def _settle_positions(self, xs: Sequence[np.ndarray]) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Settle particle sets (at most `scenes`): model.settle_time under the model's nominal
+        parameters, the hand's colliders off; (x, F, Jp) of each."""
+        S = self.model.scenes
+        dt = float(self.model.solver.dt)
+        n_sub = max(1, int(round(self.model.settle_time / dt)))
+        solver = self.solver(dt)
+        st = solver.empty_state()
+        st.Jp[:] = type(self.solver_config.materials[self.model.material_name]).INITIAL_JP
+        for b, x in enumerate(xs):
+            self._load(st, b, x, True)
+        self._finish_state(st)
+        nominal = [Job(0, 0, 1, {})] * S
+        self._set_parameters(solver, nominal)
+        solver.set_state(st)
+        solver.set_active("hand", np.zeros(S, bool))
+        try:
+            solver.step(n_sub)
+        finally:
+            solver.set_active("hand", np.ones(S, bool))
+        got = solver.get_state()
+        return [(got.x[b, :len(x)].astype(np.float64), got.F[b, :len(x)].copy(), got.Jp[b, :len(x)].copy())
+                for b, x in enumerate(xs)]
+
+    def _settle_fills(self, jobs: Sequence[Job]) -> None:
+        """Settle the fills of `jobs` not settled yet (one batched solve per `scenes` of them):
+        model.settle_time under the model's nominal parameters (every library effect at its off
+        value, so a tilt or a swelling does not move the object before frame 0), the hand's
+        colliders off; the settled positions, deformation gradients and plastic state are kept, the
+        velocities are zeroed (the replay starts at rest, loaded by its own weight: restarted
+        unstressed, F = I, the settled dough dropped again by 0.9 mm in its first frame)."""
+        todo: dict[tuple, Job] = {}
+        for j in jobs:
+            if self._settles(j):
+                key = self._fill_key(j.episode, j.start, j.params)
+                if key not in self._settled and key not in todo:
+                    todo[key] = j
+        if not todo:
+            return
+        drop = self.settle_drop(list(todo.values()))
+        items = list(todo.items())
+        S = self.model.scenes
+        for c in range(0, len(items), S):
+            chunk = items[c:c + S]
+            xs = [self.initial_positions(j.episode, j.start, j.params, settle_drop=drop) for _, j in chunk]
+            for (key, _), res in zip(chunk, self._settle_positions(xs)):
+                self._settled[key] = res
+
+    def _load(self, st, b: int, x: np.ndarray, live: bool) -> None:
+        n = len(x)
+        st.x[b, :n] = x
+        st.vol[b, :n] = self.model.particle_spacing ** 3
+        st.active[b, :n] = live
+        st.material[b, :n] = list(self.solver_config.materials).index(self.model.material_name)
+
+    def _finish_state(self, st) -> None:
+        st.time = 0.0
+        st.substep = 0
 
     @property
     def floor_z(self) -> float:
@@ -247,6 +360,7 @@ class Replay:
         """Predicted particle positions per job: [n_frames, n_i, 3] (frame `start` first)."""
         out: list[np.ndarray] = [None] * len(jobs)  # type: ignore[list-item]
         S = self.model.scenes
+        self._settle_fills(jobs)
         order = sorted(range(len(jobs)), key=lambda i: jobs[i].n_frames)
         for c in range(0, len(order), S):
             chunk = [jobs[i] for i in order[c:c + S]]
@@ -260,19 +374,17 @@ class Replay:
         solver = self.solver(dt)
         padded = jobs + [jobs[-1]] * (S - len(jobs))   # spare scenes: the last job without particles
         st = solver.empty_state()
+        st.Jp[:] = type(self.solver_config.materials[self.model.material_name]).INITIAL_JP
         counts = []
         for b, job in enumerate(padded):
-            x = self.initial_positions(job.episode, job.start, job.params)
-            n = len(x)
-            counts.append(n)
-            st.x[b, :n] = x
-            st.vol[b, :n] = self.model.particle_spacing ** 3
-            st.active[b, :n] = b < len(jobs)   # a spare scene costs no particle work
-            st.material[b, :n] = list(self.solver_config.materials).index(self.model.material_name)
-        mat = self.solver_config.materials[self.model.material_name]
-        st.Jp[:] = type(mat).INITIAL_JP
-        st.time = 0.0
-        st.substep = 0
+            x, F, Jp = self.start_state(job)
+            counts.append(len(x))
+            self._load(st, b, x, b < len(jobs))   # a spare scene costs no particle work
+            if F is not None:
+                st.F[b, :len(x)] = F
+            if Jp is not None:
+                st.Jp[b, :len(x)] = Jp
+        self._finish_state(st)
         self._set_parameters(solver, padded)
         solver.set_state(st)
         hand = solver.effects["hand"]

@@ -15,3 +15,4 @@ surface_offset: 0.0045   # the benchmark rig renders particles as balls of 4.5 m
 hand_friction: 0.5
 capacity: 400
 scenes: 48
+settle_time: 0.3        # [s] the filled first frame settles onto the table before the replay (the benchmark's worlds too)

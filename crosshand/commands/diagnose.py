@@ -42,7 +42,7 @@ def _parser() -> argparse.ArgumentParser:
     a.add_argument("--attribution", required=True)
     a.add_argument("--out", required=True, help="new model YAML")
     b = sub.add_parser("bench", help="hidden-effect benchmark: sealed datasets, the whole loop, DIAGNOSE.md's figures")
-    b.add_argument("--size", default="tiny", choices=["test", "tiny", "small", "full"])
+    b.add_argument("--size", default="tiny", choices=["test", "tiny", "tiny_levels", "small", "full"])
     b.add_argument("--out", default="runs/diagnose_bench")
     b.add_argument("--model", default=None, help="base model YAML (default: configs/diagnose/tiny.yaml)")
     b.add_argument("--arch", default="cpu", choices=["auto", "cpu", "cuda"])

@@ -3,6 +3,7 @@
 Sizes (datasets; each episodes of mixed action families, every family three times: the first
 calibrates, the other two are held out):
     tiny   floor friction, damping, hardening, gravity tilt at 10x, one null, one out-of-library
+    tiny_levels  tiny, the same four effects at 3x, hand adhesion at 10x (eleven datasets, tiny scenes)
     small  every library effect at 1x, 3x and 10x (one seed), 3 null, 1 two-effect, 2 out-of-library
     full   small with 3 seeds, 9 null, 3 two-effect, 6 out-of-library
 The diagnosis sees only the data folder; labels (`<out>/labels`) are read after it answered.
@@ -21,7 +22,7 @@ from crosshand.diagnose import library as lib
 from crosshand.diagnose.benchmark import generate as G
 
 LIBRARY_EFFECTS = ("floor_friction", "damping", "gravity_tilt", "gravity_scale", "hardening",
-                   "rate_dependent_yield", "floor_adhesion", "hand_friction", "time_offset", "extrinsic_offset",
+                   "rate_dependent_yield", "floor_adhesion", "hand_adhesion", "hand_friction", "time_offset", "extrinsic_offset",
                    "depth_bias")
 FRAME_DT = 0.02
 MEASUREMENT_EFFECTS = ("time_offset", "extrinsic_offset", "depth_bias")
@@ -35,12 +36,17 @@ def specs(size: str) -> list[G.DatasetSpec]:
         out.append(G.DatasetSpec("gravity_tilt_10x_s0", 103, hidden=[("gravity_tilt", 10.0)], families=fam2, n_frames=10))
         out.append(G.DatasetSpec("null_s0", 200, families=fam2, n_frames=10))
         return out
-    if size == "tiny":
+    if size in ("tiny", "tiny_levels"):
         for i, e in enumerate(("floor_friction", "damping", "hardening", "gravity_tilt")):
             out.append(G.DatasetSpec(f"{e}_10x_s0", 100 + i, hidden=[(e, 10.0)], families=fam, n_frames=12))
         out.append(G.DatasetSpec("null_s0", 200, families=fam, n_frames=12))
         out.append(G.DatasetSpec("outside_swelling_10x_s0", 300, outside="swelling", outside_level=10.0,
                                  families=fam, n_frames=12))
+        if size == "tiny_levels":
+            for i, e in enumerate(("floor_friction", "damping", "hardening", "gravity_tilt")):
+                out.append(G.DatasetSpec(f"{e}_3x_s0", 150 + i, hidden=[(e, 3.0)], families=fam, n_frames=12))
+            out.append(G.DatasetSpec("hand_adhesion_10x_s0", 104, hidden=[("hand_adhesion", 10.0)], families=fam,
+                                     n_frames=12))
         return out
     seeds = 1 if size == "small" else 3
     for s in range(seeds):
@@ -97,7 +103,9 @@ def attribute_config(size: str):
     if size == "test":
         return AttributeConfig(shortlist=2, iterations=2, numerical=False, max_rounds=2,
                                candidates=["floor_friction", "damping", "gravity_tilt"])
-    return AttributeConfig()
+    # the grid-resolution check compiles a second engine per process and runs 8x the particles at
+    # half the substep: worth it for a user's model, not for every sealed dataset on a CPU
+    return AttributeConfig(numerical_grid=False)
 
 
 def _diagnose(model, files: list[Path], cfg=None) -> tuple[Any, Any, float]:

@@ -60,6 +60,26 @@ def test_hidden_gravity_tilt_is_found_and_its_direction_recovered(dataset):
     assert att.held_out_after < 0.7 * att.held_out_before
 
 
+def test_the_replay_starts_from_a_settled_object(dataset):
+    # the fill is cut half a spacing above the table; settled first (model.settle_time), the
+    # replay's rest frames are at rest: measured 0.005 mm RMS motion after a 0.4 s settle, 0.13 mm
+    # after 0.2 s; unsettled the lattice drops 1.6-2.6 mm in the first two frames
+    from crosshand.diagnose.measured import read_measurement
+    from crosshand.diagnose.replay import Job, Replay
+
+    model, files, _ = dataset
+    assert model.settle_time > 0.0
+    moved = {}
+    for settle in (model.settle_time, 0.0):
+        m = model.copy()
+        m.settle_time = settle
+        rp = Replay(m, [read_measurement(files[0])])
+        x = rp.run([Job(0, 0, 3, {})])[0]
+        rp.close()
+        moved[settle] = float(np.sqrt(np.mean(np.sum((x[1:] - x[0]) ** 2, axis=-1))))
+    assert moved[model.settle_time] < 1e-4 < 5e-4 < moved[0.0], moved
+
+
 def test_a_library_without_the_effect_accepts_nothing(dataset):
     model, files, _ = dataset
     att = _attribute(model, files, ["floor_friction", "hardening"])

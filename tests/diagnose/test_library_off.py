@@ -57,7 +57,7 @@ def test_augmented_model_at_off_values_equals_the_model(ti_backend):
     plain.effects["hand"] = Colliders(shapes=[shape])
     aug = lib.augmented_solver_config(model, {}, [shape])
     assert aug.effects["floor"].mode == "friction" and aug.effects["floor"].friction == 0.0
-    assert {"damping", "adhesion", "hand"} <= set(aug.effects)
+    assert {"damping", "adhesion", "hand_adhesion", "hand"} <= set(aug.effects)
     a = _run(plain, x, path)
     b = _run(aug, x, path)
     # the same float operations in the same order (v * (1 + 0), v * exp(0), a zero impulse): the
@@ -67,6 +67,27 @@ def test_augmented_model_at_off_values_equals_the_model(ti_backend):
     # and a candidate away from its off value does change the motion (the comparison can fail)
     c = _run(aug, x, path, overrides={"floor.friction": 1.0, "damping.rate": 30.0})
     assert np.abs(c - a).max() > 1e-4
+    # the hand's adhesion too: the finger presses, then slides off sideways dragging the bond
+    d = _run(aug, x, path, overrides={"hand_adhesion.traction": 3000.0})
+    assert np.abs(d - a).max() > 1e-4
+
+
+def test_refined_model_is_the_same_world_discretised_finer():
+    model = load_model(MODEL)
+    fine = lib.refined_model(model, 0.5)
+    g, h = model.solver.grid, fine.solver.grid
+    assert h.dx == pytest.approx(g.dx / 2) and fine.solver.dt == pytest.approx(model.solver.dt / 2)
+    assert np.allclose(np.array(h.res) * h.dx, np.array(g.res) * g.dx)          # the same extent
+    assert h.lo == g.lo and h.padding * h.dx == pytest.approx(g.padding * g.dx)  # the same floor height
+    assert fine.particle_spacing == pytest.approx(model.particle_spacing / 2)
+    assert fine.capacity == 8 * model.capacity
+    # the outermost particle centres lie half a spacing inside the body: half a coarse spacing
+    # then, a quarter now, so the surface lies a quarter spacing less far beyond them
+    assert fine.surface == pytest.approx(model.surface - model.particle_spacing / 4)
+    from crosshand.core.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="1 / an integer"):
+        lib.refined_model(model, 0.4)
 
 
 def test_every_candidate_off_value_reproduces_the_configured_values():
@@ -95,11 +116,13 @@ def test_add_writes_the_fitted_effect_into_the_model(tmp_path):
     model = load_model(MODEL)
     new = lib.apply_to_model(model, {"damping.rate": 12.5, "floor.friction": 0.7, "plasticine.E": 6e4,
                                      "gravity.direction": [0.02, 0.0, -1.0], "observe.time_offset": 0.01,
-                                     "hand.friction_scale": 2.0})
+                                     "hand.friction_scale": 2.0, "hand_adhesion.traction": 400.0})
     assert new.solver.effects["damping"].rate == 12.5
     assert new.solver.effects["floor"].mode == "friction" and new.solver.effects["floor"].friction == 0.7
     assert new.solver.materials["plasticine"].E == 6e4
     assert new.hand_friction == pytest.approx(2.0 * model.hand_friction)
+    assert new.solver.effects["hand_adhesion"].traction == 400.0
+    assert new.solver.effects["hand_adhesion"].colliders == "hand"
     assert "damping" not in model.solver.effects          # the input model is untouched
     save_config(new, tmp_path / "m.yaml")
     again = load_model(tmp_path / "m.yaml")
