@@ -19,8 +19,8 @@ def load(model_path: str, data: Sequence[str]):
 
     p = Path(model_path)
     if p.suffix in (".pt", ".pth", ".ckpt"):
-        raise ConfigError(f"{p}: world-model checkpoints are not supported by diagnose yet; give a simulator "
-                          f"model YAML (configs/diagnose/*.yaml)")
+        raise ConfigError(f"{p}: --model takes a simulator model YAML (configs/diagnose/*.yaml); a world-model "
+                          f"checkpoint goes to `crosshand diagnose threeway --world-model`")
     model = load_model(p)
     files: list[Path] = []
     for d in data:

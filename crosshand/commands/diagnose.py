@@ -1,4 +1,4 @@
-"""`crosshand diagnose <compare|localise|attribute|report|add|bench> ...`
+"""`crosshand diagnose <compare|localise|attribute|report|add|threeway|regenerate|bench> ...`
 
 Compare a simulator model with measured episodes (h5, domain=real), localise the excess error,
 attribute it to a missing effect (or say it is unexplained), write an HTML report, add the
@@ -9,12 +9,20 @@ accepted effect to the model config, and run the hidden-effect benchmark. See do
     crosshand diagnose attribute --model configs/diagnose/tiny.yaml --data runs/measured/ --out runs/diag
     crosshand diagnose report    --model configs/diagnose/tiny.yaml --data runs/measured/ --attribution runs/diag/attribution.json --out runs/diag/report.html
     crosshand diagnose add       --model configs/diagnose/tiny.yaml --attribution runs/diag/attribution.json --out runs/diag/model_fixed.yaml
+    crosshand diagnose threeway  --model runs/diag/model_fixed.yaml --world-model runs/train/checkpoints/best.pt --data runs/measured/
+    crosshand diagnose regenerate --model runs/diag/model_fixed.yaml --data runs/measured/ --out runs/regenerated
     crosshand diagnose bench     --size small --out runs/diagnose_bench
+
+threeway: the world model vs the measurements, the simulator vs the measurements and the world model
+vs the simulator, with the reading (a learning error or missing physics); regenerate: the measured
+hand motions replayed through the simulator model as simulated episodes to retrain the world model on.
 """
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+
+import numpy as np
 
 HELP = "compare a model with measurements, find the missing effect, add it, report (and the benchmark)"
 
@@ -37,6 +45,17 @@ def _parser() -> argparse.ArgumentParser:
             q.add_argument("--fitter", default="gauss_newton", choices=["gauss_newton", "cma"])
         if name == "report":
             q.add_argument("--attribution", default=None, help="attribution.json (else attribute runs first)")
+    for name, help_ in (("threeway", "world model vs measurement, simulator vs measurement, world model vs simulator"),
+                        ("regenerate", "simulated episodes of the measured hand motions, for retraining")):
+        q = sub.add_parser(name, help=help_)
+        q.add_argument("--model", required=True, help="simulator model YAML (e.g. the one `add` wrote)")
+        q.add_argument("--data", required=True, nargs="+", help="measured episode files or folders (h5)")
+        q.add_argument("--arch", default="cpu", choices=["auto", "cpu", "cuda"])
+        if name == "threeway":
+            q.add_argument("--world-model", required=True, help="world-model checkpoint (.pt)")
+            q.add_argument("--out", default="runs/diagnose/threeway.json")
+        else:
+            q.add_argument("--out", required=True, help="folder for the simulated episodes")
     a = sub.add_parser("add", help="write the model with the accepted effects and fitted parameters")
     a.add_argument("--model", required=True)
     a.add_argument("--attribution", required=True)
@@ -82,7 +101,29 @@ def main(argv: list[str]) -> int:
 
     model, ms = load(args.model, args.data)
     replay = Replay(model, ms)
+    if args.cmd == "regenerate":
+        from crosshand.diagnose.world_model import regenerate
+
+        paths = regenerate(replay, {}, list(range(len(ms))), Path(args.out))
+        print(f"{len(paths)} simulated episode(s) of {Path(args.model).name} -> {args.out}")
+        return 0
     floor = nf.pooled([nf.estimate(m) for m in ms])
+    if args.cmd == "threeway":
+        from crosshand.diagnose.world_model import three_way
+        from crosshand.learn.checkpoint import load_world_model
+
+        ckpt = Path(args.world_model)
+        if not ckpt.is_file():
+            from crosshand.core.errors import ConfigError
+
+            raise ConfigError(f"{ckpt}: no such world-model checkpoint")
+        wm = load_world_model(ckpt).eval()
+        tw = three_way(replay, {}, wm, list(range(len(ms))), floor.sigma)
+        write_json(Path(args.out), tw.to_json())
+        print(f"world model vs measurement {np.mean(tw.world_model_loss):.2f}, simulator vs measurement "
+              f"{np.mean(tw.simulator_loss):.2f} (x the noise floor squared), world model vs simulator "
+              f"{np.mean(tw.world_model_vs_simulator):.2f} floors: {tw.verdict} -> {args.out}")
+        return 0
     if args.cmd == "compare":
         c = compare(replay, window=args.window, floor=floor)
         s = c.summary()

@@ -23,7 +23,7 @@ def test_missing_model_file(tmp_path):
 def test_checkpoint_model_is_refused_with_the_reason(tmp_path):
     from crosshand.diagnose.session import load
 
-    with pytest.raises(ConfigError, match="checkpoints are not supported"):
+    with pytest.raises(ConfigError, match="threeway --world-model"):
         load(str(tmp_path / "wm.pt"), [str(tmp_path)])
 
 
