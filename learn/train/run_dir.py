@@ -84,9 +84,13 @@ def _resumable(key: str) -> bool:
     return any(key == k or (k.endswith(".") and key.startswith(k)) for k in RESUMABLE_KEYS)
 
 
-def differing_keys(old: dict, new: dict) -> list[str]:
-    """Dotted keys whose values differ between two config dicts, leaving out RESUMABLE_KEYS."""
+def differing_keys(old: dict, new: dict, defaults: dict | None = None) -> list[str]:
+    """Dotted keys whose values differ between two config dicts, leaving out RESUMABLE_KEYS. A key
+    the old config lacks (it was written before the option existed) takes its value from
+    `defaults`: a run folder of an older version stays resumable while the option is left at its default."""
     a, b = flatten(old), flatten(new)
+    for k, v in flatten(defaults or {}).items():
+        a.setdefault(k, v)
     return sorted(k for k in set(a) | set(b) if not _resumable(k) and a.get(k) != b.get(k))
 
 
@@ -96,7 +100,11 @@ def check_same_run(paths: RunPaths, cfg_dict: dict, fingerprint: str, checkpoint
     if paths.config.is_file():
         from crosshand.core.config import read_yaml
 
-        diff = differing_keys(read_yaml(paths.config), cfg_dict)
+        from dataclasses import asdict
+
+        from crosshand.learn.train.config import TrainConfig
+
+        diff = differing_keys(read_yaml(paths.config), cfg_dict, defaults=asdict(TrainConfig()))
         if diff:
             shown = ", ".join(diff[:8]) + (f" and {len(diff) - 8} more" if len(diff) > 8 else "")
             raise ConfigError(f"{paths.root} holds a run with another config (differs in {shown}): use a new "
