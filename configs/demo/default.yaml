@@ -43,10 +43,11 @@ plan:                                  # crosshand plan on configs/plan/tiny.yam
   preset: configs/plan/tiny.yaml
   hand: xhand                          # neither model saw it
   letter: X
-  samples: 24
-  iterations: 3
+  samples: 16
+  iterations: 2
   replans: 3
-  oracle: true                         # also plan with the simulator itself as dynamics: the reference row
+  oracle: false                        # true: also plan with the simulator itself as dynamics (the reference
+                                       # row; ~4 CPU minutes more: 24 x 3 x 3 held all 3 replans on this scene)
   hold_if_worse: true                  # a replan whose best plan is predicted not to help executes nothing
   # the letter as the 1 cm grid can carve it: strokes 30% of the 4 cm slab wide (1.2 cm), pressed
   # 1.5 cm deep; 100 target points like the scene's 100 observed particles
