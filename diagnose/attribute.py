@@ -35,7 +35,7 @@ class AttributeConfig:
     cma_generations: int = 8
     max_rounds: int = 3
     numerical: bool = True          # test the numerical pseudo-effects (substeps, grid)
-    numerical_grid: bool = True     # ... the grid one too (a second compiled engine)
+    numerical_grid: bool = False    # ... the grid one too (a second compiled engine, 16x a replay's work)
     candidates: list[str] | None = None  # restrict the library to these (None: every missing effect)
     unexplained_excess: float = 2.0  # top cell excess over the resting excess above which a residual counts as structured
     unexplained_contrast: float = 1.5  # ... and this many times the median cell

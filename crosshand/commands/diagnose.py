@@ -43,6 +43,8 @@ def _parser() -> argparse.ArgumentParser:
         q.add_argument("--arch", default="cpu", choices=["auto", "cpu", "cuda"])
         if name in ("attribute", "report"):
             q.add_argument("--fitter", default="gauss_newton", choices=["gauss_newton", "cma"])
+            q.add_argument("--no-grid-check", action="store_true",
+                           help="skip the grid-resolution pseudo-effect (a second compiled engine at half the cell)")
         if name == "report":
             q.add_argument("--attribution", default=None, help="attribution.json (else attribute runs first)")
     for name, help_ in (("threeway", "world model vs measurement, simulator vs measurement, world model vs simulator"),
@@ -144,7 +146,7 @@ def main(argv: list[str]) -> int:
     from crosshand.diagnose.attribute import AttributeConfig, attribute
 
     if args.cmd == "attribute":
-        att = attribute(replay, floor, AttributeConfig(fitter=args.fitter))
+        att = attribute(replay, floor, AttributeConfig(fitter=args.fitter, numerical_grid=not args.no_grid_check))
         out = Path(args.out or "runs/diagnose") / "attribution.json"
         write_json(out, att.to_json())
         print(f"{att.answer} -> {out}")
@@ -157,7 +159,7 @@ def main(argv: list[str]) -> int:
         att_json = read_attribution(args.attribution)
         att = _AttributionView(att_json)
     else:
-        att = attribute(replay, floor, AttributeConfig(fitter=args.fitter))
+        att = attribute(replay, floor, AttributeConfig(fitter=args.fitter, numerical_grid=not args.no_grid_check))
         att_json = jsonable(att.to_json())
     before = compare(replay, params=_base_params(att_json), window=args.window, floor=floor)
     after = compare(replay, params=att_json["final_overrides"], window=0, floor=floor) if att_json["accepted"] else None
