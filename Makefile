@@ -20,8 +20,12 @@ demo: $(STAMP)
 # Default tier: unit, parity and smoke tests on CPU (slow/gpu/hardware excluded by pytest.ini).
 # Kernels compiled without Taichi's advanced optimisation: the tier compiles dozens of solver
 # variants on a cold cache and steps each briefly (cold compile ~0.3x, bench/compile.py).
+# Two pytest-xdist workers: run one after the other, the tests keep about one of two cores busy
+# (mostly single-threaded kernel compiles); tests/conftest.py keeps the modules that build one
+# solver model on one worker. Without pytest-xdist installed the tier runs in one process.
+TEST_WORKERS ?= -n 2 --dist loadfile
 test: $(STAMP)
-	CROSSHAND_TI_FAST_COMPILE=1 $(BIN)/python -m pytest -q
+	CROSSHAND_TI_FAST_COMPILE=1 $(BIN)/python -m pytest -q $$($(BIN)/python -c "import xdist" 2>/dev/null && echo "$(TEST_WORKERS)")
 
 # Everything that can run here, slow physics validations included, kernels compiled as in production.
 test-all: $(STAMP)
