@@ -14,6 +14,17 @@ from crosshand.sim.materials.contract import check_material_contract, evaluate_u
 
 SOLIDS = [FixedCorotated(E=1e5, nu=0.3), VonMises(E=2e5, nu=0.3, yield_stress=5e3, hardening=1e4),
           DruckerPrager(E=3.5e5, nu=0.3, friction_angle=30.0)]
+FLUID = WeaklyCompressibleFluid(bulk_modulus=1e5, viscosity=0.5)
+_CHECKED: dict[int, object] = {}
+
+
+def _checked(material, n: int = 4):
+    """check_material_contract once per config object of this module, its built copy shared by the
+    closed-form tests below: each built copy compiles its own evaluation kernel, and evaluating a
+    copy changes none of its parameters. (Run alone, a test checks the contract itself.)"""
+    if id(material) not in _CHECKED:
+        _CHECKED[id(material)] = check_material_contract(material, n=n)
+    return _CHECKED[id(material)]
 
 
 @pytest.mark.parametrize("key", MATERIALS.keys())
@@ -22,8 +33,8 @@ def test_every_registered_material_passes_the_contract(ti_backend, key):
 
 
 def test_contract_with_non_default_parameters(ti_backend):
-    for m in SOLIDS + [WeaklyCompressibleFluid(bulk_modulus=1e5, viscosity=0.5)]:
-        check_material_contract(m, n=16)
+    for m in SOLIDS + [FLUID]:
+        _CHECKED[id(m)] = check_material_contract(m, n=16)
 
 
 def _hooke(eps, E, nu):
@@ -39,14 +50,14 @@ def test_small_strain_is_hookes_law(ti_backend):
     eps = 0.5 * (A + A.transpose(0, 2, 1))
     eps_dp = eps - 3e-3 * np.eye(3)  # sand: compressed, inside the cone
     for m, e in ((SOLIDS[0], eps), (SOLIDS[1], eps), (SOLIDS[2], eps_dp)):
-        mb = check_material_contract(m, n=4)
+        mb = _checked(m)
         _, _, tau = evaluate_update(mb, np.eye(3) + e)
         want = _hooke(e, m.E, m.nu)
         assert np.abs(tau - want).max() < 5e-3 * np.abs(want).max(), type(m).__name__
 
 
 def test_von_mises_yield_surface_and_hardening(ti_backend):
-    m = check_material_contract(SOLIDS[1], n=4)
+    m = _checked(SOLIDS[1])
     rng = np.random.default_rng(2)
     F = random_strains(256, rng, 0.2)
     Jp0 = rng.uniform(0, 0.1, 256).astype(np.float32)
@@ -99,7 +110,7 @@ def test_von_mises_rate_dependent_yield_plateaus_at_overstress(ti_backend, rate,
     assert _uniaxial_flow_stress(viscous, rate, dt) == pytest.approx(5e3 + eta * rate, rel=5e-3)
 
 def test_drucker_prager_cone_and_tip(ti_backend):
-    m = check_material_contract(SOLIDS[2], n=4)
+    m = _checked(SOLIDS[2])
     # tension: sand carries none (cone tip: stress-free, F a pure rotation)
     R = random_rotations(8, np.random.default_rng(3))
     F_t = R @ np.diag([1.05, 1.02, 1.01])
@@ -118,7 +129,7 @@ def test_drucker_prager_cone_and_tip(ti_backend):
 
 
 def test_fluid_equation_of_state_and_viscosity(ti_backend):
-    m = check_material_contract(WeaklyCompressibleFluid(bulk_modulus=1e5, viscosity=0.5), n=4)
+    m = _checked(FLUID)
     J = np.array([0.9, 1.0, 1.1])
     F = (J ** (1 / 3))[:, None, None] * np.eye(3)
     F = random_rotations(3, np.random.default_rng(4)) @ F  # any shear memory is discarded
