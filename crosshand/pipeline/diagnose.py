@@ -172,8 +172,7 @@ def run(ctx: Context) -> StepResult:
     outside = interval_misses(jsonable(att.accepted), truth)
     if outside:
         res.notes.append("The hidden value lies outside the fit's own interval (" + "; ".join(outside) + "): the "
-                         "effect is named, its size is not measured; the interval is narrower than what the data "
-                         "pin down.")
+                         "effect is named, its size is not measured, and the interval is overconfident.")
     res.notes.append("The RMS before/after is over every episode (calibration ones included); the held-out loss "
                      "is over the held-out episodes only, the fairer figure.")
     for name in ("report.html", "attribution.json", "compare_before.json", "compare_after.json", "localise.json",
