@@ -15,7 +15,7 @@ from crosshand.sim.materials.contract import check_material_contract, evaluate_u
 SOLIDS = [FixedCorotated(E=1e5, nu=0.3), VonMises(E=2e5, nu=0.3, yield_stress=5e3, hardening=1e4),
           DruckerPrager(E=3.5e5, nu=0.3, friction_angle=30.0)]
 FLUID = WeaklyCompressibleFluid(bulk_modulus=1e5, viscosity=0.5)
-_CHECKED: dict[int, object] = {}
+_CHECKED: dict[int, tuple] = {}  # id(config) -> (built copy, its parameters when built)
 
 
 def _checked(material, n: int = 4):
@@ -23,8 +23,12 @@ def _checked(material, n: int = 4):
     closed-form tests below: each built copy compiles its own evaluation kernel, and evaluating a
     copy changes none of its parameters. (Run alone, a test checks the contract itself.)"""
     if id(material) not in _CHECKED:
-        _CHECKED[id(material)] = check_material_contract(material, n=n)
-    return _CHECKED[id(material)]
+        built = check_material_contract(material, n=n)
+        _CHECKED[id(material)] = (built, built.param_table())
+    built, params = _CHECKED[id(material)]
+    for p, v in built.param_table().items():  # shared: no test may have changed its parameters
+        np.testing.assert_array_equal(v, params[p], err_msg=p)
+    return built
 
 
 @pytest.mark.parametrize("key", MATERIALS.keys())
@@ -34,7 +38,8 @@ def test_every_registered_material_passes_the_contract(ti_backend, key):
 
 def test_contract_with_non_default_parameters(ti_backend):
     for m in SOLIDS + [FLUID]:
-        _CHECKED[id(m)] = check_material_contract(m, n=16)
+        built = check_material_contract(m, n=16)
+        _CHECKED[id(m)] = (built, built.param_table())
 
 
 def _hooke(eps, E, nu):
