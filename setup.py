@@ -54,7 +54,7 @@ setup(
         "opencv-python>=4.8,<5",     # ChArUco calibration (sapien needs it too)
     ],
     extras_require={
-        "dev": ["pytest>=8,<10", "pytest-timeout>=2.2,<3"],
+        "dev": ["pytest>=8,<10", "pytest-timeout>=2.2,<3", "pytest-xdist>=3.5,<4"],
         # Robot and camera SDKs, imported only inside their drivers when a driver connects.
         "hardware": ["xarm-python-sdk>=1.13", "pyserial>=3.5", "pyrealsense2>=2.54"],
         # Octree screened Poisson for object perception (a grid Poisson solver is built in).
