@@ -74,7 +74,8 @@ def test_object_particles_are_a_fixed_fps_subset(env):
 # Why not under fast compile: SAPIEN restores the joints exactly, but recomputes the link poses from
 # them, up to 1.2e-7 m away from the poses its integration had reached. The fast-compiled run of this
 # press passes close to a switch in SAPIEN's step: at the 17th replayed physics step a 3e-5 N
-# difference of the lagged MPM reaction moves one joint by 2.4e-5 rad in that one step (a 1e-6 m
+# difference of the lagged MPM reaction moves middle_q2, which the rest pose holds at its lower
+# limit (a unilateral constraint in PhysX), by 2.4e-5 rad in that one step (a 1e-6 m
 # nudge of the restored wrist gives the same jump, 1e-7 m does not). Replays from the restored state
 # agree to 5e-7, and the kernels read nothing out of bounds (ti debug mode gives the same gap).
 @pytest.mark.skipif(fast_compile(), reason="under CROSSHAND_TI_FAST_COMPILE this press passes a switch in SAPIEN's "
