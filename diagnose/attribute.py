@@ -31,6 +31,9 @@ from crosshand.diagnose.replay import Replay
 class AttributeConfig:
     shortlist: int = 3              # candidates fully fitted per round (ranked by the linear pass)
     iterations: int = 2             # Gauss-Newton iterations per fit
+    polish: int = 0                 # further iterations of the accepted fit alone (its parameters and
+                                    # interval; the gates were passed at `iterations`). Off: measured
+                                    # on floor friction it overfits the one push of the calibration split
     fitter: str = "gauss_newton"    # gauss_newton | cma
     cma_generations: int = 8
     max_rounds: int = 3
@@ -238,6 +241,9 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
             break
         d, f, loss_h, loc_c = max(passing, key=lambda x: x[0].figures["held_out_gain"])
         c = library[d.candidate]
+        if cfg.polish > 0 and cfg.fitter == "gauss_newton":
+            f, loss_h, loc_c = _polish(ev, replay, f, loss_h, loc_c, cal, held, floor, cfg, neff["n_eff"],
+                                       len(fit_cur.theta), c, log, rnd + 1)
         accepted.append((c, f.theta[len(fit_cur.theta):]))
         parts_cur, fit_cur, loss_held_cur, loc_cur = f.parts, f, loss_h, loc_c
     answer = _answer(accepted, loc_cur, cfg, numerical)
@@ -253,6 +259,35 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
         localisation_before=loc_before, localisation_after=loc_cur, held_out_before=held_before,
         held_out_after=float(np.sum(loss_held_cur)), n_eff=neff,
         cost={"batched_solves": ev.runs, "scene_frames": ev.scene_frames}, numerical=numerical)
+
+
+def _polish(ev: Evaluator, replay: Replay, f: FitResult, loss_h: np.ndarray, loc_c: dict, cal: list[int],
+            held: list[int], floor: NoiseFloor, cfg: AttributeConfig, n_eff: float, p_cur: int, c: lib.Candidate,
+            log: list[dict[str, Any]], rnd: int) -> tuple[FitResult, np.ndarray, dict]:
+    """Further Gauss-Newton iterations of the accepted fit alone (AttributeConfig.polish; off by
+    default). The decision stands; its record gets the polished parameters, interval and held-out
+    loss. Measured on the tiny floor-friction dataset (true mu 0.558): two iterations 0.525
+    [0.496, 0.555], three more 0.669 [0.626, 0.712] with a lower calibration loss: the calibration
+    split holds one push-slide (presses do not see the floor's friction), whose own optimum with
+    the base refit is not the truth; the Gauss-Newton interval (residual variance, n / n_eff)
+    does not hold that episode-to-episode spread."""
+    pf = gauss_newton(ev, [f.parts], [f.theta], cal, cfg.polish)[0]
+    if not pf.loss < f.loss:
+        return f, loss_h, loc_c
+    hr = ev.per_frame([pf.parts.overrides(pf.theta)], held)[0]
+    new_loss_h = ev.episode_losses(hr)
+    cov = pf.covariance(n_eff)
+    idx = list(range(p_cur, p_cur + c.k))
+    s = np.sqrt(np.maximum(np.diag(cov)[idx], 0.0))
+    th = pf.theta[idx]
+    z = cfg.gates.interval_z
+    entry = next(x for x in log if x["candidate"] == c.name and x.get("round") == rnd and x["accepted"])
+    entry.update({"theta_before_polish": entry.get("theta"), "interval_before_polish": entry.get("interval"),
+                  "theta": th.tolist(), "interval": [(th - z * s).tolist(), (th + z * s).tolist()],
+                  "polish_iterations": cfg.polish, "calibration_loss_polished": pf.loss,
+                  "held_out_loss_polished": float(np.sum(new_loss_h)),
+                  "parameters": {p.name: float(t) for p, t in zip(c.params, th)}})
+    return pf, new_loss_h, localise(_comparison(replay, held, hr, floor), replay.floor_z)
 
 
 def _numerical(ev: Evaluator, replay: Replay, parts: Parts, fit: FitResult, held: list[int],

@@ -37,8 +37,10 @@ def _attribute(model, files, candidates):
     from crosshand.diagnose.attribute import AttributeConfig
     from crosshand.diagnose.benchmark.run import _diagnose
 
+    # polish=0: the accepted fit is not iterated further (minutes on two shared cores; measured in
+    # docs/diagnose.md on the floor-friction dataset)
     cfg = AttributeConfig(shortlist=len(candidates), iterations=2, numerical=False, max_rounds=1,
-                          candidates=candidates)
+                          candidates=candidates, polish=0)
     att, rp, _ = _diagnose(model, files, cfg)
     rp.close()
     return att
