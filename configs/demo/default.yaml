@@ -50,8 +50,10 @@ plan:                                  # crosshand plan on configs/plan/tiny.yam
                                        # row; ~4 CPU minutes more: 24 x 3 x 3 held all 3 replans on this scene)
   hold_if_worse: true                  # a replan whose best plan is predicted not to help executes nothing
   # the letter as the 1 cm grid can carve it: strokes 30% of the 4 cm slab wide (1.2 cm), pressed
-  # 1.5 cm deep; 100 target points like the scene's 100 observed particles
-  overrides: [target.stroke_width=0.3, target.depth=0.015, target.n_points=100]
+  # 1.5 cm deep; 100 target points like the scene's 100 observed particles; the slab 2.7 cm high,
+  # so its top layer sits where the settled dough's top particles do (26 mm; at 3 cm every press
+  # moved the dough away from the target's top)
+  overrides: [target.stroke_width=0.3, target.depth=0.015, target.n_points=100, target.height=0.027]
 diagnose:
   model: configs/demo/diagnose_model.yaml
   window: 4
