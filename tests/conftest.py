@@ -35,6 +35,17 @@ SHARED_MODEL_MODULES = {
 }
 _GROUP_OF_MODULE = {m: g for g, mods in SHARED_MODEL_MODULES.items() for m in mods}
 
+# The longest units of work, longest first (per-unit wall time of a cold `make test`,
+# docs/benchmarks.md). They are handed out before all others, so the two workers do not end with
+# one of them alone on a long module while the other idles (longest-first scheduling); units not
+# listed follow in xdist's own order. A stale list costs only balance, never a test.
+LONGEST_FIRST = ("plasticine_tiny", "lab_config", "tests/sim/materials/test_materials_contract.py",
+                 "tests/learn/test_learn_ddp.py", "tests/diagnose/test_fast_benchmark.py",
+                 "tests/learn/test_learn_train.py", "tests/sim/effects/colliders/test_colliders_physics.py",
+                 "tests/sim/generate/test_generate.py", "tests/learn/test_learn_sweep.py",
+                 "tests/sim/effects/colliders/test_colliders_config.py", "tests/sim/effects/test_effects_walls.py",
+                 "tests/learn/test_learn_model.py", "tests/robots/test_procedural_hands.py")
+
 
 @pytest.hookimpl(optionalhook=True)  # a pytest-xdist hook: ignored where xdist is not installed
 def pytest_xdist_make_scheduler(config, log):
@@ -46,13 +57,23 @@ def pytest_xdist_make_scheduler(config, log):
 
     class SharedModelScheduling(LoadFileScheduling):
         def _split_scope(self, nodeid: str) -> str:
-            module = nodeid.split("::", 1)[0]
-            return _GROUP_OF_MODULE.get(module, module)
+            return _unit_of(nodeid)
 
+    # units in collection order, which pytest_collection_modifyitems sorts longest first (xdist's
+    # default orders them by test count, which puts a module of three long tests last)
+    config.option.loadscopereorder = False
     return SharedModelScheduling(config, log)
 
 
+def _unit_of(nodeid: str) -> str:
+    """The unit of work of a test: its SHARED_MODEL_MODULES group, else its module."""
+    module = nodeid.split("::", 1)[0]
+    return _GROUP_OF_MODULE.get(module, module)
+
+
 def pytest_collection_modifyitems(config, items):
+    rank = {unit: i for i, unit in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(_unit_of(item.nodeid), len(rank)))  # stable: the rest keep their order
     if _cuda():
         return
     skip = pytest.mark.skip(reason="needs CUDA")
