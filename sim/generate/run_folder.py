@@ -100,16 +100,11 @@ def refuse_changed_hands(recorded: Path, digests: dict[str, str], folder: Path, 
     particles, primitives, URDF or meshes), so new episodes would not be of the hand the old ones
     are. A hand the file does not list (a folder from before digests were recorded, or a hand new to
     the run: its config difference is reported by the config check) is not refused here."""
-    import yaml
+    from crosshand.core.config import read_yaml
 
     if not recorded.is_file():
         return
-    try:
-        old = yaml.safe_load(recorded.read_text()) or {}
-    except yaml.YAMLError as e:
-        raise ConfigError(f"{recorded}: unreadable ({e}); the folder's hand models cannot be checked, {hint}") from None
-    if not isinstance(old, dict):
-        raise ConfigError(f"{recorded}: expected a mapping of hand uid -> digest; {hint}")
+    old = read_yaml(recorded)  # a damaged record is a ConfigError naming the file
     changed = sorted(uid for uid, d in digests.items() if uid in old and old[uid] != d)
     if changed:
         raise ConfigError(f"{folder} was written with other hand models of {', '.join(changed)} (their description, "
@@ -122,7 +117,7 @@ def hand_models_text(recorded: Path, digests: dict[str, str]) -> str:
     updated with this run's."""
     import yaml
 
-    old = {}
-    if recorded.is_file():
-        old = yaml.safe_load(recorded.read_text()) or {}
+    from crosshand.core.config import read_yaml
+
+    old = read_yaml(recorded) if recorded.is_file() else {}
     return yaml.safe_dump({**old, **digests}, sort_keys=True)

@@ -55,5 +55,8 @@ def test_the_record_check_itself(tmp_path):
     with pytest.raises(ConfigError, match="other hand models of b"):
         refuse_changed_hands(rec, {"a": "x", "b": "w"}, tmp_path, "hint")
     rec.write_text("a: [unclosed")
-    with pytest.raises(ConfigError, match="unreadable"):
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        refuse_changed_hands(rec, {"a": "x"}, tmp_path, "hint")
+    rec.write_text("- a list, not a mapping\n")
+    with pytest.raises(ConfigError, match="must be a mapping"):
         refuse_changed_hands(rec, {"a": "x"}, tmp_path, "hint")
