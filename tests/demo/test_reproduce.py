@@ -3,23 +3,16 @@ kept), and at toy scale (synthetic pushing data, seconds per trial) it drives bo
 finished tables."""
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import pytest
 
 from crosshand.core.paths import REPO_ROOT
-
-
-def _module():
-    spec = importlib.util.spec_from_file_location("reproduce", REPO_ROOT / "bench" / "reproduce.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from support.bench_script import load_bench_script
 
 
 def test_sections_are_replaced_in_place_and_other_text_is_kept(tmp_path):
-    rp = _module()
+    rp = load_bench_script("reproduce")
     f = tmp_path / "results.md"
     f.write_text("# Results\n\nhand-written intro\n\n<!-- reproduce:fig2 -->\nold fig2\n<!-- /reproduce:fig2 -->\n\ntail text\n")
     rp.write_sections(f, {"fig2": "## Fig. 2\nnew fig2", "fig4": "## Fig. 4\nfirst fig4"})
@@ -33,7 +26,7 @@ def test_sections_are_replaced_in_place_and_other_text_is_kept(tmp_path):
 
 
 def test_table1_needs_the_cotraining_sweep(tmp_path):
-    rp = _module()
+    rp = load_bench_script("reproduce")
     with pytest.raises(SystemExit, match="run fig4 first"):
         rp.main(["--scale", "small", "--only", "table1", "--out", str(tmp_path), "--dry-run"])
 
@@ -41,7 +34,7 @@ def test_table1_needs_the_cotraining_sweep(tmp_path):
 @pytest.mark.slow
 def test_toy_scale_drives_both_sweeps_to_tables(tmp_path, monkeypatch):
     monkeypatch.chdir(REPO_ROOT)
-    rp = _module()
+    rp = load_bench_script("reproduce")
     results = tmp_path / "results.md"
     assert rp.main(["--scale", "toy", "--out", str(tmp_path / "work"), "--only", "fig2", "fig4",
                     "--results", str(results)]) == 0

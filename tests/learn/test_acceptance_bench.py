@@ -1,21 +1,13 @@
 """bench/acceptance.py: its section of a shared results file, and the ablation rows."""
 from __future__ import annotations
 
-import importlib.util
 import types
 
-from crosshand.core.paths import REPO_ROOT
-
-
-def _bench():
-    spec = importlib.util.spec_from_file_location("acceptance_bench", REPO_ROOT / "bench" / "acceptance.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from support.bench_script import load_bench_script
 
 
 def test_the_section_is_written_between_markers_and_the_rest_kept(tmp_path):
-    a = _bench()
+    a = load_bench_script("acceptance")
     out = tmp_path / "results.md"
     a.write_section(out, "# acceptance v1\n")  # a missing file is created
     assert out.read_text() == f"{a.SECTION_BEGIN}\n# acceptance v1\n{a.SECTION_END}\n"
@@ -32,7 +24,7 @@ def test_the_section_is_written_between_markers_and_the_rest_kept(tmp_path):
 
 
 def test_variants_are_rows_of_the_task_preset_with_their_overrides():
-    a = _bench()
+    a = load_bench_script("acceptance")
     args = types.SimpleNamespace(models=["ours"], variant=[["unroll3", "loss.unroll=3"], ["both", "a=1", "b=2"]])
     table = a.model_table(args)
     assert list(table) == ["ours", "unroll3", "both"]
@@ -46,7 +38,7 @@ def test_paired_difference_cancels_the_shared_episode_spread():
     the two unpaired means would carry the whole spread; a missing value drops its episode."""
     import numpy as np
 
-    a = _bench()
+    a = load_bench_script("acceptance")
     base = [1e-3, 5e-2, 2e-1, 1e-2]
     mine = [v - 1e-3 for v in base]
     d = a.paired_difference(mine, base)
@@ -69,7 +61,7 @@ def _run(rows: dict, first_frame: int = 1, steps: int = 300) -> dict:
 def test_merge_unions_the_model_rows_and_keeps_the_baselines_last():
     import pytest
 
-    a = _bench()
+    a = load_bench_script("acceptance")
     m = a.merge_results([_run({"ours": 1.0, "nothing moves": 3.0}), _run({"DPI-Net config": 2.0, "nothing moves": 3.0})],
                         ["x.json", "y.json"])
     preds = m["runs"]["push/b"]["eval"]["predictors"]
