@@ -220,6 +220,29 @@ def plane_strain_repose(phi_deg: np.ndarray) -> np.ndarray:
     return np.degrees(np.arctan(6.0 * s / (3.0 - s) / np.sqrt(3.0)))
 
 
+def sand_collapse_slopes(phis: np.ndarray, duration: float, overrides: tuple[str, ...] = (),
+                         drag: float | None = None, label: str = "SLOPES") -> np.ndarray:
+    """Deposit slopes [deg] of the configs/sim/sand_column.yaml collapse on a rough floor (mu = 2,
+    so the base cannot slide), one batched scene per friction angle in `phis`, after `duration`
+    seconds; `drag` [1/s] adds a Damping effect (a quasi-static collapse)."""
+    from crosshand.sim.mpm.solver import Solver
+    from crosshand.sim.scene import build_state, load_scene_config
+
+    cfg = load_scene_config(REPO_ROOT / "configs" / "sim" / "sand_column.yaml",
+                            [f"batch={len(phis)}", "effects.floor.friction=2.0", *overrides])
+    if drag is not None:
+        cfg.effects["drag"] = Damping(rate=drag)
+    st = build_state(cfg)
+    s = Solver(cfg, batch=len(phis), n_particles=st.n_particles)
+    s.set_param("sand.friction_angle", phis)
+    s.set_state(st)
+    s.step(int(duration / cfg.dt))
+    out = s.get_state()
+    slopes = np.array([deposit_slope(out.x[b][out.active[b]], cfg.grid.dx) for b in range(len(phis))])
+    print(label, dict(zip(phis.tolist(), np.round(slopes, 1).tolist())))
+    return slopes
+
+
 @pytest.mark.slow
 def test_sand_deposit_slope_rises_with_the_friction_angle_up_to_35_deg(ti_backend):
     """Deposit slope of the configs/sim/sand_column.yaml collapse (aspect 1.4, 10 x 14 cells, rough
@@ -235,20 +258,8 @@ def test_sand_deposit_slope_rises_with_the_friction_angle_up_to_35_deg(ti_backen
     and the quasi-static slope at high phi is limited by the resolution and by the stress-free
     (cone-tip) particles, not by the cone: phi = 40 gives 31.0 / 36.9 / 37.5 deg with the column
     5 x 7 / 10 x 14 / 15 x 21 cells wide x high, and 40 and 45 give the same slope."""
-    from crosshand.sim.mpm.solver import Solver
-    from crosshand.sim.scene import build_state, load_scene_config
-
     phis = np.array([20.0, 25.0, 30.0, 35.0, 40.0, 45.0])
-    cfg = load_scene_config(REPO_ROOT / "configs" / "sim" / "sand_column.yaml",
-                            [f"batch={len(phis)}", "effects.floor.friction=2.0"])
-    st = build_state(cfg)
-    s = Solver(cfg, batch=len(phis), n_particles=st.n_particles)
-    s.set_param("sand.friction_angle", phis)
-    s.set_state(st)
-    s.step(int(0.45 / cfg.dt))
-    out = s.get_state()
-    slopes = np.array([deposit_slope(out.x[b][out.active[b]], cfg.grid.dx) for b in range(len(phis))])
-    print("SLOPES", dict(zip(phis.tolist(), np.round(slopes, 1).tolist())))
+    slopes = sand_collapse_slopes(phis, 0.45)
     assert np.all(np.diff(slopes[:4]) >= 2.5), slopes           # measured steps 6.2, 4.2, 3.2 deg
     assert np.all(slopes < phis), slopes
     assert np.all(phis[:3] - slopes[:3] <= 7.0), slopes          # measured 5.2, 4.0, 4.8 deg below
@@ -264,20 +275,7 @@ def test_quasi_static_sand_collapse_stops_near_the_plane_strain_angle(ti_backend
     and at this resolution the slope falls behind from phi ~ 30 deg on, see DruckerPrager), and
     steeper than phi at phi = 20 by > 3 deg: the reference for this model in a quasi-2D channel is
     not phi itself, and a free collapse's flatter deposit is its inertia."""
-    from crosshand.sim.mpm.solver import Solver
-    from crosshand.sim.scene import build_state, load_scene_config
-
     phis = np.array([20.0, 30.0])
-    cfg = load_scene_config(REPO_ROOT / "configs" / "sim" / "sand_column.yaml",
-                            [f"batch={len(phis)}", "effects.floor.friction=2.0", "grid.res=[40, 10, 24]"])
-    cfg.effects["drag"] = Damping(rate=20.0)
-    st = build_state(cfg)
-    s = Solver(cfg, batch=len(phis), n_particles=st.n_particles)
-    s.set_param("sand.friction_angle", phis)
-    s.set_state(st)
-    s.step(int(0.6 / cfg.dt))
-    out = s.get_state()
-    slopes = np.array([deposit_slope(out.x[b][out.active[b]], cfg.grid.dx) for b in range(len(phis))])
-    print("QUASI-STATIC SLOPES", dict(zip(phis.tolist(), np.round(slopes, 1).tolist())))
+    slopes = sand_collapse_slopes(phis, 0.6, ("grid.res=[40, 10, 24]",), drag=20.0, label="QUASI-STATIC SLOPES")
     np.testing.assert_allclose(slopes, plane_strain_repose(phis), atol=4.0)  # measured +2.2, -3.2 deg
     assert slopes[0] > phis[0] + 3.0, slopes
