@@ -42,25 +42,20 @@ def plane_distances(points: np.ndarray, reference: np.ndarray, k: int = K_PLANE,
     """Distance of every point to the plane through its k nearest reference points (PCA).
     leave_one_out: the points are themselves in the reference; each one's own entry (its nearest,
     at distance 0) is skipped."""
-    tree = cKDTree(reference)
-    _, idx = tree.query(points, k=k + 1 if leave_one_out else k)
+    return np.abs(plane_fits(points, reference, k, leave_one_out)[0])
+
+
+def plane_fits(points: np.ndarray, reference: np.ndarray, k: int,
+               leave_one_out: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Signed distance [M] of every point to the plane through its k nearest reference points and
+    the planes' unit normals [M, 3] (leave_one_out as in plane_distances)."""
+    _, idx = cKDTree(reference).query(points, k=k + 1 if leave_one_out else k)
     if leave_one_out:
         idx = idx[:, 1:]
     nb = reference[idx]                       # [M, k, 3]
-    c = nb.mean(axis=1, keepdims=True)
-    _, _, vt = np.linalg.svd(nb - c)
-    normal = vt[:, 2, :]                      # smallest principal direction
-    return np.abs(np.einsum("mi,mi->m", points - c[:, 0], normal))
-
-
-def plane_fits(points: np.ndarray, reference: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Signed distance [M] of every point to the plane through its k nearest reference points and
-    the planes' unit normals [M, 3]."""
-    _, idx = cKDTree(reference).query(points, k=k)
-    nb = reference[idx]
     c = nb.mean(axis=1)
     _, _, vt = np.linalg.svd(nb - c[:, None])
-    normal = vt[:, 2, :]
+    normal = vt[:, 2, :]                      # the direction of least spread
     return np.einsum("mi,mi->m", points - c, normal), normal
 
 
