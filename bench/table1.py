@@ -50,12 +50,10 @@ ROBOT_HANDS = ("ability", "allegro", "leap", "shadow", "shadow_no_forearm", "xha
 
 def ci95(values: list[float]) -> tuple[float, float]:
     """(mean, half-width of the 95 % interval, Student t with n - 1 degrees of freedom); n = 1: nan."""
-    from scipy import stats
+    from crosshand.core.stats import t_half_width
 
     v = np.asarray(values, np.float64)
-    if len(v) < 2:
-        return float(v.mean()), float("nan")
-    return float(v.mean()), float(stats.t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v)))
+    return float(v.mean()), t_half_width(v)
 
 
 # ---- the checkpoints ------------------------------------------------------------------------------

@@ -81,10 +81,10 @@ def reach_interval(env: Any, seeds: int | Sequence[int] = 16, per_seed: int = 4,
 
 def clustered_interval(shares: Sequence[float], per_seed: int) -> dict[str, float]:
     """Mean and 95 % Student-t interval of per-dough shares (reach_interval's doc); n = 1: nan."""
-    from scipy import stats
+    from crosshand.core.stats import t_half_width
 
     v = np.asarray(shares, np.float64)
     n = len(v)
-    hw = float(stats.t.ppf(0.975, n - 1) * v.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan")
+    hw = t_half_width(v)
     m = float(v.mean())
     return {"mean": m, "half_width": hw, "low": m - hw, "high": m + hw, "doughs": n, "draws": n * per_seed}

@@ -78,7 +78,8 @@ def paired_difference(a: dict[str, float], b: dict[str, float]) -> tuple[float, 
     n < 2), n). Both models are scored on the same held-out episodes, so the difference per episode
     removes what the episodes share (how much each one moves): a tighter test than two intervals."""
     import numpy as np
-    from scipy import stats
+
+    from crosshand.core.stats import t_half_width
 
     common = sorted(set(a) & set(b))
     d = np.array([a[k] - b[k] for k in common], np.float64)
@@ -86,7 +87,7 @@ def paired_difference(a: dict[str, float], b: dict[str, float]) -> tuple[float, 
         return math.nan, math.nan, 0
     if len(d) < 2:
         return float(d.mean()), math.nan, 1
-    return float(d.mean()), float(stats.t.ppf(0.975, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d))), len(d)
+    return float(d.mean()), t_half_width(d), len(d)
 
 
 def paired_sentence(diff: tuple[float, float, int], horizon: int) -> str:

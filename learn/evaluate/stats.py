@@ -12,8 +12,9 @@ Interval: t_{0.975, n-1} * std / sqrt(n) over the finite values (0 for a single 
 """
 from __future__ import annotations
 
-import math
 from typing import Sequence
+
+from crosshand.core.stats import t_half_width
 
 
 def mean_ci95(values: Sequence[float | None]) -> tuple[float, float, int]:
@@ -26,9 +27,7 @@ def mean_ci95(values: Sequence[float | None]) -> tuple[float, float, int]:
         return float("nan"), float("nan"), 0
     if n == 1:
         return float(v[0]), 0.0, 1
-    from scipy.stats import t
-
-    return float(v.mean()), float(t.ppf(0.975, n - 1) * v.std(ddof=1) / math.sqrt(n)), n
+    return float(v.mean()), t_half_width(v), n
 
 
 def summarise(values: Sequence[float | None]) -> dict:
