@@ -13,7 +13,7 @@ import os
 import time
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any, Callable
 
 from crosshand.core.config import config_to_yaml, decode_config
 from crosshand.core.errors import ConfigError

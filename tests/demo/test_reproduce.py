@@ -3,7 +3,6 @@ kept), and at toy scale (synthetic pushing data, seconds per trial) it drives bo
 finished tables."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import pytest
 
