@@ -156,9 +156,11 @@ def _recorded_configs(cfg: GenerateConfig) -> list[tuple[Path, str, bool]]:
     return out
 
 
-def check_run_folder(cfg: GenerateConfig) -> None:
+def check_run_folder(cfg: GenerateConfig, digests: dict[str, str] | None = None) -> None:
     """Refuse (ConfigError naming the differing keys) a dataset root or labels folder written by
-    another resolved config, or a root holding episodes without a recorded config. Writes nothing."""
+    another resolved config, a root holding episodes without a recorded config, or one written with
+    other models of its hands (`digests`: hand_digests(cfg), computed here when not given).
+    Writes nothing."""
     import yaml
 
     from crosshand.core.io import completed_episodes
@@ -170,7 +172,8 @@ def check_run_folder(cfg: GenerateConfig) -> None:
     refuse_unrecorded(Path(cfg.out), recorded[0][0], has_episodes, HINT)
     for path, text, show in recorded:
         refuse_other_config(path, yaml.safe_load(text), path.parent, EXECUTION_KEYS, HINT, show_values=show)
-    refuse_changed_hands(Path(cfg.out) / HAND_MODELS_FILE, hand_digests(cfg), Path(cfg.out), HINT)
+    refuse_changed_hands(Path(cfg.out) / HAND_MODELS_FILE, hand_digests(cfg) if digests is None else digests,
+                         Path(cfg.out), HINT)
 
 
 def hand_digests(cfg: GenerateConfig) -> dict[str, str]:
@@ -210,7 +213,8 @@ def run(cfg: GenerateConfig, console: Any = None) -> Summary:
         from crosshand.sim.generate.measured import check_observe_keys
 
         check_observe_keys(list(cfg.domain.prior))
-    check_run_folder(cfg)
+    digests = hand_digests(cfg)   # the hands' models, checked against the folder's record and then recorded
+    check_run_folder(cfg, digests)
     secret, new_secret = resolve_secret(labels_dir(cfg), cfg.domain.secret) if real else ("", False)
     console = console or Console(stderr=True)
     # the run is sure to start: from here on it writes
@@ -224,7 +228,7 @@ def run(cfg: GenerateConfig, console: Any = None) -> Summary:
     for path, text, _ in recorded:
         write_bytes_atomic(path, text.encode())
     hands_file = Path(cfg.out) / HAND_MODELS_FILE
-    write_bytes_atomic(hands_file, hand_models_text(hands_file, hand_digests(cfg)).encode())
+    write_bytes_atomic(hands_file, hand_models_text(hands_file, digests).encode())
     owed = sum(len(u.indices) for u in units)
     summary = Summary(requested=cfg.episodes * len(cfg.hands) * len(cfg.tasks), already_complete=n_done,
                       removed_temp=[str(p) for p in removed], backend=cfg.backend)
