@@ -95,7 +95,7 @@ class WorldModelConfig:
             raise ValueError(f"model.base {self.base!r}; known: {', '.join(BASES)}")
         if self.base in NEEDS_HISTORY and self.history < 1:
             raise ValueError(f"model.base={self.base} needs model.history >= 1 (the last displacement)")
-        if "follows_hand" in self.base and not self.base_contact_distance > 0:
+        if any("follows_hand" in n for n in (self.base, *self.prior_inputs)) and not self.base_contact_distance > 0:
             raise ValueError(f"model.base_contact_distance must be > 0 m, got {self.base_contact_distance}")
         for name in self.prior_inputs:
             if name not in BASES or name == "none":
@@ -104,8 +104,6 @@ class WorldModelConfig:
                 raise ValueError(f"model.prior_inputs: {name!r} is already the base (its displacement is an input)")
             if name in NEEDS_HISTORY and self.history < 1:
                 raise ValueError(f"model.prior_inputs=[{name}] needs model.history >= 1")
-            if "follows_hand" in name and not self.base_contact_distance > 0:
-                raise ValueError(f"model.base_contact_distance must be > 0 m, got {self.base_contact_distance}")
         if len(set(self.prior_inputs)) != len(self.prior_inputs):
             raise ValueError(f"model.prior_inputs names a predictor twice: {self.prior_inputs}")
 
