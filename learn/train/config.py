@@ -28,6 +28,8 @@ class LossConfig:
     sinkhorn_eps: float = 0.0            # entropic blur in normalised squared units; 0: automatic
     unroll: int = 1                      # K > 1: multi-step loss, the mean of K one-step losses along the
                                          # model's own K-step rollout (learn/train/objective.py); simulated data
+    first_step_weight: float = 1.0       # unroll > 1: weight of the first (one-step) loss against each later
+                                         # step's (1: the plain mean; learn/train/objective.py)
 
 
 @dataclass
@@ -66,6 +68,8 @@ class TrainConfig:
             raise ConfigError(str(e)) from None
         if self.loss.unroll < 1:
             raise ConfigError(f"loss.unroll must be >= 1 (1: one-step loss), got {self.loss.unroll}")
+        if not self.loss.first_step_weight > 0:
+            raise ConfigError(f"loss.first_step_weight must be > 0, got {self.loss.first_step_weight}")
         if self.loss.no_correspondence not in NO_CORR_LOSSES:
             raise ConfigError(f"loss.no_correspondence {self.loss.no_correspondence!r}; known: {', '.join(NO_CORR_LOSSES)}")
         if self.optim.batch_size < 1 or self.optim.epochs < 1:

@@ -11,7 +11,9 @@ model's own previous prediction (positions, history, the hand moved by its displ
 the loss is the mean of the K one-step losses, step j scoring the prediction of X_{t+j} against
 the recorded frame. Gradients flow through the fed-back predictions (backpropagation through the
 K steps), so the network is trained on the states its rollouts reach and is penalised for errors
-that grow along them.
+that grow along them. With a first-step weight w (loss.first_step_weight) the mean is weighted,
+(w L_0 + L_1 + ... + L_{K-1}) / (w + K - 1): w > 1 keeps more of the one-step accuracy, which the
+plain mean trades for the later steps (w = 1: the plain mean).
 """
 from __future__ import annotations
 
@@ -64,13 +66,15 @@ def scene_losses(pred_norm: torch.Tensor, b: ParticleBatch, scale: torch.Tensor,
 
 
 def unrolled_loss(net, b: ParticleBatch, scale: torch.Tensor, no_corr: str = "sinkhorn",
-                  sinkhorn_eps: float = 0.0) -> torch.Tensor:
-    """Scalar: the mean over the K steps of the batch-mean scene loss along the model's own rollout
-    (module docstring); K = 1 + len(b.future_obj), the plain one-step loss without futures."""
+                  sinkhorn_eps: float = 0.0, first_step_weight: float = 1.0) -> torch.Tensor:
+    """Scalar: the (first-step weighted) mean over the K steps of the batch-mean scene loss along
+    the model's own rollout (module docstring); K = 1 + len(b.future_obj), the plain one-step loss
+    without futures (the weight then cancels)."""
     pred = net(b)
-    total = scene_losses(pred, b, scale, no_corr, sinkhorn_eps)[0].mean()
+    first = scene_losses(pred, b, scale, no_corr, sinkhorn_eps)[0].mean()
     if b.future_obj is None:
-        return total
+        return first
+    total = first * first_step_weight
     steps = b.future_obj.shape[0]
     cur = b
     for j in range(steps):
@@ -84,4 +88,4 @@ def unrolled_loss(net, b: ParticleBatch, scale: torch.Tensor, no_corr: str = "si
                           obj_prior=None)
         pred = net(cur)
         total = total + scene_losses(pred, cur, scale, no_corr, sinkhorn_eps)[0].mean()
-    return total / (steps + 1)
+    return total / (steps + first_step_weight)

@@ -164,7 +164,8 @@ def _train_epoch(run: _Run, epoch: int, bar) -> tuple[float, float, int]:
 
 def _loss(net, model: ParticleWorldModel, b, cfg: TrainConfig, device: torch.device) -> torch.Tensor:
     with _amp_context(device, cfg.amp):
-        return unrolled_loss(net, b, model.obj_disp_scale, cfg.loss.no_correspondence, cfg.loss.sinkhorn_eps)
+        return unrolled_loss(net, b, model.obj_disp_scale, cfg.loss.no_correspondence, cfg.loss.sinkhorn_eps,
+                             cfg.loss.first_step_weight)
 
 
 def _early_stopping(run: _Run, val: dict, train_loss: float) -> tuple[bool, bool]:

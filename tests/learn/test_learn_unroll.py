@@ -80,6 +80,11 @@ def test_unrolled_loss_is_the_mean_of_one_step_losses_along_the_own_rollout():
     # the hand positions differ by float32 rounding (file frame vs frame + displacement, ~0.1 m);
     # through the network that is far below the 1e-6 relative bound used here (measured ~1e-12)
     assert abs(got.item() - want.item()) <= 1e-6 * want.item()
+    # a first-step weight w: (w L_0 + L_1 + L_2) / (w + 2), the same per-step losses (same bound)
+    weighted = unrolled_loss(m, b, m.obj_disp_scale, "chamfer", first_step_weight=3.0)
+    want_w = (3.0 * losses[0] + losses[1] + losses[2]) / 5.0
+    assert abs(weighted.item() - want_w.item()) <= 1e-6 * want_w.item()
+    assert abs(weighted.item() - want.item()) > 1e-3 * want.item()  # the weight changes the value
     # not the one-step loss, and not the loss of rollouts on the recorded states (teacher forcing)
     one_step = scene_losses(m(b), b, m.obj_disp_scale, "chamfer")[0].mean()
     assert abs(got.item() - one_step.item()) > 1e-3 * want.item()
@@ -153,4 +158,7 @@ def test_noise_is_training_only_and_options_are_checked():
     tc = TrainConfig(data=DataConfig(sources=[SourceConfig(path="mem")]))
     tc.loss.unroll = 0
     with pytest.raises(ConfigError, match="loss.unroll"):
+        tc.validate()
+    tc.loss.unroll, tc.loss.first_step_weight = 3, 0.0
+    with pytest.raises(ConfigError, match="loss.first_step_weight"):
         tc.validate()
