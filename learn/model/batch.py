@@ -26,7 +26,7 @@ class ParticleBatch:
     future_hand_disp [K-1, Nh, 3] m   optional (multi-step training): hand displacements of the
                                steps after this one
     future_obj [K-1, No, 3] m  optional (multi-step training): object particles at t+2 .. t+K
-    obj_base [No, 3] m         optional: the model's base displacement (physics_prior.py), set by the
+    obj_base [No, 3] m         optional: the model's base displacement (physics_prior.py; a gated base: [No, 6], its two candidates), set by the
                                model itself so that its features and its output use one computation
     obj_prior [No, 3k] m       optional: displacements of the model's prior_inputs predictors, set by the model
     meta                       per scene dicts (embodiment, domain, episode, t) for evaluation

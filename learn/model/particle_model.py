@@ -52,7 +52,8 @@ from crosshand.learn.model.batch import ParticleBatch
 from crosshand.learn.model.clusters import clusters_torch, global_cluster_ids
 from crosshand.learn.model.graph_net import Graph, GraphNetConfig, Hierarchy, PropagationNetwork
 from crosshand.learn.model.neighbors import all_pairs_within, radius_edges
-from crosshand.learn.model.physics_prior import BASES, NEEDS_HISTORY, base_displacement, rigid_projection
+from crosshand.learn.model.physics_prior import (BASES, GATED, NEEDS_HISTORY, base_displacement, gated_base,
+                                                 rigid_projection)
 
 FEATURE_SPEC_VERSION = 2  # 2: hand nodes skip the node update
 
@@ -75,7 +76,8 @@ class WorldModelConfig:
     neighbor_backend: str = "auto"  # auto (kdtree on CPU, dense on GPU) | kdtree | dense
     base: str = "none"            # residual on a simple-physics predictor (physics_prior.py): none |
                                   # constant_velocity | follows_hand | follows_hand_rigid |
-                                  # velocity_or_follows_hand | velocity_or_follows_hand_rigid
+                                  # velocity_or_follows_hand | velocity_or_follows_hand_rigid |
+                                  # gated_velocity_follows_hand | gated_velocity_follows_hand_rigid
     base_contact_distance: float = 0.01  # m, contact of the follows-hand bases
     rigid_projection: bool = False  # project the prediction onto a rigid motion (rigid objects)
     prior_inputs: list[str] = field(default_factory=list)  # further simple-physics predictors whose
@@ -114,13 +116,16 @@ def feature_spec(cfg: WorldModelConfig) -> dict:
     node += [f"obj_disp_{k}_{a}/s_o" for k in range(1, cfg.history + 1) for a in "xyz"]
     if cfg.floor_feature:
         node.append("height_above_floor/radius_object (clipped to [0, 1])")
-    if cfg.base != "none":
+    if cfg.base in GATED:  # the two candidates the gate blends
+        node += [f"base_{c}_disp_{a}/s_o" for c in ("velocity", "follows_hand") for a in "xyz"]
+    elif cfg.base != "none":
         node += [f"base_disp_{a}/s_o" for a in "xyz"]
     node += [f"{name}_disp_{a}/s_o" for name in cfg.prior_inputs for a in "xyz"]
     edge = ["dx/r", "dy/r", "dz/r", "|d|/r", "dx_next/r", "dy_next/r", "dz_next/r", "is_object_object", "is_hand_object"]
     hier = ["dx/radius_object", "dy/radius_object", "dz/radius_object", "|d|/radius_object"]
     spec = {"version": FEATURE_SPEC_VERSION, "node": node, "edge": edge, "hierarchy": hier,
-            "output": ["obj_disp_x/s_o", "obj_disp_y/s_o", "obj_disp_z/s_o"],
+            "output": ["obj_disp_x/s_o", "obj_disp_y/s_o", "obj_disp_z/s_o"]
+            + (["gate_logit (sigmoid: weight of the velocity candidate)"] if cfg.base in GATED else []),
             "relations": {"object_object": "radius_object, no self loops",
                           "hand_object": "radius_hand from the hand's next position"}}
     if cfg.base != "none" or cfg.rigid_projection or cfg.prior_inputs:  # only then: earlier specs stay equal
@@ -139,7 +144,7 @@ class ParticleWorldModel(nn.Module):
         self.cfg = cfg
         spec = feature_spec(cfg)
         self.gn_cfg = GraphNetConfig(node_in=len(spec["node"]), edge_in=len(spec["edge"]), hier_in=len(spec["hierarchy"]),
-                                     out_dim=3, hidden=cfg.hidden, pre_steps=cfg.pre_steps,
+                                     out_dim=len(spec["output"]), hidden=cfg.hidden, pre_steps=cfg.pre_steps,
                                      cluster_steps=cfg.cluster_steps, post_steps=cfg.post_steps,
                                      hierarchical=cfg.hierarchical, layer_norm=cfg.layer_norm)
         self.net = PropagationNetwork(self.gn_cfg)
@@ -207,7 +212,8 @@ class ParticleWorldModel(nn.Module):
             parts.append(((z - cfg.floor_z) / cfg.radius_object).clamp(0.0, 1.0))
         if cfg.base != "none":  # the network sees the guess it corrects (e.g. to scale it down under friction)
             base = b.obj_base if b.obj_base is not None else self.base_displacement(b)
-            parts.append(torch.cat([base.to(dt) / self.obj_disp_scale, torch.zeros(Nh, 3, device=dev, dtype=dt)]))
+            parts.append(torch.cat([base.to(dt) / self.obj_disp_scale,
+                                    torch.zeros(Nh, base.shape[1], device=dev, dtype=dt)]))
         if cfg.prior_inputs:
             prior = b.obj_prior if b.obj_prior is not None else self.prior_input_displacements(b)
             parts.append(torch.cat([prior.to(dt) / self.obj_disp_scale,
@@ -220,7 +226,8 @@ class ParticleWorldModel(nn.Module):
                           for name in self.cfg.prior_inputs], 1)
 
     def base_displacement(self, b: ParticleBatch) -> torch.Tensor | None:
-        """[No, 3] m: the base predictor's displacement (None without a base)."""
+        """[No, 3] m: the base predictor's displacement (None without a base; a gated base: its
+        two candidates [No, 6], blended by the network's gate in with_prior)."""
         return base_displacement(self.cfg.base, b, self.cfg.base_contact_distance, self.cfg.neighbor_backend)
 
     def _hierarchy(self, b: ParticleBatch) -> Hierarchy:
@@ -264,15 +271,18 @@ class ParticleWorldModel(nn.Module):
         return self.with_prior(b, raw)
 
     def with_prior(self, b: ParticleBatch, raw: torch.Tensor) -> torch.Tensor:
-        """The network's output [No, 3] (normalised) with the base displacement added and the rigid
-        projection applied (physics_prior.py); unchanged when neither is configured."""
+        """The network's output [No, 3] (normalised; [No, 4] with a gated base, the last column the
+        gate's logit) with the base displacement added and the rigid projection applied
+        (physics_prior.py); unchanged when neither is configured."""
         cfg = self.cfg
         if cfg.base == "none" and not cfg.rigid_projection:
             return raw
         dt = torch.promote_types(raw.dtype, torch.float32)  # bfloat16 under AMP is summed in float32
         s = self.obj_disp_scale.to(dt)
-        d = raw.to(dt) * s
         base = b.obj_base if b.obj_base is not None else self.base_displacement(b)
+        if cfg.base in GATED:  # the fourth output is the gate's logit
+            base, raw = gated_base(base.to(dt), raw[:, 3:4]), raw[:, :3]
+        d = raw.to(dt) * s
         if base is not None:
             d = d + base.to(dt)
         if cfg.rigid_projection:

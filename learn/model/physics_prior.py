@@ -22,6 +22,13 @@ bases are the evaluation's baselines
                          in contact (per particle; rigid: the whole scene), the object's last
                          displacement elsewhere: a free particle keeps its velocity, a touched one
                          goes with the hand (history >= 1).
+* ``gated_velocity_follows_hand`` (and ``..._rigid``) a learned blend of the two, per particle:
+                         base = g * (last displacement) + (1 - g) * (follows-hand displacement),
+                         g = sigmoid(z) with z a fourth output of the network. Where the hard
+                         switch above trusts the contact test, the gate learns how much each
+                         particle keeps its velocity (a box sliding on after a push, the touched
+                         corner of one that the hand only grazes). Both candidates are node
+                         inputs (six columns), so the gate sees what it chooses between.
 
 Rigid projection (``WorldModelConfig.rigid_projection``, for rigid objects). The predicted
 displacement field d_i at particle positions p_i (centroid c, r_i = p_i - c) is replaced by the
@@ -42,9 +49,10 @@ import torch
 
 from crosshand.learn.model.neighbors import radius_edges
 
+GATED = ("gated_velocity_follows_hand", "gated_velocity_follows_hand_rigid")
 BASES = ("none", "constant_velocity", "follows_hand", "follows_hand_rigid", "velocity_or_follows_hand",
-         "velocity_or_follows_hand_rigid")
-NEEDS_HISTORY = ("constant_velocity", "velocity_or_follows_hand", "velocity_or_follows_hand_rigid")
+         "velocity_or_follows_hand_rigid") + GATED
+NEEDS_HISTORY = ("constant_velocity", "velocity_or_follows_hand", "velocity_or_follows_hand_rigid") + GATED
 
 
 def _scatter_mean(v: torch.Tensor, index: torch.Tensor, n: int) -> torch.Tensor:
@@ -80,9 +88,18 @@ def follows_hand_displacement(obj_pos: torch.Tensor, obj_batch: torch.Tensor, ha
 
 
 def base_displacement(base: str, b, contact_distance: float, backend: str = "auto") -> torch.Tensor | None:
-    """[No, 3] m displacement of base predictor `base` on ParticleBatch b (None for "none")."""
+    """[No, 3] m displacement of base predictor `base` on ParticleBatch b (None for "none"); for a
+    gated base [No, 6] m, its two candidates side by side (last displacement, follows the hand),
+    which `gated_base` blends."""
     if base == "none":
         return None
+    if base in GATED:
+        if b.obj_hist is None or b.obj_hist.shape[1] < 1:
+            raise ValueError(f"the {base} base needs history >= 1 (batch.obj_hist)")
+        follow = follows_hand_displacement(b.obj_pos, b.obj_batch, b.hand_pos, b.hand_disp, b.hand_batch,
+                                           b.num_graphs, contact_distance, rigid=base.endswith("_rigid"),
+                                           backend=backend)
+        return torch.cat([b.obj_hist[:, 0].to(follow.dtype), follow], 1)
     if base == "constant_velocity":
         if b.obj_hist is None or b.obj_hist.shape[1] < 1:
             raise ValueError("the constant-velocity base needs history >= 1 (batch.obj_hist)")
@@ -97,6 +114,13 @@ def base_displacement(base: str, b, contact_distance: float, backend: str = "aut
                                          contact_distance, rigid=base.endswith("_rigid"), backend=backend,
                                          otherwise=b.obj_hist[:, 0])
     raise ValueError(f"unknown model.base {base!r}; known: {', '.join(BASES)}")
+
+
+def gated_base(candidates: torch.Tensor, gate_logit: torch.Tensor) -> torch.Tensor:
+    """[No, 3]: g * velocity + (1 - g) * follows-hand with g = sigmoid(gate_logit [No, 1]) and the
+    candidates [No, 6] of a gated base (base_displacement)."""
+    g = torch.sigmoid(gate_logit.to(candidates.dtype))
+    return g * candidates[:, :3] + (1 - g) * candidates[:, 3:]
 
 
 def _rodrigues(omega: torch.Tensor) -> torch.Tensor:

@@ -294,3 +294,52 @@ def test_velocity_or_follows_hand_base_against_numpy(rigid):
     assert kinds == {True, False} and free_motion > 1e-4  # both branches, with free particles that move
     with pytest.raises(ValueError, match="history >= 1"):
         WorldModelConfig(base=name).validate()
+
+
+@pytest.mark.parametrize("rigid", [True, False])
+def test_gated_base_blends_velocity_and_follows_hand_by_the_gate_output(rigid):
+    """Zero correction and a gate logit z (the decoder's fourth bias, weights zero): every particle
+    moves by sigmoid(z) * last displacement + (1 - sigmoid(z)) * follows-hand (numpy baseline);
+    the node inputs carry both candidates; z -> -inf gives the follows-hand baseline back."""
+    name = "gated_velocity_follows_hand" + ("_rigid" if rigid else "")
+    m = _model(base=name, history=1)
+    spec = m.describe()["feature_spec"]
+    assert len(spec["output"]) == 4 and m.net.decoder[-1].bias.shape == (4,)
+    cols = [i for i, n in enumerate(spec["node"]) if n.startswith("base_")]
+    assert len(cols) == 6
+    b, samples = _contact_batch(history=1)
+    z = 0.7
+    g = 1.0 / (1.0 + np.exp(-z))
+    with torch.no_grad():
+        m.net.decoder[-1].bias[3] = z
+        pred = m.predict_displacement(b).double()
+        feat = m.node_features(b)
+    No = b.obj_pos.shape[0]
+    touched = 0
+    for k, s in enumerate(samples):
+        obj, hand, disp = (s.obj_pos.astype(np.float64), s.hand_pos.astype(np.float64), s.hand_disp.astype(np.float64))
+        follow = follow_displacement(obj, hand, disp, CONTACT, rigid)
+        velocity = s.obj_hist[:, 0].astype(np.float64)
+        want = g * velocity + (1 - g) * follow
+        touched += bool(np.abs(follow).max() > 0)
+        scale = np.abs(np.concatenate([follow, velocity])).max() + 1e-12
+        # sigmoid, two products and a sum in float64, returned in float32: 2 float32 roundings dominate
+        np.testing.assert_allclose(pred[b.obj_batch == k].numpy(), want, rtol=0,
+                                   atol=rounding_atol(np.float32, scale, 2))
+        sel = (b.obj_batch == k).numpy()
+        got_in = feat[:No][sel][:, cols].numpy() * float(m.obj_disp_scale)
+        # (x / s_o) * s_o in float64: 2 float64 roundings
+        np.testing.assert_allclose(got_in, np.concatenate([velocity, follow], 1), rtol=0,
+                                   atol=rounding_atol(np.float64, scale, 2))
+    assert touched >= 3 and float(feat[No:, cols].abs().max()) == 0.0
+    with torch.no_grad():  # a closed gate: the follows-hand base alone
+        m.net.decoder[-1].bias[3] = -60.0
+        closed = m.predict_displacement(b).double()
+    ref = _model(base="follows_hand" + ("_rigid" if rigid else ""))
+    with torch.no_grad():
+        want_closed = ref.predict_displacement(b).double()
+    # sigmoid(-60) ~ 1e-26 of a velocity of at most mm: far below the float32 output rounding
+    np.testing.assert_allclose(closed.numpy(), want_closed.numpy(), rtol=0,
+                               atol=rounding_atol(np.float32, float(want_closed.abs().max()) + 1e-12, 2))
+    with pytest.raises(ValueError, match="history >= 1"):
+        WorldModelConfig(base=name).validate()
