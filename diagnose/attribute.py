@@ -37,6 +37,8 @@ class AttributeConfig:
     fitter: str = "gauss_newton"    # gauss_newton | cma
     cma_generations: int = 8
     max_rounds: int = 3
+    all_episodes: bool = True       # once decided, refit the accepted model on every episode and give
+                                    # jackknife-over-episodes intervals (diagnose.estimate)
     numerical: bool = True          # test the numerical pseudo-effects (substeps, grid)
     numerical_grid: bool = False    # ... the grid one too (a second compiled engine, 16x a replay's work)
     candidates: list[str] | None = None  # restrict the library to these (None: every missing effect)
@@ -61,6 +63,7 @@ class Attribution:
     n_eff: dict[str, float]
     cost: dict[str, float]
     numerical: list[dict[str, Any]]
+    all_episodes: dict[str, Any] | None = None   # the accepted model refitted on every episode
 
     def to_json(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -205,7 +208,9 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
         decisions = []
         for name, f, hr in zip(short, fits, held_raws):
             loss_h = ev.episode_losses(hr)
-            gain, se = stats.held_out_gain(loss_h, loss_held_cur, [kinds[e] for e in held])
+            strata = [kinds[e] for e in held]
+            gain, se = stats.held_out_gain(loss_h, loss_held_cur, strata)
+            dof = stats.gain_degrees_of_freedom(len(held), strata)
             c = library[name]
             dbic = stats.delta_bic(f.loss, fit_cur.loss, c.k, neff["n_eff"])
             cov = f.covariance(neff["n_eff"])
@@ -214,7 +219,7 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
             eff_idx = list(range(p_cur, p_cur + c.k))
             loc_c = localise(_comparison(replay, held, hr, floor), replay.floor_z)
             flagged = flagged_cells(loc_cur, cfg.unexplained_contrast)
-            d = stats.decide(name, gain, se, dbic, f.theta, cov, eff_idx, list(range(base.k)), c.off, lo, hi,
+            d = stats.decide(name, gain, se, dof, dbic, f.theta, cov, eff_idx, list(range(base.k)), c.off, lo, hi,
                              flagged_excess(loc_cur, flagged), flagged_excess(loc_c, flagged), cfg.gates)
             d.figures["flagged_cells"] = flagged
             d.figures.update({"calibration_loss": f.loss, "calibration_loss_before": fit_cur.loss,
@@ -235,7 +240,7 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
             ranking += [{"candidate": nm, "held_out_gain": None, "accepted": False} for nm in order[cfg.shortlist:]]
             if cfg.numerical:
                 numerical = _numerical(ev, replay, parts_cur, fit_cur, held, loss_held_cur, [kinds[e] for e in held],
-                                       cfg.numerical_grid)
+                                       cfg.gates, cfg.numerical_grid)
         passing = [x for x in decisions if x[0].accepted]
         if not passing:
             break
@@ -250,6 +255,24 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
     final = parts_cur.overrides(fit_cur.theta)
     acc = [{"candidate": c.name, "parameters": {p.name: float(t) for p, t in zip(c.params, th)},
             **next(x for x in log if x["candidate"] == c.name and x["accepted"])} for c, th in accepted]
+    all_eps = None
+    if accepted and cfg.all_episodes:
+        from crosshand.diagnose.estimate import over_all_episodes
+
+        est = over_all_episodes(ev, parts_cur, fit_cur.theta, list(range(len(replay.measurements))), cfg.iterations)
+        all_eps = {"base": {p.name: float(np.exp(t) if p.log else t)
+                            for p, t in zip(base.params, est.theta[:base.k])}, **est.to_json()}
+        final = parts_cur.overrides(est.theta)
+        a0 = base.k
+        for entry, (c, _) in zip(acc, accepted):
+            sl = slice(a0, a0 + c.k)
+            a0 += c.k
+            # the decision's figures stay in the log; the answer's parameters are the all-episode ones
+            entry.update({"theta_calibration": entry.get("theta"), "interval_calibration": entry.get("interval"),
+                          "theta": est.theta[sl].tolist(),
+                          "interval": [est.interval[0][sl].tolist(), est.interval[1][sl].tolist()],
+                          "se": est.se[sl].tolist(), "estimate": "all episodes, jackknife interval",
+                          "parameters": {p.name: float(t) for p, t in zip(c.params, est.theta[sl])}})
     return Attribution(
         accepted=acc, split={"calibration": cal, "held_out": held, "kinds": kinds}, ranking=ranking, log=log,
         answer=answer,
@@ -257,7 +280,7 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
                   "parameters": {p.name: float(np.exp(t)) for p, t in zip(base.params, first_base.theta)}},
         final_overrides={k: (list(v) if isinstance(v, tuple) else v) for k, v in final.items()},
         localisation_before=loc_before, localisation_after=loc_cur, held_out_before=held_before,
-        held_out_after=float(np.sum(loss_held_cur)), n_eff=neff,
+        held_out_after=float(np.sum(loss_held_cur)), n_eff=neff, all_episodes=all_eps,
         cost={"batched_solves": ev.runs, "scene_frames": ev.scene_frames}, numerical=numerical)
 
 
@@ -291,11 +314,12 @@ def _polish(ev: Evaluator, replay: Replay, f: FitResult, loss_h: np.ndarray, loc
 
 
 def _numerical(ev: Evaluator, replay: Replay, parts: Parts, fit: FitResult, held: list[int],
-               loss_held: np.ndarray, strata: list[str], grid: bool = True) -> list[dict[str, Any]]:
+               loss_held: np.ndarray, strata: list[str], gates: stats.GateConfig,
+               grid: bool = True) -> list[dict[str, Any]]:
     """Held-out gain of the current fit discretised finer (no refit): half the substep, and half
     the cell (with the particle spacing and the substep; a second compiled engine holding only
     the held-out episodes). Only a gain counts against physics: if a finer discretisation alone
-    explains part of the residual (held-out error down by the acceptance gate's max(5%, 2 s.e.)),
+    explains part of the residual (held-out error down by the acceptance gate, stats.gain_threshold),
     that part is discretisation error and no physical effect may take credit for it. A finer
     model that does worse (the base parameters were fitted at the coarse discretisation) says the
     fit is tied to the discretisation, which is reported, not blamed."""
@@ -313,9 +337,10 @@ def _numerical(ev: Evaluator, replay: Replay, parts: Parts, fit: FitResult, held
         raw = ev2.per_frame([parts.overrides(fit.theta)], eps)[0]
         loss = ev2.episode_losses(raw)
         gain, se = stats.held_out_gain(loss, loss_held, strata)
+        threshold = stats.gain_threshold(se, stats.gain_degrees_of_freedom(len(held), strata), gates)
         out.append({"variant": name, "factor": factor, "held_out_gain": gain, "gain_se": se,
-                    "changes_the_error": bool(abs(gain) >= max(0.05, 2 * se)),
-                    "blames_discretisation": bool(gain >= max(0.05, 2 * se))})
+                    "gain_threshold": threshold, "changes_the_error": bool(abs(gain) >= threshold),
+                    "blames_discretisation": bool(gain >= threshold)})
         ev.runs += ev2.runs
         ev.scene_frames += ev2.scene_frames
         if fine is not None:

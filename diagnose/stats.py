@@ -8,6 +8,12 @@ mean nearest-neighbour spacing, rho the lag-one correlation of residuals at matc
 consecutive frames (the AR(1) factor). The information criterion is BIC on n_eff:
 dBIC = n_eff ln(L_c / L_0) + k ln(n_eff), L the mean squared residual; the effect is supported when
 dBIC < 0.
+
+The held-out gain is a mean over a handful of episodes, so its test is Student's: the gain must
+reach t_{0.975, nu} standard errors, nu the degrees of freedom of its standard error (held-out
+episodes less one per action kind). "2 s.e." is that test only for many episodes: at nu = 2 (two
+kinds of two held-out episodes each) a chance gain passes 2 s.e. 9% of the time, not 2.5%; the
+95% quantile there is 4.30 s.e.
 """
 from __future__ import annotations
 
@@ -97,6 +103,31 @@ def delta_bic(loss_c: float, loss_0: float, k: int, n_eff: float) -> float:
     return float(n_eff * np.log(max(loss_c, 1e-300) / max(loss_0, 1e-300)) + k * np.log(max(n_eff, 2.0)))
 
 
+def gain_degrees_of_freedom(n: int, strata: Sequence[str] | None = None) -> int:
+    """Degrees of freedom of held_out_gain's standard error over n episodes: n - 1 unstratified
+    (one ratio fitted); stratified, sum over kinds of two or more episodes of n_s - 1 (a ratio is
+    fitted per kind, and a kind of one episode borrows the others' spread, adding nothing). 0: no
+    spread was measured at all."""
+    if n < 2:
+        return 0
+    if strata is None:
+        return n - 1
+    sizes = [list(strata).count(s_) for s_ in dict.fromkeys(strata)]
+    multi = [k for k in sizes if k > 1]
+    return int(sum(k - 1 for k in multi)) if multi else n - 1
+
+
+def gain_threshold(se: float, dof: int, cfg: "GateConfig") -> float:
+    """The held-out gate: gain >= max(min_gain, t_{q, dof} se), Student's t at the standard
+    error's degrees of freedom (q = cfg.quantile; 1.96 s.e. for many episodes: the spec's 2 s.e.).
+    No degrees of freedom: no gain passes."""
+    from scipy.stats import t
+
+    if dof < 1 or not np.isfinite(se):
+        return float("inf")
+    return float(max(cfg.min_gain, t.ppf(cfg.quantile, dof) * se))
+
+
 def held_out_gain(loss_c: np.ndarray, loss_0: np.ndarray, strata: Sequence[str] | None = None) -> tuple[float, float]:
     """(gain, standard error): gain R = 1 - sum L_c / sum L_0 = sum d / sum L_0 over held-out
     episodes, d_e = L_0,e - L_c,e.
@@ -138,7 +169,8 @@ def held_out_gain(loss_c: np.ndarray, loss_0: np.ndarray, strata: Sequence[str] 
 @dataclass
 class GateConfig:
     min_gain: float = 0.05        # held-out error must fall by at least this share
-    se_factor: float = 2.0        # ... and by this many standard errors
+    quantile: float = 0.975       # ... and by t_{quantile, dof} standard errors (Student: the gain
+                                  # is a mean over few episodes; 1.96 s.e. at many)
     collinearity: float = 0.95    # |correlation| with a base parameter above this: not identifiable
     bound_margin: float = 0.01    # within this share of the range of a bound: stuck at it
     interval_z: float = 2.0       # interval = theta +- z se
@@ -153,7 +185,7 @@ class Decision:
     reason: str = ""
 
 
-def decide(name: str, gain: float, se: float, dbic: float, theta: np.ndarray, cov: np.ndarray, eff_index: Sequence[int],
+def decide(name: str, gain: float, se: float, dof: int, dbic: float, theta: np.ndarray, cov: np.ndarray, eff_index: Sequence[int],
            base_index: Sequence[int], off: np.ndarray, lo: np.ndarray, hi: np.ndarray, region_before: float | None,
            region_after: float | None, cfg: GateConfig) -> Decision:
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
@@ -169,13 +201,14 @@ def decide(name: str, gain: float, se: float, dbic: float, theta: np.ndarray, co
         for j in base_index:
             if sd[i] > 0 and sd[j] > 0:
                 corr = max(corr, abs(cov[i, j] / (sd[i] * sd[j])))
-    gates = {"held_out_gain": bool(gain >= max(cfg.min_gain, cfg.se_factor * se)),
+    threshold = gain_threshold(se, dof, cfg)
+    gates = {"held_out_gain": bool(gain >= threshold),
              "information_criterion": bool(dbic < 0.0),
              "identifiable": bool(excludes_off and not at_bound and corr < cfg.collinearity),
              "flagged_region_improves": bool(region_before is not None and region_after is not None
                                              and region_after < region_before)}
     failed = [k for k, v in gates.items() if not v]
-    figures = {"held_out_gain": gain, "gain_se": se, "delta_bic": dbic, "theta": th.tolist(),
+    figures = {"held_out_gain": gain, "gain_se": se, "gain_dof": dof, "gain_threshold": threshold, "delta_bic": dbic, "theta": th.tolist(),
                "interval": [lo_i.tolist(), hi_i.tolist()], "off": np.asarray(off).tolist(),
                "max_base_correlation": corr, "at_bound": at_bound, "region_before": region_before,
                "region_after": region_after}

@@ -1,7 +1,9 @@
 """The hidden-effect benchmark: build sealed datasets, run the whole loop blind, score with labels.
 
 Sizes (datasets; each episodes of mixed action families, every family three times: the first
-calibrates, the other two are held out):
+calibrates, the other two are held out; tiny and tiny_levels have two families four times, so
+that the held-out gain's standard error has 4 degrees of freedom, not 2: its t-quantile gate is
+2.78 s.e. there, 4.30 at 2, where a chance gain of the null dataset passed "2 s.e."):
     tiny   floor friction, damping, hardening, gravity tilt at 10x, one null, one out-of-library
     tiny_levels  tiny, the same four effects at 3x, hand adhesion at 10x (eleven datasets, tiny scenes)
     small  every library effect at 1x, 3x and 10x (one seed), 3 null, 1 two-effect, 2 out-of-library
@@ -30,7 +32,7 @@ MEASUREMENT_EFFECTS = ("time_offset", "extrinsic_offset", "depth_bias")
 
 def specs(size: str) -> list[G.DatasetSpec]:
     out: list[G.DatasetSpec] = []
-    fam = ["press", "push_slide"] * 3
+    fam = ["press", "push_slide"] * 4
     if size == "test":   # the default test suite's: two datasets, four episodes of ten frames
         fam2 = ["press", "push_slide"] * 2
         out.append(G.DatasetSpec("gravity_tilt_10x_s0", 103, hidden=[("gravity_tilt", 10.0)], families=fam2, n_frames=10))
@@ -185,9 +187,10 @@ def _score_one(rp, att, label: dict, sigma: float, model) -> dict[str, Any]:
     if len(hidden) == 1:
         out["localised"] = _localised(rp, att, label, sigma)
     out["log"] = [{k: x.get(k) for k in ("round", "candidate", "accepted", "reason", "held_out_gain", "gain_se",
-                                         "delta_bic", "theta", "interval", "region_before", "region_after")}
+                                         "gain_dof", "gain_threshold", "delta_bic", "theta", "interval", "region_before", "region_after")}
                   for x in att.log]
     out["split"] = att.split
+    out["all_episodes"] = att.all_episodes
     return out
 
 

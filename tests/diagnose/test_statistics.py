@@ -80,18 +80,18 @@ def test_gates():
     cov = np.diag([1e-4, 1e-4, 1e-4])
     args = dict(theta=np.array([0.0, 0.0, 0.5]), cov=cov, eff_index=[2], base_index=[0, 1], off=np.array([0.0]),
                 lo=np.array([-1, -1, 0.0]), hi=np.array([1, 1, 3.0]), region_before=3.0, region_after=1.5, cfg=cfg)
-    ok = stats.decide("x", 0.3, 0.05, -10.0, **args)
+    ok = stats.decide("x", 0.3, 0.05, 4, -10.0, **args)
     assert ok.accepted and all(ok.gates.values())
-    assert not stats.decide("x", 0.04, 0.0, -10.0, **args).gates["held_out_gain"]        # < 5%
-    assert not stats.decide("x", 0.2, 0.15, -10.0, **args).gates["held_out_gain"]        # < 2 s.e.
-    assert not stats.decide("x", 0.3, 0.05, 1.0, **args).gates["information_criterion"]
+    assert not stats.decide("x", 0.04, 0.0, 4, -10.0, **args).gates["held_out_gain"]        # < 5%
+    assert not stats.decide("x", 0.2, 0.15, 100, -10.0, **args).gates["held_out_gain"]      # < 1.98 s.e.
+    assert not stats.decide("x", 0.3, 0.05, 4, 1.0, **args).gates["information_criterion"]
     wide = dict(args, cov=np.diag([1e-4, 1e-4, 1.0]))
-    assert not stats.decide("x", 0.3, 0.05, -10.0, **wide).gates["identifiable"]          # interval holds off
+    assert not stats.decide("x", 0.3, 0.05, 4, -10.0, **wide).gates["identifiable"]          # interval holds off
     stuck = dict(args, theta=np.array([0.0, 0.0, 3.0]))
-    assert not stats.decide("x", 0.3, 0.05, -10.0, **stuck).gates["identifiable"]         # at the bound
+    assert not stats.decide("x", 0.3, 0.05, 4, -10.0, **stuck).gates["identifiable"]         # at the bound
     c = np.array([[1e-4, 0, 0.99e-4], [0, 1e-4, 0], [0.99e-4, 0, 1e-4]])
-    assert not stats.decide("x", 0.3, 0.05, -10.0, **dict(args, cov=c)).gates["identifiable"]  # collinear
-    assert not stats.decide("x", 0.3, 0.05, -10.0, **dict(args, region_after=3.5)).gates["flagged_region_improves"]
+    assert not stats.decide("x", 0.3, 0.05, 4, -10.0, **dict(args, cov=c)).gates["identifiable"]  # collinear
+    assert not stats.decide("x", 0.3, 0.05, 4, -10.0, **dict(args, region_after=3.5)).gates["flagged_region_improves"]
 
 
 def _hand_measurement(centres):
@@ -147,3 +147,48 @@ def test_standard_error_of_the_gain_is_that_of_a_ratio():
     # se = sqrt(n / (n - 1) sum u^2) / sum L_0 = sqrt(2 * 8 / 9) / 6
     g, se = stats.held_out_gain(np.array([1.0, 4.0]), np.array([2.0, 4.0]))
     assert g == pytest.approx(1 / 6) and se == pytest.approx(np.sqrt(16 / 9) / 6)
+
+
+def test_degrees_of_freedom_of_the_gain():
+    assert stats.gain_degrees_of_freedom(4) == 3
+    # a ratio per kind: two kinds of two episodes leave 2, of three episodes 4
+    assert stats.gain_degrees_of_freedom(4, ["a", "b", "a", "b"]) == 2
+    assert stats.gain_degrees_of_freedom(6, ["a", "b"] * 3) == 4
+    # a kind of one episode borrows the others' spread and adds nothing
+    assert stats.gain_degrees_of_freedom(4, ["a", "a", "a", "b"]) == 2
+    assert stats.gain_degrees_of_freedom(2, ["a", "b"]) == 1      # all singletons: the plain estimator
+    assert stats.gain_degrees_of_freedom(1) == 0
+
+
+def test_the_gain_gate_is_a_student_t_test():
+    from scipy.stats import t
+
+    cfg = stats.GateConfig()
+    assert stats.gain_threshold(0.1, 2, cfg) == pytest.approx(0.1 * 4.302652729749464)   # t_{0.975, 2}
+    assert stats.gain_threshold(0.1, 10 ** 6, cfg) == pytest.approx(0.196, rel=1e-3)       # the normal 1.96
+    assert stats.gain_threshold(0.001, 4, cfg) == cfg.min_gain
+    assert stats.gain_threshold(0.1, 0, cfg) == float("inf")
+    # the size of the test: under the null (a gain of mean 0, its standard error estimated from
+    # nu degrees of freedom) gain / se is t_nu, so "2 s.e." passes a chance gain 9% of the time at
+    # nu = 2 (0.5 (1 - 2 / sqrt(6)), closed form), the t-quantile gate 2.5%
+    assert t.sf(2.0, 2) == pytest.approx(0.5 * (1 - 2 / np.sqrt(6)))
+    assert t.sf(stats.gain_threshold(1.0, 2, cfg), 2) == pytest.approx(0.025)
+
+
+def test_the_null_dataset_that_two_standard_errors_accepted_is_rejected():
+    # measured on the benchmark's tiny null dataset (no hidden effect): four held-out episodes in
+    # two action kinds, an extrinsic offset "gained" 0.171 with a standard error of 0.083; it passed
+    # max(5%, 2 s.e.) = 0.166. The floor friction of the 10x dataset gained 0.629 at 0.061.
+    cfg = stats.GateConfig()
+    dof = stats.gain_degrees_of_freedom(4, ["vertical", "horizontal", "vertical", "horizontal"])
+    args = dict(theta=np.array([0.0, 0.0, 0.5]), cov=np.diag([1e-4, 1e-4, 1e-4]), eff_index=[2], base_index=[0, 1],
+                off=np.array([0.0]), lo=np.array([-1, -1, 0.0]), hi=np.array([1, 1, 3.0]), region_before=1.38,
+                region_after=1.12, cfg=cfg)
+    null_gain, null_se = 0.1713433059251079, 0.0825536461088068
+    assert null_gain >= max(0.05, 2 * null_se)                          # the old gate's false positive
+    d = stats.decide("extrinsic_offset", null_gain, null_se, dof, -133.0, **args)
+    assert not d.gates["held_out_gain"] and not d.accepted
+    assert d.figures["gain_threshold"] == pytest.approx(4.3027 * null_se, rel=1e-4)
+    true = stats.decide("floor_friction", 0.6288320362524403, 0.06076977675837275, dof, -977.0, **args)
+    assert true.accepted
+
