@@ -57,6 +57,9 @@ class TrainConfig:
     select_on: str = "auto"        # best checkpoint by: auto (target domain: measured Chamfer [m] when the run
                                    # has measured validation data, else the loss) | loss | <domain>_<metric>
     resume: bool = True            # continue from run_dir/checkpoints/last.pt when it exists
+    init_from: str = ""            # a checkpoint whose weights (and normalisation) a new run starts from: a
+                                   # fine-tune with a fresh optimiser; its model config must be this one
+                                   # (learn/train/warm_start.py); "" trains from scratch
     progress: bool = True          # rich progress bar
     final_eval: bool = True        # evaluate the best checkpoint on the validation episodes at the end
 

@@ -35,5 +35,7 @@ def finish(run, stopped_early: bool):
                       "resumed_from_epoch": run.resumed_from, "best_checkpoint": str(paths.best),
                       "sources": run.mixture.summary(), "stats": run.model.stats(), "device": str(ctx.device),
                       "parallel": run.parallel}
+    if run.warm_start is not None:  # the checkpoint this run started from (kept across resumes)
+        result.summary["init_from"] = run.warm_start
     write_bytes_atomic(paths.summary, json.dumps(result.summary, indent=1).encode())
     return result

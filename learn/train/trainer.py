@@ -7,7 +7,8 @@
 `train` reads as the loop it is; what happens around it lives beside it: the run folder and the
 rule that a re-run is a resume only of the same run (run_dir.py), restoring a resumed run
 (`_restore`), validation and the checkpoint-selection metric (validation.py), the time estimate
-(estimate.py), and the final plot / evaluation / summary (finish.py).
+(estimate.py), starting a new run from a checkpoint's weights (warm_start.py, `init_from`), and
+the final plot / evaluation / summary (finish.py).
 
 Resume: with resume=True and checkpoints/last.pt present, the model, optimiser, scheduler, epoch
 counter and early-stopping state are restored and training continues with the next epoch; metrics
@@ -50,6 +51,8 @@ from crosshand.learn.train.objective import unrolled_loss
 from crosshand.learn.train.plots import read_metrics
 from crosshand.learn.train.run_dir import RunPaths, check_same_run
 from crosshand.learn.train.validation import selection_key, validate
+from crosshand.learn.train.warm_start import describe as describe_warm_start
+from crosshand.learn.train.warm_start import read_initial_weights
 
 
 class TrainingDiverged(CrosshandError, FloatingPointError):
@@ -95,6 +98,7 @@ class _Run:
     best: float = math.inf
     bad_epochs: int = 0
     resumed_from: int | None = None
+    warm_start: dict | None = None   # the checkpoint a new run started from (warm_start.py)
 
 
 def train(cfg: TrainConfig, episodes_by_source: Sequence[Sequence] | None = None,
@@ -196,7 +200,7 @@ def _record(run: _Run, epoch: int, metrics: dict, improved: bool, stop: bool) ->
         save_checkpoint(run.paths.best, run.model, cfg_dict, run.dataset_info, parallel=run.parallel)
     state = {"epoch": epoch, "optimizer": run.opt.state_dict(), "scheduler": run.sched.state_dict(),
              "best_val_loss": run.best, "bad_epochs": run.bad_epochs, "stopped": stop, "parallel": run.parallel,
-             "selection": run.selection}
+             "selection": run.selection, "warm_start": run.warm_start}
     save_checkpoint(run.paths.last, run.model, cfg_dict, run.dataset_info, training_state=state, parallel=run.parallel)
 
 
@@ -228,11 +232,14 @@ def _setup(cfg: TrainConfig, ctx: DistContext, episodes_by_source) -> _Run:
     if payload is not None and WorldModelConfig(**payload["model_config"]) != cfg.model:
         raise ConfigError(f"{paths.last}: the run to resume has a different model config; use a new run_dir "
                           f"or resume=false")
+    # a warm start applies to a new run only: a resumed one has its own weights in last.pt
+    init = read_initial_weights(cfg.init_from, cfg.model) if (payload is None and cfg.init_from) else None
 
     model = ParticleWorldModel(cfg.model)
-    model.set_stats(payload["stats"] if payload is not None else compute_stats(mixture, cfg.data.stats_windows))
-    if payload is not None:
-        load_weights(model, payload["state_dict"], str(paths.last))
+    start = payload if payload is not None else init
+    model.set_stats(start["stats"] if start is not None else compute_stats(mixture, cfg.data.stats_windows))
+    if start is not None:
+        load_weights(model, start["state_dict"], str(paths.last) if payload is not None else cfg.init_from)
     model.to(ctx.device)
     parallel = effective_hyperparameters(cfg.optim.batch_size, cfg.optim.lr, ctx.world_size, cfg.optim.scale_lr)
     parallel["backend"] = ctx.backend or "none"
@@ -249,6 +256,8 @@ def _setup(cfg: TrainConfig, ctx: DistContext, episodes_by_source) -> _Run:
                steps=steps, val_rows=mixture.val_rows()[ctx.rank::ctx.world_size])
     if payload is not None:
         _restore(run, payload)
+    if init is not None:
+        run.warm_start = describe_warm_start(cfg.init_from, init)
     lo, hi = min_max(ctx, float(run.start_epoch))
     if lo != hi:
         raise RuntimeError(f"ranks disagree on the epoch to resume from ({lo:g} .. {hi:g}): was {paths.last} "
@@ -266,6 +275,7 @@ def _restore(run: _Run, payload: dict) -> None:
     run.sched.load_state_dict(ts["scheduler"])
     run.start_epoch, run.best, run.bad_epochs = ts["epoch"] + 1, ts["best_val_loss"], ts["bad_epochs"]
     run.resumed_from = ts["epoch"]
+    run.warm_start = ts.get("warm_start")
     before = ts.get("parallel", {})
     lr = run.parallel["effective_lr"]
     if before.get("effective_lr", lr) != lr:
