@@ -1,14 +1,29 @@
 """How long a run will take, said before it starts, and the device it really runs on.
 
-The estimate times forward + backward of real training batches (the first of the run's order)
-without an optimiser step, so the weights, the optimiser and the data order stay exactly as an
-untimed run's: the first pass warms up (allocator, kernels), the next ones are timed. Validation
-is estimated from the forward share (a third of a training step per batch, no backward).
+A run is four kinds of work, each measured on the run's own data before the first epoch and
+multiplied by how often the run does it:
+
+    total = (step + load) x train steps + validation batch x validation batches + final evaluation
+
+* step: forward + backward of a real training batch (the first of the run's order) without an
+  optimiser step, so the weights, the optimiser and the data order stay exactly as an untimed
+  run's; the first pass warms up (allocator, kernels), the next ones are timed;
+* load: building that batch from its windows (sampling, augmentation, noise, collation), which
+  the training loop does for every step;
+* validation batch: one batch of the validation pass as `validate` runs it (forward, the losses of
+  the model and of the "nothing moves" reference), once per epoch over all validation windows;
+* final evaluation: the evaluation of the best checkpoint on the validation episodes (one-step
+  windows, rollouts and exact EMD of the model and the three baselines), timed on the first
+  episode and scaled by the frames of all of them.
+
+Leaving out the last two undercounted small runs about 2.5x (where a step is cheap, the
+validation windows and the Hungarian EMD of every window dominate).
 """
 from __future__ import annotations
 
 import sys
 import time
+from dataclasses import dataclass
 
 import torch
 
@@ -27,17 +42,49 @@ def device_note(requested: str, device: torch.device) -> str | None:
     return None
 
 
-def time_step(step, batch, repeats: int = 2) -> float:
-    """Seconds per training step: step(batch) (forward + backward, no optimiser step) timed after a warm-up."""
-    step(batch)
-    if batch.obj_pos.is_cuda:
-        torch.cuda.synchronize()
+def _sync(device: torch.device | None) -> None:
+    if device is not None and device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def time_call(fn, repeats: int = 2, warmup: bool = True, device: torch.device | None = None) -> float:
+    """Seconds per call of fn(): after one untimed warm-up call (unless warmup=False), the mean of
+    `repeats` calls, with the CUDA queue drained around them."""
+    if warmup:
+        fn()
+    _sync(device)
     t0 = time.perf_counter()
     for _ in range(repeats):
-        step(batch)
-    if batch.obj_pos.is_cuda:
-        torch.cuda.synchronize()
+        fn()
+    _sync(device)
     return (time.perf_counter() - t0) / repeats
+
+
+def time_step(step, batch, repeats: int = 2) -> float:
+    """Seconds per training step: step(batch) (forward + backward, no optimiser step) timed after a warm-up."""
+    return time_call(lambda: step(batch), repeats, device=batch.obj_pos.device)
+
+
+@dataclass(frozen=True)
+class PassTimes:
+    """Measured seconds of each kind of work (module docstring)."""
+
+    step_s: float           # forward + backward of one training batch
+    load_s: float           # building one training batch from its windows
+    val_batch_s: float      # one validation batch
+    eval_s: float = 0.0     # the whole final evaluation (0: none)
+
+
+def estimate_seconds(t: PassTimes, train_steps: int, val_batches: int) -> float:
+    """Total seconds of train_steps optimiser steps, val_batches validation batches (summed over the
+    epochs) and the final evaluation."""
+    return (t.step_s + t.load_s) * train_steps + t.val_batch_s * val_batches + t.eval_s
+
+
+def scale_by_frames(measured_s: float, measured_frames: int, all_frames: int) -> float:
+    """The evaluation time of episodes with all_frames frames in all, from one of measured_frames
+    frames that took measured_s (the evaluation's work is per window and per rollout start)."""
+    return measured_s * all_frames / max(1, measured_frames)
 
 
 def format_duration(s: float) -> str:
@@ -48,11 +95,12 @@ def format_duration(s: float) -> str:
     return f"{s / 3600:.1f} h"
 
 
-def estimate_line(step_s: float, train_steps: int, val_batches: int, device: torch.device) -> tuple[str, float]:
-    """(message, total seconds) of a run of train_steps steps and val_batches validation batches per epoch sum."""
-    total = step_s * (train_steps + val_batches / 3.0)
-    msg = (f"estimated training time {format_duration(total)} on {device} ({train_steps} steps at {step_s:.3g} s, "
-           f"{val_batches} validation batches)")
+def estimate_line(t: PassTimes, train_steps: int, val_batches: int, device: torch.device) -> tuple[str, float]:
+    """(message, total seconds) of a run (estimate_seconds), with the share of each kind of work."""
+    total = estimate_seconds(t, train_steps, val_batches)
+    msg = (f"estimated training time {format_duration(total)} on {device}: {train_steps} steps at "
+           f"{t.step_s + t.load_s:.3g} s ({t.load_s:.2g} s of it loading), {val_batches} validation batches at "
+           f"{t.val_batch_s:.3g} s" + (f", final evaluation {format_duration(t.eval_s)}" if t.eval_s else ""))
     if total > HOUR_S:
         msg += ("; more than an hour: consider a GPU (device=cuda), fewer epochs (optim.epochs) or steps "
                 "(optim.steps_per_epoch), or fewer particles")

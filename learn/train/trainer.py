@@ -46,7 +46,8 @@ from crosshand.learn.model.particle_model import ParticleWorldModel, WorldModelC
 from crosshand.learn.train.config import TrainConfig
 from crosshand.learn.train.distributed import (DistContext, all_reduce_sum, broadcast_from_main, ddp_wrapper,
                                                effective_hyperparameters, min_max, unused_parameters)
-from crosshand.learn.train.estimate import device_note, estimate_line, say, time_step
+from crosshand.learn.train.estimate import (PassTimes, device_note, estimate_line, say, scale_by_frames,
+                                            time_call, time_step)
 from crosshand.learn.train.objective import unrolled_loss
 from crosshand.learn.train.plots import read_metrics
 from crosshand.learn.train.run_dir import RunPaths, check_same_run
@@ -290,22 +291,54 @@ def _restore(run: _Run, payload: dict) -> None:
 
 
 def _announce(run: _Run) -> None:
-    """The time estimate (and a warning past an hour) before the first epoch."""
+    """The time estimate (and a warning past an hour) before the first epoch: every kind of work the
+    run will do, measured on its own data (estimate.py)."""
     cfg = run.cfg
     epochs_left = max(0, cfg.optim.epochs - run.start_epoch)
     if not epochs_left or not cfg.progress:
         return
+    dev = run.ctx.device
     rows = run.mixture.sampler.epoch(run.start_epoch, run.ctx.rank, run.ctx.world_size)[:cfg.optim.batch_size]
-    b = collate([run.mixture.train_sample(r) for r in rows]).to(run.ctx.device)
+
+    def load():
+        return collate([run.mixture.train_sample(r) for r in rows]).to(dev)
+
+    b = load()
 
     def step(batch):  # the unwrapped model: a DDP backward on rank 0 alone would wait for the others
         run.model.train()
-        _loss(run.model, run.model, batch, cfg, run.ctx.device).backward()
+        _loss(run.model, run.model, batch, cfg, dev).backward()
         run.opt.zero_grad(set_to_none=True)  # timed only: the weights and optimiser state are untouched
 
-    val_batches = -(-len(run.mixture.val_rows()) // cfg.optim.batch_size)
-    msg, _ = estimate_line(time_step(step, b), epochs_left * run.steps, epochs_left * val_batches, run.ctx.device)
+    step_s = time_step(step, b)
+    load_s = time_call(load, warmup=False, device=dev)
+    val_rows = run.val_rows
+    val_batch_s = 0.0
+    if val_rows:
+        val_batch_s = time_call(lambda: validate(run.model, run.mixture, val_rows[:cfg.optim.batch_size], dev, cfg.loss,
+                                                 cfg.optim.batch_size, _amp_context(dev, cfg.amp), _loader),
+                                repeats=1, warmup=False, device=dev)
+    times = PassTimes(step_s=step_s, load_s=load_s, val_batch_s=val_batch_s, eval_s=_final_eval_seconds(run))
+    val_batches = -(-len(val_rows) // cfg.optim.batch_size)
+    msg, _ = estimate_line(times, epochs_left * run.steps, epochs_left * val_batches, dev)
     say(msg)
+
+
+def _final_eval_seconds(run: _Run) -> float:
+    """The final evaluation's time: the first evaluated episode timed with the initial weights (the
+    work does not depend on them while the predictions stay finite), scaled by the frames of all
+    of them; 0 when the run has none."""
+    cfg = run.cfg
+    eps = run.mixture.val_episodes() if (cfg.final_eval and run.ctx.is_main) else []
+    eps = eps[:cfg.eval.max_episodes] if cfg.eval.max_episodes else eps
+    if not eps:
+        return 0.0
+    from crosshand.learn.evaluate.episode import episode_errors
+
+    run.model.eval()
+    s = time_call(lambda: episode_errors(run.model, eps[0], cfg.eval.horizons, run.ctx.device, cfg.eval.emd,
+                                         cfg.eval.contact_distance), repeats=1, warmup=False, device=run.ctx.device)
+    return scale_by_frames(s, eps[0].num_frames, sum(e.num_frames for e in eps))
 
 
 def _prepare_folder(run: _Run, resumed: bool) -> None:
