@@ -103,6 +103,10 @@ def run(ctx: Context) -> StepResult:
         if summary.signal_noise:
             res.figures[f"{name} object motion / observation noise"] = {
                 k: round(float(v.get("snr", 0.0)), 2) for k, v in summary.signal_noise.items()}
+            res.figures[f"{name} motion per episode / per step / observation noise [mm]"] = {
+                k: {"motion": round(1e3 * float(v.get("motion", 0.0)), 3),
+                    "step": round(1e3 * float(v.get("step_motion", 0.0)), 3),
+                    "noise": round(1e3 * float(v.get("noise", 0.0)), 3)} for k, v in summary.signal_noise.items()}
             for k, v in summary.signal_noise.items():
                 print(f"[1_data] {k}: the object moves {v.get('motion', 0.0) * 1e3:.2f} mm per episode, the "
                       f"observation noise is {v.get('noise', 0.0) * 1e3:.2f} mm: SNR {v.get('snr', 0.0):.2f}"

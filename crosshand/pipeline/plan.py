@@ -44,16 +44,17 @@ def run(ctx: Context) -> StepResult:
         titles["simulator"] = "simulator as dynamics (the oracle)"
     res = StepResult()
     env = None
-    finals, start = {}, None
+    finals, start, all_steps = {}, None, {}
     try:
         for which, dynamics in runs.items():
             cfg = plan_config(ctx.cfg, dynamics, folder / which)
             env = env or build_env(cfg)
             m = closed_loop(cfg, progress=bool(ctx.cfg.progress), env=env)
-            finals[which], start = m["final"], m["initial"]["cd"]
+            finals[which], start, all_steps[which] = m["final"], m["initial"]["cd"], m["steps"]
             held = sum(bool(s.get("held")) for s in m["steps"][1:])
             res.figures[f"{titles[which]}: replans executed / held (no predicted gain)"] = (
                 f"{len(m['steps']) - 1 - held} / {held}")
+            res.figures[f"{titles[which]}: each replan, predicted vs observed Chamfer [mm]"] = replan_lines(m["steps"])
             res.figures[f"{titles[which]}: Chamfer / EMD, start -> end [mm]"] = (
                 f"{m['initial']['cd'] * 1e3:.2f} / {m['initial']['emd'] * 1e3:.2f} -> "
                 f"{m['final']['cd'] * 1e3:.2f} / {m['final']['emd'] * 1e3:.2f}")
@@ -79,10 +80,56 @@ def run(ctx: Context) -> StepResult:
     res.figures["the target's own scale: two samplings of the letter / the letter vs the unpressed slab [mm]"] = (
         f"{floor[0] * 1e3:.2f} / {floor[1] * 1e3:.2f} (a final Chamfer can only fall from about the second "
         f"toward the first)")
+    if not lower:
+        res.notes.append(no_gain_note(start, floor, all_steps))
     res.notes.append(f"Letter {p.letter} on the {p.hand} hand, {p.replans} replans of CEM with {p.samples} samples x "
                      f"{p.iterations} iterations; one seed, so a single trial each: a difference this size says "
                      f"nothing without repeats (raise plan.* and run again for intervals).")
     return res
+
+
+def replan_lines(steps: list[dict[str, Any]]) -> list[str]:
+    """One line per replan of a closed loop's metrics steps: what the dynamics predicted the best plan
+    would bring the Chamfer to, from what the observed dough had, and (when executed) what the
+    simulator then gave: the model's own error on this hand, which the hold rule trusts."""
+    out = []
+    for s in steps[1:]:
+        now, pred, seen = s.get("cost_before"), s.get("predicted_cost"), s.get("cd")
+        if now is None or pred is None:
+            continue
+        head = f"replan {s['step']}: predicted {pred * 1e3:.2f} from {now * 1e3:.2f}"
+        if s.get("held"):
+            out.append(f"{head}: held (no predicted gain), stays {seen * 1e3:.2f}")
+        else:
+            names = "+".join(p["name"] for p in s.get("plan", [])[:s.get("executed", 1)]) or "plan"
+            out.append(f"{head}: executed {names}, observed {seen * 1e3:.2f} (prediction off by "
+                       f"{(seen - pred) * 1e3:+.2f})")
+    return out
+
+
+def no_gain_note(start: float, floor: tuple[float, float], steps: dict[str, list[dict[str, Any]]]) -> str:
+    """Why no run lowered the Chamfer, in the run's own numbers [m]: how much of it the letter is
+    worth at all (the unpressed slab's Chamfer minus a second sampling's), how far the start is from
+    the unpressed slab, and the executed presses' predicted gains against what they did."""
+    same, flat = floor
+    text = (f"Planning did not lower the Chamfer. The letter itself is worth only {(flat - same) * 1e3:.2f} mm of "
+            f"it at this point count (the unpressed slab {flat * 1e3:.2f} mm vs a second sampling of the letter "
+            f"{same * 1e3:.2f} mm), and the settled dough starts {(start - flat) * 1e3:+.2f} mm from the unpressed "
+            f"slab.")
+    gains, outcomes = [], []
+    for rows in steps.values():
+        for r in rows[1:]:
+            if not r.get("held") and r.get("cost_before") is not None and r.get("predicted_cost") is not None:
+                gains.append(r["cost_before"] - r["predicted_cost"])
+                outcomes.append(r["cost_before"] - r["cd"])
+    if gains:
+        text += (f" The {len(gains)} executed press(es) were predicted to gain "
+                 + ", ".join(f"{g * 1e3:.2f}" for g in gains) + " mm and gained "
+                 + ", ".join(f"{g * 1e3:+.2f}" for g in outcomes) + " mm: the hold rule executes any predicted gain, "
+                 "however small against the model's own error on a hand it never saw.")
+    else:
+        text += " Every replan held: no sampled press was predicted to help."
+    return text
 
 
 def target_floor(target_cfg: Any) -> tuple[float, float]:

@@ -99,6 +99,11 @@ def run_demo(cfg: DemoConfig, force: bool = False, log: Callable[[str], None] = 
         ctx.records[step.key] = rec
         done.append(rec)
         index = render_index(out, done, config_to_yaml(cfg), cores, time.time() - t0)
+    if steps is None:   # the real steps: say what the page lacks, if anything
+        from crosshand.pipeline.story import story_gaps
+
+        for gap in story_gaps(out):
+            log(f"the index lacks: {gap}")
     total = sum(r["wall_s"] for r in done)
     log(f"open {index} ({total:.0f} s of steps in all, this invocation {time.time() - t0:.0f} s)")
     return index

@@ -117,6 +117,27 @@ def compare_models(rows: dict[str, dict[str, Any]], horizon: int) -> str:
             f"{a * 1e3:.2f} vs {b * 1e3:.2f} mm ({sig})")
 
 
+def horizon_room(signal: dict[str, float] | None, horizon: int, rows: dict[str, dict[str, Any]],
+                 resample: int, points: int) -> str:
+    """How much a perfect model could beat nothing-moves by at the scored horizon, in plain words:
+    the dough's motion over `horizon` steps (at most horizon x the mean step motion) against the
+    Chamfer of two observations of one unmoved state (the data step's noise, at the data's point
+    count; at fewer resampled points the floor only rises). signal: {"motion", "step", "noise"} [mm]."""
+    if not signal or not signal.get("noise"):
+        return ""
+    moved, noise = horizon * float(signal["step"]), float(signal["noise"])
+    nm = [r["nothing_moves"][0] for r in rows.values() if r and r.get("nothing_moves", (None,))[0] is not None]
+    text = (f"over {horizon} steps the measured dough moves at most {moved:.2f} mm ({horizon} x {signal['step']:.2f} mm "
+            f"per step) against an observation floor of {noise:.2f} mm (two observations of one unmoved state, "
+            f"{points} points"
+            + (f"; the models see {resample} of them, where the floor is higher" if 0 < resample < points else "")
+            + f"): signal / noise at this horizon {moved / noise:.2f}")
+    if nm:
+        text += (f"; nothing-moves scores {nm[0] * 1e3:.2f} mm, so even a perfect prediction gains at most "
+                 f"{max(0.0, nm[0] * 1e3 - noise):.2f} mm")
+    return text
+
+
 def run(ctx: Context) -> StepResult:
     import json
 
@@ -147,6 +168,13 @@ def run(ctx: Context) -> StepResult:
     verdict = compare_models(rows, horizon) + "; " + paired
     res.figures["verdict"] = verdict
     res.notes.append(verdict + ".")
+    signal = ctx.records.get("1_data", {}).get("figures", {}).get(
+        f"{MEASURED} motion per episode / per step / observation noise [mm]") or {}
+    room = horizon_room(next(iter(signal.values()), None), horizon, rows, ctx.cfg.train.resample_points,
+                        ctx.cfg.measured.points)
+    if room:
+        res.figures[f"what a {horizon}-step prediction can gain on measured data"] = room
+        res.notes.append(room + ".")
     for which, row in rows.items():
         if row and row["model"][0] is not None and row["follows_hand"][0] is not None \
                 and row["model"][0] >= min(row["nothing_moves"][0], row["follows_hand"][0]):

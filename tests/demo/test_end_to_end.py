@@ -42,6 +42,17 @@ def test_smallest_demo_runs_every_step_and_resumes(tmp_path):
     assert [s["domain"] for s in summary["sources"]] == ["real"]
     for href in re.findall(r"href='([^']+)'", html):
         assert (out / href).exists(), href
+    # the story, not just the files: SNR, both models' measured Chamfer and their paired difference,
+    # the renders, the diagnosis' answer scored against the labels, every verdict on the page
+    from crosshand.pipeline.story import story_gaps
+
+    assert story_gaps(out) == []
+    assert not any("the index lacks" in x for x in lines), lines
+    render = json.loads((out / "3_plan" / "step.json").read_text())["outputs"]["human_only final render"]
+    moved = out / "moved.png"
+    (out / render).rename(moved)                        # a broken folder is caught
+    assert any("no final render of the human_only run" in g for g in story_gaps(out))
+    moved.rename(out / render)
     lines.clear()
     run_demo(cfg, log=lines.append)
     assert sum("skipped" in x for x in lines) == len(STEPS), lines

@@ -192,3 +192,33 @@ def test_the_target_floor_is_below_the_unpressed_slab_for_the_demo_letter():
     toy = load_config(PlanRunConfig, REPO_ROOT / "configs" / "plan" / "tiny.yaml", [])
     same, flat = plan.target_floor(toy.target)
     assert flat < same, (same, flat)
+
+
+def _step(k, before, predicted, seen, held):
+    return {"step": k, "cost_before": before, "predicted_cost": predicted, "cd": seen, "held": held,
+            "plan": [{"name": "press", "params": {}}], "executed": 1}
+
+
+def test_replan_lines_show_what_the_hold_rule_trusted_and_what_came_of_it():
+    steps = [{"step": 0, "cd": 0.00847}, _step(1, 0.00847, 0.00820, 0.00951, False),
+             _step(2, 0.00951, 0.00960, 0.00951, True)]
+    lines = plan.replan_lines(steps)
+    assert lines == ["replan 1: predicted 8.20 from 8.47: executed press, observed 9.51 (prediction off by +1.31)",
+                     "replan 2: predicted 9.60 from 9.51: held (no predicted gain), stays 9.51"]
+    note = plan.no_gain_note(0.00847, (0.00707, 0.00769), {"cotrain": steps})
+    # the letter's worth: 7.69 - 7.07; the start against the slab: 8.47 - 7.69; the one press: 0.27 vs -1.04
+    assert "worth only 0.62 mm" in note and "+0.78 mm from the unpressed" in note
+    assert "predicted to gain 0.27 mm and gained -1.04 mm" in note
+    held = plan.no_gain_note(0.00847, (0.00707, 0.00769), {"cotrain": steps[:1] + steps[2:]})
+    assert "Every replan held" in held and "predicted to gain" not in held
+
+
+def test_horizon_room_bounds_the_gain_by_the_motion_and_the_noise_floor():
+    rows = {"cotrain": _row(0.0057, 0.0002), "human_only": {}}
+    rows["cotrain"]["nothing_moves"] = (0.0056, 0.0004)
+    text = train.horizon_room({"motion": 6.75, "step": 0.6, "noise": 4.0}, 4, rows, 200, 400)
+    # 4 x 0.6 mm = 2.4 mm against 4.0 mm: 0.60; nothing-moves 5.6 mm leaves at most 1.6 mm
+    assert "at most 2.40 mm" in text and "signal / noise at this horizon 0.60" in text
+    assert "the models see 200 of them" in text and "gains at most 1.60 mm" in text
+    assert "see" not in train.horizon_room({"motion": 1.0, "step": 0.1, "noise": 1.0}, 2, {}, 0, 400)
+    assert train.horizon_room(None, 4, rows, 200, 400) == "" and train.horizon_room({"noise": 0.0}, 4, rows, 0, 1) == ""
