@@ -39,11 +39,14 @@ def specs(size: str) -> list[G.DatasetSpec]:
         out.append(G.DatasetSpec("null_s0", 200, families=fam2, n_frames=10))
         return out
     if size in ("tiny", "tiny_levels"):
-        for i, e in enumerate(("floor_friction", "damping", "hardening", "gravity_tilt")):
-            out.append(G.DatasetSpec(f"{e}_10x_s0", 100 + i, hidden=[(e, 10.0)], families=fam, n_frames=12))
+        # the order they run in (a run cut short has reached the first): one of each figure first
+        ten = [G.DatasetSpec(f"{e}_10x_s0", 100 + i, hidden=[(e, 10.0)], families=fam, n_frames=12)
+               for i, e in enumerate(("floor_friction", "damping", "hardening", "gravity_tilt"))]
+        out.append(ten[0])
         out.append(G.DatasetSpec("null_s0", 200, families=fam, n_frames=12))
         out.append(G.DatasetSpec("outside_swelling_10x_s0", 300, outside="swelling", outside_level=10.0,
                                  families=fam, n_frames=12))
+        out += ten[1:]
         if size == "tiny_levels":
             for i, e in enumerate(("floor_friction", "damping", "hardening", "gravity_tilt")):
                 out.append(G.DatasetSpec(f"{e}_3x_s0", 150 + i, hidden=[(e, 3.0)], families=fam, n_frames=12))
