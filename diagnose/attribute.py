@@ -37,6 +37,8 @@ class AttributeConfig:
     fitter: str = "gauss_newton"    # gauss_newton | cma
     cma_generations: int = 8
     max_rounds: int = 3
+    line_search: bool = True        # start each fit at the best point along the screen's step (effects
+                                    # saturate: see line_search_starts)
     all_episodes: bool = True       # once decided, refit the accepted model on every episode and give
                                     # jackknife-over-episodes intervals (diagnose.estimate)
     numerical: bool = True          # test the numerical pseudo-effects (substeps, grid)
@@ -110,11 +112,12 @@ def _cell(loc: dict[str, Any], top: dict[str, Any] | None) -> float | None:
 
 
 def _linear_screen(fit0: FitResult, J_extra: np.ndarray, cols: dict[str, list[int]], cands: dict[str, lib.Candidate],
-                   theta0: np.ndarray, parts0: Parts) -> dict[str, float]:
-    """Predicted calibration loss of each candidate from the linearised residual (bounded LS)."""
+                   theta0: np.ndarray, parts0: Parts) -> tuple[dict[str, float], dict[str, np.ndarray]]:
+    """Predicted calibration loss of each candidate from the linearised residual (bounded LS), and
+    the candidate's part of that step (natural units, from its off value)."""
     from scipy.optimize import lsq_linear
 
-    out = {}
+    out, steps = {}, {}
     lo0, hi0 = parts0.bounds()
     h0 = parts0.steps()
     for name, idx in cols.items():
@@ -125,7 +128,57 @@ def _linear_screen(fit0: FitResult, J_extra: np.ndarray, cols: dict[str, list[in
         J = np.concatenate([fit0.J, J_extra[:, idx]], axis=1) * h
         res = lsq_linear(J, -fit0.r, bounds=(lo / h, hi / h), method="bvls")
         out[name] = float(np.mean((fit0.r + J @ res.x) ** 2))
-    return out
+        steps[name] = (res.x * h)[len(h0):]
+    return out, steps
+
+
+LINE_SEARCH = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)   # multiples of the screen's linearised step
+
+
+def line_search_starts(ev: Evaluator, fit0: FitResult, parts0: Parts, cands: Sequence[lib.Candidate],
+                       steps: dict[str, np.ndarray], episodes: Sequence[int],
+                       multiples: Sequence[float] = LINE_SEARCH, flat: float = 0.02
+                       ) -> tuple[list[np.ndarray], list[dict[str, Any]]]:
+    """Where each candidate's fit starts: the best calibration loss along its screen step
+    (off + s d, s in `multiples`, clipped to the bounds; the base and accepted parameters held at
+    the current fit), all candidates and multiples in one batched solve; off itself when nothing
+    along the line beats the current fit. Of the points within `flat` x the line's best improvement
+    of its best loss, the one nearest the off value.
+
+    Effects saturate: floor friction stops mattering once the dough sticks (measured on the demo's
+    data: the loss falls 28.9 -> 11.3 from mu 0 to 0.7, then 11.3 -> 11.1 to 1.2). A Gauss-Newton
+    step from the off value follows the steep start of such a curve and two iterations stopped at
+    mu 0.08-0.10 for a truth of 0.98, with an interval of a point that was not the minimum."""
+    starts, notes, sets, meta = [], [], [], []
+    for c in cands:
+        d = steps.get(c.name)
+        lo = np.array([p.lo for p in c.params])
+        hi = np.array([p.hi for p in c.params])
+        thetas = []
+        if d is not None and np.any(d != 0):
+            for m in multiples:
+                th = np.clip(c.off + m * d, lo, hi)
+                if not any(np.allclose(th, t) for t in thetas):
+                    thetas.append(th)
+        meta.append((c, len(sets), thetas))
+        full = Parts(parts0.cands + [c])
+        sets += [full.overrides(np.concatenate([fit0.theta, th])) for th in thetas]
+    vecs = ev.vectors(sets, episodes) if sets else []
+    for c, a, thetas in meta:
+        losses = [float(np.mean(v ** 2)) for v in vecs[a:a + len(thetas)]]
+        best = c.off.astype(float)
+        if losses and min(losses) < fit0.loss:
+            # the point nearest the off value that reaches all but `flat` of the line's best
+            # improvement: on a saturated plateau the far end (often the bound) is no better
+            # supported than its start, and a fit at a bound fails the identifiability gate
+            lo_loss = min(losses)
+            near = [k for k, v in enumerate(losses) if v <= lo_loss + flat * (fit0.loss - lo_loss)]
+            scale = np.array([p.step for p in c.params])
+            best = thetas[min(near, key=lambda k: np.linalg.norm((thetas[k] - c.off) / scale))]
+        starts.append(np.concatenate([fit0.theta, best]))
+        notes.append({"candidate": c.name, "line": [t.tolist() for t in thetas], "losses": losses,
+                      "start": best.tolist()})
+    return starts, notes
 
 
 def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = None,
@@ -178,19 +231,25 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
         vecs = ev.vectors(sets, cal)
         steps = np.array([p.probe or p.step for c in remaining for p in c.params])
         J_extra = np.stack([(v - fit_cur.r) for v in vecs], axis=1) / steps
-        predicted = _linear_screen(fit_cur, J_extra, cols, {c.name: c for c in remaining}, fit_cur.theta, parts_cur)
+        predicted, screen_steps = _linear_screen(fit_cur, J_extra, cols, {c.name: c for c in remaining},
+                                                 fit_cur.theta, parts_cur)
         order = sorted(predicted, key=predicted.get)
         short = order[:cfg.shortlist]
+        if cfg.line_search:
+            cand_starts, line_notes = line_search_starts(ev, fit_cur, parts_cur, [library[n] for n in short],
+                                                         screen_steps, cal)
+        else:
+            cand_starts = [np.concatenate([fit_cur.theta, library[n].off.astype(float)]) for n in short]
+            line_notes = [None] * len(short)
         # (3) full fits of the shortlist with the base (and accepted) parameters, and beside them
         # the current model itself refitted from the same start with the same effort: a
         # candidate is compared with that, not with the fit it started from, or the further
         # iterations of the base (and accepted) parameters would count as the candidate's gain
         # (measured: 8% held-out "gain" of candidates stuck at their off values after a round)
         parts_list, starts = [parts_cur], [fit_cur.theta.copy()]
-        for name in short:
-            c = library[name]
-            parts_list.append(Parts(parts_cur.cands + [c]))
-            starts.append(np.concatenate([fit_cur.theta, c.off.astype(float)]))
+        for name, st in zip(short, cand_starts):
+            parts_list.append(Parts(parts_cur.cands + [library[name]]))
+            starts.append(st)
         if cfg.fitter == "cma":
             fits = [cma_es(ev, p, s, cal, cfg.cma_generations) for p, s in zip(parts_list, starts)]
         else:
@@ -206,7 +265,7 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
             if rnd == 0:   # the base refit: the "before" of the whole attribution
                 first_base, held_before, loc_before = fit_cur, float(np.sum(loss_held_cur)), loc_cur
         decisions = []
-        for name, f, hr in zip(short, fits, held_raws):
+        for name, f, hr, line in zip(short, fits, held_raws, line_notes):
             loss_h = ev.episode_losses(hr)
             strata = [kinds[e] for e in held]
             gain, se = stats.held_out_gain(loss_h, loss_held_cur, strata)
@@ -222,6 +281,7 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
             d = stats.decide(name, gain, se, dof, dbic, f.theta, cov, eff_idx, list(range(base.k)), c.off, lo, hi,
                              flagged_excess(loc_cur, flagged), flagged_excess(loc_c, flagged), cfg.gates)
             d.figures["flagged_cells"] = flagged
+            d.figures["line_search"] = line
             d.figures.update({"calibration_loss": f.loss, "calibration_loss_before": fit_cur.loss,
                               "held_out_loss": float(np.sum(loss_h)), "held_out_loss_before": float(np.sum(loss_held_cur)),
                               "held_out_episode_losses": loss_h.tolist(),

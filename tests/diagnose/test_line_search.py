@@ -1,0 +1,62 @@
+"""Where a candidate's fit starts (attribute.line_search_starts): on a residual that saturates, as
+floor friction does once the dough sticks, the start is on the plateau's near edge, not the
+steep part a Gauss-Newton step from the off value follows, nor the bound; no Taichi."""
+import numpy as np
+import pytest
+
+from crosshand.diagnose.attribute import LINE_SEARCH, line_search_starts
+from crosshand.diagnose.fit import FitResult, Parts
+from crosshand.diagnose.library import Candidate, Param
+
+X0 = 0.1     # the saturation scale: the residual is 1 - exp(-x / X0) away from the measurement
+
+
+class _SaturatingEvaluator:
+    """Residual of a parameter set: target - (1 - exp(-x / X0)) at 40 points, target = 1 (the
+    plateau: any x >> X0 fits, as any mu above sticking does)."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def vectors(self, sets, episodes):
+        self.calls += 1
+        return [np.full(40, 1.0 - (1.0 - np.exp(-s.get("x", 0.0) / X0))) for s in sets]
+
+
+def _base():
+    return Candidate("base", "base", "everywhere", (Param("b", "-", -1.0, 1.0, 0.1),), np.array([0.0]),
+                     lambda th, v: {"b": float(th[0])})
+
+
+def _cand(hi=1.2):
+    return Candidate("x", "physical", "everywhere", (Param("x", "-", 0.0, hi, 0.05),), np.array([0.0]),
+                     lambda th, v: {"x": float(th[0])})
+
+
+def _fit0():
+    r = np.ones(40)
+    return FitResult(Parts([_base()]), np.array([0.0]), 1.0, r, np.zeros((40, 1)), 40)
+
+
+def test_a_saturating_effect_starts_on_its_plateau():
+    ev = _SaturatingEvaluator()
+    d = 0.05          # the screen's linearised step: a tangent on the steep start
+    starts, notes = line_search_starts(ev, _fit0(), Parts([_base()]), [_cand()], {"x": np.array([d])}, [0])
+    assert ev.calls == 1                                         # every point of the line: one batched solve
+    line = [t[0] for t in notes[0]["line"]]
+    assert line == pytest.approx([m * d for m in LINE_SEARCH if m * d <= 1.2])
+    # losses along the line: exp(-2 x / X0); the best is the far end 0.4 (3e-4); within 2% of the
+    # improvement of it are 0.4 and 0.2 (0.018): the nearer one
+    assert starts[0][0] == 0.0 and starts[0][1] == pytest.approx(0.2)
+    # a Gauss-Newton step from off would stop at the tangent's 0.05 (loss 0.37), 20x worse
+    assert np.exp(-2 * 0.05 / X0) > 20 * np.exp(-2 * 0.2 / X0)
+
+
+def test_the_line_is_clipped_to_the_bounds_and_off_stays_when_nothing_helps():
+    ev = _SaturatingEvaluator()
+    starts, notes = line_search_starts(ev, _fit0(), Parts([_base()]), [_cand(hi=0.3)], {"x": np.array([0.1])}, [0])
+    assert max(t[0] for t in notes[0]["line"]) == pytest.approx(0.3)       # 0.4 .. 0.8 clipped: one point
+    assert len(notes[0]["line"]) == 5                                       # 0.025 .. 0.2, then 0.3 once
+    # no step from the screen: the fit starts at the off value
+    starts, notes = line_search_starts(ev, _fit0(), Parts([_base()]), [_cand()], {"x": np.array([0.0])}, [0])
+    assert starts[0][1] == 0.0 and notes[0]["line"] == []
