@@ -12,12 +12,16 @@ multiplied by how often the run does it:
   the training loop does for every step;
 * validation batch: one batch of the validation pass as `validate` runs it (forward, the losses of
   the model and of the "nothing moves" reference), once per epoch over all validation windows;
+* epoch: the checkpoints written after every epoch (last.pt, and best.pt when it improved:
+  counted every epoch, an upper bound);
 * final evaluation: the evaluation of the best checkpoint on the validation episodes (one-step
   windows, rollouts and exact EMD of the model and the three baselines), timed on the first
-  episode and scaled by the frames of all of them.
+  episode and scaled by the frames of all of them; and the loss plot.
 
-Leaving out the last two undercounted small runs about 2.5x (where a step is cheap, the
-validation windows and the Hungarian EMD of every window dominate).
+What the end of a run imports (matplotlib for the plot, scipy for the intervals) is imported
+before the timing, so that one-time cost is paid before the estimate rather than left out of it.
+Counting steps alone undercounted small runs 3-7x (where a step is cheap, the validation windows,
+the evaluation's Hungarian EMD of every window and those imports dominate).
 """
 from __future__ import annotations
 
@@ -72,13 +76,14 @@ class PassTimes:
     step_s: float           # forward + backward of one training batch
     load_s: float           # building one training batch from its windows
     val_batch_s: float      # one validation batch
-    eval_s: float = 0.0     # the whole final evaluation (0: none)
+    eval_s: float = 0.0     # the whole final evaluation and the loss plot (0: none)
+    epoch_s: float = 0.0    # the checkpoint writes after each epoch
 
 
-def estimate_seconds(t: PassTimes, train_steps: int, val_batches: int) -> float:
-    """Total seconds of train_steps optimiser steps, val_batches validation batches (summed over the
-    epochs) and the final evaluation."""
-    return (t.step_s + t.load_s) * train_steps + t.val_batch_s * val_batches + t.eval_s
+def estimate_seconds(t: PassTimes, train_steps: int, val_batches: int, epochs: int = 0) -> float:
+    """Total seconds of train_steps optimiser steps, val_batches validation batches (both summed over
+    the epochs), the writes after each of `epochs` epochs and the final evaluation."""
+    return (t.step_s + t.load_s) * train_steps + t.val_batch_s * val_batches + t.epoch_s * epochs + t.eval_s
 
 
 def scale_by_frames(measured_s: float, measured_frames: int, all_frames: int) -> float:
@@ -95,12 +100,14 @@ def format_duration(s: float) -> str:
     return f"{s / 3600:.1f} h"
 
 
-def estimate_line(t: PassTimes, train_steps: int, val_batches: int, device: torch.device) -> tuple[str, float]:
+def estimate_line(t: PassTimes, train_steps: int, val_batches: int, device: torch.device,
+                  epochs: int = 0) -> tuple[str, float]:
     """(message, total seconds) of a run (estimate_seconds), with the share of each kind of work."""
-    total = estimate_seconds(t, train_steps, val_batches)
+    total = estimate_seconds(t, train_steps, val_batches, epochs)
     msg = (f"estimated training time {format_duration(total)} on {device}: {train_steps} steps at "
            f"{t.step_s + t.load_s:.3g} s ({t.load_s:.2g} s of it loading), {val_batches} validation batches at "
-           f"{t.val_batch_s:.3g} s" + (f", final evaluation {format_duration(t.eval_s)}" if t.eval_s else ""))
+           f"{t.val_batch_s:.3g} s, checkpoints {t.epoch_s:.2g} s per epoch"
+           + (f", final evaluation {format_duration(t.eval_s)}" if t.eval_s else ""))
     if total > HOUR_S:
         msg += ("; more than an hour: consider a GPU (device=cuda), fewer epochs (optim.epochs) or steps "
                 "(optim.steps_per_epoch), or fewer particles")

@@ -49,7 +49,7 @@ from crosshand.learn.train.distributed import (DistContext, all_reduce_sum, broa
 from crosshand.learn.train.estimate import (PassTimes, device_note, estimate_line, say, scale_by_frames,
                                             time_call, time_step)
 from crosshand.learn.train.objective import unrolled_loss
-from crosshand.learn.train.plots import read_metrics
+from crosshand.learn.train.plots import plot_loss_curves, read_metrics
 from crosshand.learn.train.run_dir import RunPaths, check_same_run
 from crosshand.learn.train.validation import selection_key, validate
 from crosshand.learn.train.warm_start import describe as describe_warm_start
@@ -310,6 +310,7 @@ def _announce(run: _Run) -> None:
         _loss(run.model, run.model, batch, cfg, dev).backward()
         run.opt.zero_grad(set_to_none=True)  # timed only: the weights and optimiser state are untouched
 
+    _import_what_the_end_needs(cfg)
     step_s = time_step(step, b)
     load_s = time_call(load, warmup=False, device=dev)
     val_rows = run.val_rows
@@ -318,10 +319,43 @@ def _announce(run: _Run) -> None:
         val_batch_s = time_call(lambda: validate(run.model, run.mixture, val_rows[:cfg.optim.batch_size], dev, cfg.loss,
                                                  cfg.optim.batch_size, _amp_context(dev, cfg.amp), _loader),
                                 repeats=1, warmup=False, device=dev)
-    times = PassTimes(step_s=step_s, load_s=load_s, val_batch_s=val_batch_s, eval_s=_final_eval_seconds(run))
+    times = PassTimes(step_s=step_s, load_s=load_s, val_batch_s=val_batch_s, eval_s=_final_eval_seconds(run),
+                      epoch_s=_checkpoint_seconds(run))
     val_batches = -(-len(val_rows) // cfg.optim.batch_size)
-    msg, _ = estimate_line(times, epochs_left * run.steps, epochs_left * val_batches, dev)
+    msg, _ = estimate_line(times, epochs_left * run.steps, epochs_left * val_batches, dev, epochs_left)
     say(msg)
+
+
+def _import_what_the_end_needs(cfg: TrainConfig) -> None:
+    """matplotlib (the loss plot) and scipy (the evaluation's intervals and exact EMD) are imported
+    at the end of a run, seconds of one-time work on a small run: imported now, before the
+    estimate's timing (which would otherwise scale the import by the number of episodes)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot  # noqa: F401
+
+    if cfg.final_eval:
+        from crosshand.core.stats import t_half_width
+        from crosshand.learn.losses import emd_exact
+
+        t_half_width([0.0, 1.0])
+        emd_exact(np.zeros((2, 3)), np.ones((2, 3)))
+
+
+def _checkpoint_seconds(run: _Run) -> float:
+    """The writes after each epoch: last.pt with the optimiser state and best.pt (timed into a
+    temporary folder)."""
+    import tempfile
+
+    cfg_dict = config_to_dict(run.cfg)
+    with tempfile.TemporaryDirectory() as tmp:
+        def write():
+            save_checkpoint(Path(tmp) / "last.pt", run.model, cfg_dict, run.dataset_info,
+                            training_state={"optimizer": run.opt.state_dict()}, parallel=run.parallel)
+            save_checkpoint(Path(tmp) / "best.pt", run.model, cfg_dict, run.dataset_info, parallel=run.parallel)
+
+        return time_call(write, repeats=1, warmup=False)
 
 
 def _final_eval_seconds(run: _Run) -> float:
@@ -338,7 +372,19 @@ def _final_eval_seconds(run: _Run) -> float:
     run.model.eval()
     s = time_call(lambda: episode_errors(run.model, eps[0], cfg.eval.horizons, run.ctx.device, cfg.eval.emd,
                                          cfg.eval.contact_distance), repeats=1, warmup=False, device=run.ctx.device)
-    return scale_by_frames(s, eps[0].num_frames, sum(e.num_frames for e in eps))
+    return scale_by_frames(s, eps[0].num_frames, sum(e.num_frames for e in eps)) + _plot_seconds(run)
+
+
+def _plot_seconds(run: _Run) -> float:
+    """The loss plot of the run's end, drawn from two made-up epochs into a temporary folder."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        rows = [{"epoch": e, "train_loss": 1.0, "val_loss": 1.0, "ref_loss": 2.0, "val_sim_mse_m2": 1e-6,
+                 "ref_sim_mse_m2": 2e-6} for e in range(2)]
+        (Path(tmp) / "m.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+        return time_call(lambda: plot_loss_curves(Path(tmp) / "m.jsonl", Path(tmp) / "p.png"), repeats=1,
+                         warmup=False)
 
 
 def _prepare_folder(run: _Run, resumed: bool) -> None:
