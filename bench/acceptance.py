@@ -126,7 +126,7 @@ def paired_difference(mine: list, other: list) -> dict:
     return {"mean": mean, "ci95": ci, "n": n}
 
 
-def paired_lines(r: dict, label: str, against: list[str]) -> list[str]:
+def paired_lines(r: dict, label: str, against: list[str], what: str = "the best rival of each column") -> list[str]:
     """Markdown lines: per column, the paired difference of `label` to its nearest rival in `against`."""
     per = r["eval"].get("per_episode", {})
     preds = r["eval"]["predictors"]
@@ -142,7 +142,7 @@ def paired_lines(r: dict, label: str, against: list[str]) -> list[str]:
         won = d["n"] > 1 and d["mean"] + d["ci95"] < 0
         sig += won
         cells.append(f"{name.split(' [')[0]} vs {best}: {d['mean']:+.2e} ± {d['ci95']:.0e}" + (" (significant)" if won else ""))
-    return [f"{label}, paired per-episode differences to the best rival of each column (negative: lower error; "
+    return [f"{label}, paired per-episode differences to {what} (negative: lower error; "
             f"significant where the 95% interval excludes 0, {sig} of {len(cells)}): " + "; ".join(cells) + ".", ""]
 
 
@@ -202,6 +202,8 @@ def markdown(results: dict, a, argv: list[str]) -> str:
                       + ("" if len(won) == len(COLUMNS) else
                          f" (not on: {', '.join(k for k, _ in COLUMNS if k not in won)})") + ".", ""]
             lines += paired_lines(r, label, against)
+            if label != "ours" and "ours" in preds:  # an ablation against the preset it changes
+                lines += paired_lines(r, label, ["ours"], "the preset (ours)")
         if "ours" in preds and "ours, no history" in preds:
             hist = wins(preds, "ours", ["ours, no history"])
             lines += [f"History (velocity) input: ours with history beats ours without on {len(hist)} of "
