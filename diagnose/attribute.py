@@ -319,7 +319,13 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
     if accepted and cfg.all_episodes:
         from crosshand.diagnose.estimate import over_all_episodes
 
-        est = over_all_episodes(ev, parts_cur, fit_cur.theta, list(range(len(replay.measurements))), cfg.iterations)
+        everything = list(range(len(replay.measurements)))
+        # n_eff of all episodes: the calibration's per residual, times all episodes' residual count
+        n_all = sum(sum(len(replay.measurements[e].points(t)) for t in range(1, replay.measurements[e].n_frames))
+                    for e in everything)
+        neff_all = neff["n_eff"] * n_all / max(neff["n"], 1)
+        est = over_all_episodes(ev, parts_cur, fit_cur.theta, everything, max(cfg.iterations, 4),
+                                profiled=list(range(base.k, len(fit_cur.theta))), n_eff=neff_all)
         all_eps = {"base": {p.name: float(np.exp(t) if p.log else t)
                             for p, t in zip(base.params, est.theta[:base.k])}, **est.to_json()}
         final = parts_cur.overrides(est.theta)
@@ -331,7 +337,8 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
             entry.update({"theta_calibration": entry.get("theta"), "interval_calibration": entry.get("interval"),
                           "theta": est.theta[sl].tolist(),
                           "interval": [est.interval[0][sl].tolist(), est.interval[1][sl].tolist()],
-                          "se": est.se[sl].tolist(), "estimate": "all episodes, jackknife interval",
+                          "se": est.se[sl].tolist(),
+                          "estimate": "all episodes; jackknife over episodes united with the profile interval",
                           "parameters": {p.name: float(t) for p, t in zip(c.params, est.theta[sl])}})
     return Attribution(
         accepted=acc, split={"calibration": cal, "held_out": held, "kinds": kinds}, ranking=ranking, log=log,

@@ -13,6 +13,13 @@ they do not (each has its own fill error, its own contact), and did not hold the
 theta_(-e) the estimate without episode e (one Gauss-Newton step from the all-episode optimum on
 the other episodes' rows: the linearised refit), se^2 = (n - 1) / n sum_e (theta_(-e) - mean)^2,
 and the interval is theta +- t_{0.975, n-1} se.
+
+The jackknife holds the spread between episodes, not a flat loss: an effect that saturates (floor
+friction once the dough sticks; measured on the demo's data the all-episode loss changes 1.9%
+from mu 0.7 to 1.2) has every episode agree on a point of a plateau. So each parameter of an
+accepted effect also gets a profile over its bounds (the others held at the estimate; one batched
+solve) and the likelihood-ratio interval on the effective sample size: the values where
+n_eff ln(L / L_min) <= chi2_{0.95, 1} (3.84). The reported interval is the union of the two.
 """
 from __future__ import annotations
 
@@ -34,11 +41,14 @@ class Estimate:
     leave_one_out: np.ndarray      # [n_episodes, p]
     episodes: list[int]
     loss: float
+    profile: dict[str, Any] | None = None    # per profiled parameter index: grid, losses, interval
 
     def to_json(self) -> dict[str, Any]:
         return {"theta": self.theta.tolist(), "interval": [self.interval[0].tolist(), self.interval[1].tolist()],
                 "se": self.se.tolist(), "leave_one_out": self.leave_one_out.tolist(), "episodes": self.episodes,
-                "loss": self.loss, "method": "all episodes; jackknife over episodes (t_{0.975, n-1})"}
+                "loss": self.loss, "profile": self.profile,
+                "method": "all episodes; jackknife over episodes (t_{0.975, n-1}) united with a profile "
+                          "likelihood-ratio interval on n_eff"}
 
 
 def episode_rows(ev: Evaluator, episodes: Sequence[int]) -> list[slice]:
@@ -71,10 +81,35 @@ def jackknife(r: np.ndarray, J: np.ndarray, rows: Sequence[slice], theta: np.nda
     return loo, se
 
 
+def profile_interval(grid: np.ndarray, losses: np.ndarray, n_eff: float, level: float = 0.95) -> tuple[float, float]:
+    """Likelihood-ratio interval of a 1-D profile: where n_eff ln(L / L_min) <= chi2_{level, 1},
+    the crossings interpolated linearly between grid points (a grid end that passes is an end)."""
+    from scipy.stats import chi2
+
+    order = np.argsort(grid)
+    g, L = np.asarray(grid, float)[order], np.asarray(losses, float)[order]
+    stat = n_eff * np.log(np.maximum(L, 1e-300) / max(L.min(), 1e-300)) - chi2.ppf(level, 1)
+    k = int(np.argmin(stat))
+    a = k
+    while a > 0 and stat[a - 1] <= 0:
+        a -= 1
+    b = k
+    while b < len(g) - 1 and stat[b + 1] <= 0:
+        b += 1
+
+    def cross(i: int, j: int) -> float:      # stat[i] <= 0 < stat[j]
+        return float(g[i] + (g[j] - g[i]) * (-stat[i]) / (stat[j] - stat[i]))
+
+    return (cross(a, a - 1) if a > 0 else float(g[0])), (cross(b, b + 1) if b < len(g) - 1 else float(g[-1]))
+
+
 def over_all_episodes(ev: Evaluator, parts: Parts, start: np.ndarray, episodes: Sequence[int],
-                      iterations: int = 2) -> Estimate:
+                      iterations: int = 4, profiled: Sequence[int] = (), n_eff: float | None = None,
+                      points: int = 9) -> Estimate:
     """Refit `parts` from `start` on every episode, then the jackknife interval at the optimum
-    (one more batched solve for the Jacobian there)."""
+    (one more batched solve for the Jacobian there) and, for the parameter indices `profiled`
+    (with n_eff, the effective sample size of all episodes), the profile interval: `points`
+    values across each one's bounds, one batched solve for all."""
     from scipy.stats import t
 
     episodes = list(episodes)
@@ -87,5 +122,22 @@ def over_all_episodes(ev: Evaluator, parts: Parts, start: np.ndarray, episodes: 
     loo, se = jackknife(r, J, episode_rows(ev, episodes), fit.theta, lo, hi)
     n = len(episodes)
     q = float(t.ppf(0.975, n - 1)) if n > 1 else float("inf")
-    return Estimate(parts, fit.theta.copy(), (fit.theta - q * se, fit.theta + q * se), se, loo, episodes,
-                    float(np.mean(r ** 2)))
+    lo_i, hi_i = fit.theta - q * se, fit.theta + q * se
+    prof = None
+    if profiled and n_eff:
+        grids = {j: np.unique(np.concatenate([np.linspace(lo[j], hi[j], points), [fit.theta[j]]])) for j in profiled}
+        sets, where = [], []
+        for j, g in grids.items():
+            for v in g:
+                th = fit.theta.copy()
+                th[j] = v
+                sets.append(parts.overrides(th))
+                where.append(j)
+        losses = [float(np.mean(v ** 2)) for v in ev.vectors(sets, episodes)]
+        prof = {}
+        for j, g in grids.items():
+            L = np.array([x for x, w in zip(losses, where) if w == j])
+            a, b = profile_interval(g, L, n_eff)
+            prof[str(j)] = {"grid": g.tolist(), "losses": L.tolist(), "interval": [a, b], "n_eff": float(n_eff)}
+            lo_i[j], hi_i[j] = min(lo_i[j], a), max(hi_i[j], b)
+    return Estimate(parts, fit.theta.copy(), (lo_i, hi_i), se, loo, episodes, float(np.mean(r ** 2)), prof)

@@ -86,3 +86,37 @@ def test_the_estimate_over_all_episodes_and_its_interval_cover_the_spread():
     assert est.interval[1][0] - est.theta[0] == pytest.approx(half, rel=1e-5)
     assert est.interval[0][0] < 0.5 < est.interval[1][0]
     assert est.leave_one_out.shape == (6, 1) and est.episodes == list(range(6))
+
+
+def test_profile_interval_closed_forms():
+    from scipy.stats import chi2
+
+    from crosshand.diagnose.estimate import profile_interval
+
+    q = chi2.ppf(0.95, 1)
+    # L = exp(c |x - 0.3| / n_eff): the statistic c |x - 0.3| - q is linear between grid points, so
+    # the interpolated crossings are exact: 0.3 -+ q / c
+    n_eff, c = 50.0, 40.0
+    grid = np.linspace(0.0, 1.2, 13)
+    L = 2.0 * np.exp(c * np.abs(grid - 0.3) / n_eff)
+    a, b = profile_interval(grid, L, n_eff)
+    assert a == pytest.approx(0.3 - q / c, abs=1e-12) and b == pytest.approx(0.3 + q / c, abs=1e-12)
+    # a saturating loss (a plateau from 0.7 to the bound, 1.9% lower at 1.2 than at 0.7, the demo's
+    # floor friction): the interval runs to the bound
+    Ls = np.where(grid < 0.7, 2.0 + 10 * (0.7 - grid), 2.0 - 0.038 * (grid - 0.7) / 0.5)
+    a, b = profile_interval(grid, Ls, n_eff)
+    assert b == 1.2 and 0.6 < a < 0.7
+
+
+def test_the_estimate_unites_the_jackknife_with_the_profile():
+    means = [0.42, 0.58, 0.50, 0.66, 0.55, 0.47]
+    eps = _episodes(means)
+    ev = _LinearEvaluator(eps)
+    jack = over_all_episodes(ev, Parts([_candidate()]), np.array([0.0]), range(6), iterations=3)
+    # with a tiny n_eff the profile is wider than the jackknife: the union is the profile's
+    both = over_all_episodes(ev, Parts([_candidate()]), np.array([0.0]), range(6), iterations=3, profiled=[0],
+                             n_eff=2.0)
+    prof = both.profile["0"]["interval"]
+    assert prof[0] < jack.interval[0][0] and prof[1] > jack.interval[1][0]
+    assert both.interval[0][0] == prof[0] and both.interval[1][0] == prof[1]
+    assert both.theta[0] == pytest.approx(jack.theta[0], abs=1e-9)
