@@ -5,8 +5,9 @@ import os
 
 import pytest
 
-# An absent hand asset skips the test that needs it (with the reason) instead of erroring.
-pytest_plugins = ["support.asset_skip"]
+# An absent hand asset skips the test that needs it (with the reason) instead of erroring; with
+# $CROSSHAND_TEST_TIMES set, each process records its modules' CPU and wall times (support/unit_times.py).
+pytest_plugins = ["support.asset_skip", "support.unit_times"]
 
 
 def _cuda() -> bool:
@@ -35,16 +36,18 @@ SHARED_MODEL_MODULES = {
 }
 _GROUP_OF_MODULE = {m: g for g, mods in SHARED_MODEL_MODULES.items() for m in mods}
 
-# The longest units of work, longest first (per-unit wall time of a cold `make test`,
-# docs/benchmarks.md). They are handed out before all others, so the two workers do not end with
-# one of them alone on a long module while the other idles (longest-first scheduling); units not
-# listed follow in xdist's own order. A stale list costs only balance, never a test.
-LONGEST_FIRST = ("plasticine_tiny", "lab_config", "tests/sim/materials/test_materials_contract.py",
-                 "tests/learn/test_learn_ddp.py", "tests/diagnose/test_fast_benchmark.py",
-                 "tests/learn/test_learn_train.py", "tests/sim/effects/colliders/test_colliders_physics.py",
-                 "tests/sim/generate/test_generate.py", "tests/learn/test_learn_sweep.py",
-                 "tests/sim/effects/colliders/test_colliders_config.py", "tests/sim/effects/test_effects_walls.py",
-                 "tests/learn/test_learn_model.py", "tests/robots/test_procedural_hands.py")
+# The longest units of work, longest first (per-unit CPU time of a cold `make test`, measured with
+# support/unit_times.py: CPU, because on this shared machine wall times say more about the others'
+# load than about the tests). They are handed out before all others, so the two workers do not end
+# with one of them alone on a long module while the other idles (longest-first scheduling); units
+# not listed follow in xdist's own order. A stale list costs only balance, never a test.
+LONGEST_FIRST = ("tests/diagnose/test_fast_benchmark.py", "plasticine_tiny", "lab_config",
+                 "tests/learn/test_learn_ddp.py", "tests/learn/test_learn_train.py", "tests/learn/test_learn_sweep.py",
+                 "tests/sim/effects/test_effects_walls.py", "tests/sim/effects/colliders/test_colliders_physics.py",
+                 "tests/sim/effects/test_effects_contract.py", "tests/learn/test_learn_model.py",
+                 "tests/sim/materials/test_materials_template.py", "tests/plan/test_plan_reach.py",
+                 "tests/real/test_perception_object.py", "tests/sim/effects/colliders/test_colliders_config.py",
+                 "tests/sim/generate/test_generate.py", "tests/learn/test_learn_physics_prior.py")
 
 
 @pytest.hookimpl(optionalhook=True)  # a pytest-xdist hook: ignored where xdist is not installed
