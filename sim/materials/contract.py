@@ -1,9 +1,10 @@
 """Evaluate a material's kernel hooks from Python, and the checks every material must pass.
 
-    out = evaluate_update(material, F_trial [n,3,3], C [n,3,3], Jp [n])   # -> F, Jp, tau (numpy)
+    m = evaluation_copy(material, dt=1e-4)
+    out = evaluate_update(m, F_trial [n,3,3], C [n,3,3], Jp [n])   # -> F, Jp, tau (numpy)
     check_material_contract(material)     # raises AssertionError naming the broken property
 
-The contract (what `tests/test_materials_*.py` asserts for every registered material, and what a
+The contract (what `tests/sim/materials/test_materials_*.py` asserts for every registered material, and what a
 new material must pass):
   rest          F = I, Jp = INITIAL_JP  ->  tau = 0 and F unchanged
   symmetry      tau = tau^T
@@ -20,41 +21,51 @@ import numpy as np
 
 from crosshand.sim.params import ModelInfo
 
-_KERNELS: dict[int, Any] = {}
 _MAX_INPUTS = 4096  # per-particle input slots of one evaluation
+_EVALUATORS: dict[tuple, "_Evaluator"] = {}  # (material class, static signature) -> its evaluator
 
 
-def built_copy(material: Any, name: str = "m", dt: float = 1e-4) -> Any:
-    """A built (per-scene fields, B = 1) deep copy of a material config, for evaluation at substep dt."""
+def _info(dt: float) -> ModelInfo:
+    """The one-scene model materials are evaluated in (the grid is never used: no kernel here
+    touches one)."""
+    return ModelInfo(batch=1, dx=0.01, lo=(0.0, 0.0, 0.0), res=(8, 8, 8), padding=1, dt=float(dt))
+
+
+def evaluation_copy(material: Any, name: str = "m", dt: float = 1e-4) -> Any:
+    """A deep copy of a material config, to evaluate at substep dt (evaluate_update): the config
+    stays plain (its parameters are loaded into the shared built model of its static signature at
+    each evaluation, see _Evaluator), so a copy costs no Taichi field and no compile."""
     import copy
 
     m = copy.deepcopy(material)
-    m.build(name, ModelInfo(batch=1, dx=0.01, lo=(0.0, 0.0, 0.0), res=(8, 8, 8), padding=1, dt=float(dt)))
+    m.evaluation = (str(name), float(dt))  # not a dataclass field: the config encodes as before
     return m
 
 
-def evaluate_update(material: Any, F: np.ndarray, C: np.ndarray | None = None,
-                    Jp: np.ndarray | None = None, x0: np.ndarray | None = None,
-                    particle_param: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Run `material.update_particle(F_trial, C, Jp, b=0, p=i)` on n inputs i (what the solver
-    calls); material must be built (built_copy). x0 [n, 3] and particle_param [n] are the
-    per-particle inputs (defaults: 0; at most 4096 inputs per call)."""
-    from types import SimpleNamespace
+class _Evaluator:
+    """A built model of one material class and static signature, with the kernel that runs its
+    `update_particle` on up to _MAX_INPUTS inputs.
 
-    from crosshand.sim import backend
+    Taichi compiles a kernel for every field a Python call reads or writes (setting one parameter
+    field, reading it back: about 0.1 s of CPU each under fast compile, whose C++ compile is most
+    of it), so a material built once per copy costs ~2 s before its evaluation kernel compiles.
+    Copies of one static signature (everything but the run-time parameters,
+    ParamHost.static_signature: what the solver's engines share kernels by) instead share this
+    model, re-bound to a copy's parameters (ParamHost.rebind, as the solver re-binds an engine)
+    before that copy is evaluated."""
 
-    ti = backend.require()
-    F = np.ascontiguousarray(F, np.float32).reshape(-1, 3, 3)
-    n = len(F)
-    C = np.zeros((n, 3, 3), np.float32) if C is None else np.ascontiguousarray(C, np.float32).reshape(n, 3, 3)
-    Jp = np.full(n, type(material).INITIAL_JP, np.float32) if Jp is None else np.ascontiguousarray(Jp, np.float32)
-    if n > _MAX_INPUTS:
-        raise ValueError(f"evaluate_update takes at most {_MAX_INPUTS} inputs per call, got {n}")
-    key = id(material)
-    if key not in _KERNELS:
-        mat = material
+    def __init__(self, material: Any, ti: Any):
+        import dataclasses
+        from types import SimpleNamespace
+
+        name, dt = material.evaluation
+        mat = dataclasses.replace(material)  # a config of its own: the copy is never built
+        mat.build(name, _info(dt))
         mat.bind_particles(SimpleNamespace(x0=ti.Vector.field(3, ti.f32, shape=(1, _MAX_INPUTS)),
                                            particle_param=ti.field(ti.f32, shape=(1, _MAX_INPUTS))))
+        self.material = mat
+        self.bound = (None, None)  # (weak reference to the copy it is bound to, what it was bound to)
+        self.inputs_zero = False   # x0 and particle_param hold zeros only
 
         @ti.kernel
         def run(Fi: ti.types.ndarray(dtype=ti.math.mat3, ndim=1), Ci: ti.types.ndarray(dtype=ti.math.mat3, ndim=1),
@@ -66,20 +77,64 @@ def evaluate_update(material: Any, F: np.ndarray, C: np.ndarray | None = None,
                 Jo[i] = j
                 To[i] = tau
 
-        _KERNELS[key] = (material, run)  # keep the material alive with its kernel
-    run = _KERNELS[key][1]
-    X0 = np.zeros((1, _MAX_INPUTS, 3), np.float32)
-    Q = np.zeros((1, _MAX_INPUTS), np.float32)
-    if x0 is not None:
-        X0[0, :n] = np.asarray(x0, np.float32).reshape(n, 3)
-    if particle_param is not None:
-        Q[0, :n] = np.broadcast_to(np.asarray(particle_param, np.float32), (n,))
-    material.particles.x0.from_numpy(X0)
-    material.particles.particle_param.from_numpy(Q)
+        self.run = run
+
+    def bind(self, material: Any) -> None:
+        """Take over the copy's parameters and substep (skipped while it is the copy last bound and
+        nothing of it changed: a loop of evaluations of one copy re-binds once)."""
+        import weakref
+
+        values = (material.evaluation, tuple(np.asarray(getattr(material, p), np.float64).tobytes()
+                                             for p in type(material).PARAMS))
+        ref, bound_values = self.bound
+        if ref is not None and ref() is material and bound_values == values:
+            return
+        self.material.rebind(material, _info(material.evaluation[1]))
+        self.bound = (weakref.ref(material), values)
+
+    def set_inputs(self, n: int, x0: np.ndarray | None, particle_param: np.ndarray | None) -> None:
+        """The per-particle inputs of the first n slots (0 where not given)."""
+        if x0 is None and particle_param is None and self.inputs_zero:
+            return
+        X0 = np.zeros((1, _MAX_INPUTS, 3), np.float32)
+        Q = np.zeros((1, _MAX_INPUTS), np.float32)
+        if x0 is not None:
+            X0[0, :n] = np.asarray(x0, np.float32).reshape(n, 3)
+        if particle_param is not None:
+            Q[0, :n] = np.broadcast_to(np.asarray(particle_param, np.float32), (n,))
+        self.material.particles.x0.from_numpy(X0)
+        self.material.particles.particle_param.from_numpy(Q)
+        self.inputs_zero = x0 is None and particle_param is None
+
+
+def evaluate_update(material: Any, F: np.ndarray, C: np.ndarray | None = None,
+                    Jp: np.ndarray | None = None, x0: np.ndarray | None = None,
+                    particle_param: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Run `material.update_particle(F_trial, C, Jp, b=0, p=i)` on n inputs i (what the solver
+    calls) for an evaluation_copy of a material. x0 [n, 3] and particle_param [n] are the
+    per-particle inputs (defaults: 0; at most 4096 inputs per call)."""
+    from crosshand.sim import backend
+
+    ti = backend.require()
+    if not hasattr(material, "evaluation"):
+        raise ValueError("evaluate_update takes an evaluation_copy of a material config "
+                         "(crosshand.sim.materials.contract.evaluation_copy)")
+    F = np.ascontiguousarray(F, np.float32).reshape(-1, 3, 3)
+    n = len(F)
+    C = np.zeros((n, 3, 3), np.float32) if C is None else np.ascontiguousarray(C, np.float32).reshape(n, 3, 3)
+    Jp = np.full(n, type(material).INITIAL_JP, np.float32) if Jp is None else np.ascontiguousarray(Jp, np.float32)
+    if n > _MAX_INPUTS:
+        raise ValueError(f"evaluate_update takes at most {_MAX_INPUTS} inputs per call, got {n}")
+    key = (type(material), material.static_signature())  # the class itself: a reloaded plug-in is another
+    if key not in _EVALUATORS:
+        _EVALUATORS[key] = _Evaluator(material, ti)
+    ev = _EVALUATORS[key]
+    ev.bind(material)
+    ev.set_inputs(n, x0, particle_param)
     Fo = np.zeros_like(F)
     Jo = np.zeros_like(Jp)
     To = np.zeros_like(F)
-    run(F, C, Jp, Fo, Jo, To)
+    ev.run(F, C, Jp, Fo, Jo, To)
     return Fo, Jo, To
 
 
@@ -100,9 +155,9 @@ def random_strains(n: int, rng: np.random.Generator, scale: float = 0.1) -> np.n
 
 
 def check_material_contract(material: Any, n: int = 64, seed: int = 0, strain: float = 0.1) -> Any:
-    """Assert the contract above for a material config (built here). Returns the built copy."""
+    """Assert the contract above for a material config. Returns its evaluation_copy."""
     rng = np.random.default_rng(seed)
-    m = built_copy(material)
+    m = evaluation_copy(material)
     c = np.atleast_1d(m.wave_speed())
     assert np.all(np.isfinite(c)) and np.all(c > 0), f"{m.key}: wave_speed() must be positive, got {c}"
     eye = np.broadcast_to(np.eye(3), (4, 3, 3))

@@ -15,20 +15,6 @@ from crosshand.sim.materials.contract import check_material_contract, evaluate_u
 SOLIDS = [FixedCorotated(E=1e5, nu=0.3), VonMises(E=2e5, nu=0.3, yield_stress=5e3, hardening=1e4),
           DruckerPrager(E=3.5e5, nu=0.3, friction_angle=30.0)]
 FLUID = WeaklyCompressibleFluid(bulk_modulus=1e5, viscosity=0.5)
-_CHECKED: dict[int, tuple] = {}  # id(config) -> (built copy, its parameters when built)
-
-
-def _checked(material, n: int = 4):
-    """check_material_contract once per config object of this module, its built copy shared by the
-    closed-form tests below: each built copy compiles its own evaluation kernel, and evaluating a
-    copy changes none of its parameters. (Run alone, a test checks the contract itself.)"""
-    if id(material) not in _CHECKED:
-        built = check_material_contract(material, n=n)
-        _CHECKED[id(material)] = (built, built.param_table())
-    built, params = _CHECKED[id(material)]
-    for p, v in built.param_table().items():  # shared: no test may have changed its parameters
-        np.testing.assert_array_equal(v, params[p], err_msg=p)
-    return built
 
 
 @pytest.mark.parametrize("key", MATERIALS.keys())
@@ -38,8 +24,32 @@ def test_every_registered_material_passes_the_contract(ti_backend, key):
 
 def test_contract_with_non_default_parameters(ti_backend):
     for m in SOLIDS + [FLUID]:
-        built = check_material_contract(m, n=16)
-        _CHECKED[id(m)] = (built, built.param_table())
+        check_material_contract(m, n=16)
+
+
+def test_copies_of_one_static_model_evaluate_each_with_its_own_parameters(ti_backend):
+    """Evaluation copies of one class and static signature share one built model (one compile),
+    re-bound to each copy's parameters: alternating copies, or a parameter changed on a copy after
+    it was evaluated, must never see another parameter set (Hooke's law at 1e-4 strain: the stress
+    scales with E to float32 round-off)."""
+    from crosshand.sim.materials.contract import evaluation_copy
+
+    F = np.diag([1.0 + 1e-4, 1.0, 1.0])[None]
+    soft, stiff = evaluation_copy(FixedCorotated(E=1e5, nu=0.3)), evaluation_copy(FixedCorotated(E=4e5, nu=0.3))
+    tau_soft = evaluate_update(soft, F)[2][0, 0, 0]
+    for _ in range(2):
+        assert evaluate_update(stiff, F)[2][0, 0, 0] == pytest.approx(4 * tau_soft, rel=1e-4)
+        assert evaluate_update(soft, F)[2][0, 0, 0] == pytest.approx(tau_soft, rel=1e-6)
+    soft.E = 2e5  # changed after its evaluation: the next one takes it over
+    assert evaluate_update(soft, F)[2][0, 0, 0] == pytest.approx(2 * tau_soft, rel=1e-4)
+    # the substep is the copy's too (von Mises' implicit rate term divides by it)
+    vm = VonMises(E=2e5, nu=0.3, yield_stress=5e3, viscosity=500.0)
+    F_y = np.diag(np.exp([0.1, -0.05, -0.05]))[None]  # far past yield in one step
+    q = [evaluate_update(evaluation_copy(vm, dt=dt), F_y, Jp=np.zeros(1, np.float32))[2][0, 0, 0]
+         for dt in (1e-4, 4e-4, 1e-4)]
+    assert q[2] == pytest.approx(q[0], rel=1e-6) and abs(q[1] - q[0]) > 1e-2 * abs(q[0])
+    with pytest.raises(ValueError, match="evaluation_copy"):
+        evaluate_update(FixedCorotated(), F)
 
 
 def _hooke(eps, E, nu):
@@ -55,14 +65,14 @@ def test_small_strain_is_hookes_law(ti_backend):
     eps = 0.5 * (A + A.transpose(0, 2, 1))
     eps_dp = eps - 3e-3 * np.eye(3)  # sand: compressed, inside the cone
     for m, e in ((SOLIDS[0], eps), (SOLIDS[1], eps), (SOLIDS[2], eps_dp)):
-        mb = _checked(m)
+        mb = check_material_contract(m)
         _, _, tau = evaluate_update(mb, np.eye(3) + e)
         want = _hooke(e, m.E, m.nu)
         assert np.abs(tau - want).max() < 5e-3 * np.abs(want).max(), type(m).__name__
 
 
 def test_von_mises_yield_surface_and_hardening(ti_backend):
-    m = _checked(SOLIDS[1])
+    m = check_material_contract(SOLIDS[1])
     rng = np.random.default_rng(2)
     F = random_strains(256, rng, 0.2)
     Jp0 = rng.uniform(0, 0.1, 256).astype(np.float32)
@@ -94,9 +104,9 @@ def test_von_mises_yield_surface_and_hardening(ti_backend):
 def _uniaxial_flow_stress(material, rate: float, dt: float, strain: float = 0.3) -> float:
     """Drive one material point by an isochoric uniaxial compression at axial rate `rate` [1/s]
     (F <- exp(dt L) F, L = diag(-r, r/2, r/2)) to `strain`; return |tau_xx - tau_yy| at the end."""
-    from crosshand.sim.materials.contract import built_copy
+    from crosshand.sim.materials.contract import evaluation_copy
 
-    m = built_copy(material, dt=dt)
+    m = evaluation_copy(material, dt=dt)
     step = np.diag(np.exp(dt * np.array([-rate, rate / 2, rate / 2])))[None].astype(np.float32)
     F, Jp = np.eye(3, dtype=np.float32)[None], np.zeros(1, np.float32)
     for _ in range(int(round(strain / (rate * dt)))):
@@ -115,7 +125,7 @@ def test_von_mises_rate_dependent_yield_plateaus_at_overstress(ti_backend, rate,
     assert _uniaxial_flow_stress(viscous, rate, dt) == pytest.approx(5e3 + eta * rate, rel=5e-3)
 
 def test_drucker_prager_cone_and_tip(ti_backend):
-    m = _checked(SOLIDS[2])
+    m = check_material_contract(SOLIDS[2])
     # tension: sand carries none (cone tip: stress-free, F a pure rotation)
     R = random_rotations(8, np.random.default_rng(3))
     F_t = R @ np.diag([1.05, 1.02, 1.01])
@@ -134,7 +144,7 @@ def test_drucker_prager_cone_and_tip(ti_backend):
 
 
 def test_fluid_equation_of_state_and_viscosity(ti_backend):
-    m = _checked(FLUID)
+    m = check_material_contract(FLUID)
     J = np.array([0.9, 1.0, 1.1])
     F = (J ** (1 / 3))[:, None, None] * np.eye(3)
     F = random_rotations(3, np.random.default_rng(4)) @ F  # any shear memory is discarded

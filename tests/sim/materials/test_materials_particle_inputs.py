@@ -20,7 +20,7 @@ import pytest
 from crosshand.core.errors import ConfigError
 from crosshand.sim.backend import ti
 from crosshand.sim.materials import FixedCorotated, VonMises
-from crosshand.sim.materials.contract import built_copy, check_material_contract, evaluate_update, random_rotations
+from crosshand.sim.materials.contract import check_material_contract, evaluate_update, evaluation_copy, random_rotations
 from crosshand.sim.materials.von_mises import SQRT_2_3
 from crosshand.sim.mpm.particles import ParticleSet, assemble_state, sample_box
 
@@ -60,7 +60,7 @@ def test_every_state_builder_starts_von_mises_at_zero_plastic_strain(ti_backend)
     st = built["assemble_state"][0]
     assert np.all(st.Jp[st.active & (st.material == 0)] == 1.0)  # fixed-corotated: unused, 1
     # the rest Jp of a built state: yields at sigma_y, not at sigma_y + hardening * Jp
-    m = built_copy(vm)
+    m = evaluation_copy(vm)
     jp0 = float(st.Jp[st.active & (st.material == 1)][0])
     assert not _yields(m, jp0, 0.99) and _yields(m, jp0, 1.01)
     assert not _yields(m, 1.0, 1.01)  # what Jp = 1 (the old default) did: no yield at 1.01 sigma_y
@@ -138,7 +138,7 @@ def test_a_per_particle_parameter_makes_a_hard_skin(ti_backend):
     skin = st.particle_param[0, st.active[0]]
     assert set(np.unique(skin)) == {0.0, 1.0} and np.all(skin[x[:, 2] > 0.095] == 1.0)
     np.testing.assert_array_equal(st.x0, st.x)
-    m = built_copy(clay)
+    m = evaluation_copy(clay)
     F = np.repeat(_uniaxial(2.0), 2, axis=0)  # twice the core's yield stress, a fifth of the skin's
     _, jp, tau = evaluate_update(m, F, Jp=np.zeros(2, np.float32), particle_param=np.array([0.0, 1.0]))
     assert jp[0] > 0 and jp[1] == 0, jp

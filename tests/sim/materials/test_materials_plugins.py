@@ -170,8 +170,6 @@ def test_plugins_pass_the_contracts_in_process(ti_backend, installed_plugin):
 def test_plugin_scene_runs_in_the_solver(ti_backend, installed_plugin):
     """The plug-in scene steps: the breeze accelerates the falling block along +x at `accel`
     (momentum-weighted velocity, before it reaches a wall: x velocity = accel t exactly, float32)."""
-    import numpy as np
-
     from crosshand.sim.mpm.solver import Solver
     from crosshand.sim.scene import build_state, load_scene_config
 
