@@ -1,5 +1,5 @@
-"""Data-parallel training (torch DDP, gloo on CPU processes, launched by torchrun) and sweep placement
-on fake GPUs. Two processes must take the optimiser steps of one process with the
+"""Data-parallel training (torch DDP, gloo on CPU processes, launched by torchrun); the sweeps'
+placement of trials on fake GPUs is in test_learn_sweep.py (one Ray instance for its Ray tests). Two processes must take the optimiser steps of one process with the
 effective batch, to float tolerance; a test that would pass with un-synchronised ranks, wrongly
 sharded data, gradients summed instead of averaged or per-rank validation metrics fails here."""
 from __future__ import annotations
@@ -10,7 +10,6 @@ import signal
 import subprocess
 import sys
 import time
-from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -299,52 +298,6 @@ def test_nproc_option_becomes_a_torchrun_command():
     cmd = torchrun_command(4, _without_nproc(argv))
     assert cmd[1:6] == ["-m", "torch.distributed.run", "--standalone", "--nproc-per-node=4", "-m"]
     assert cmd[6:] == ["crosshand.cli", "train", "--config", "c.yaml", "optim.lr=1e-3"]
-
-
-# ---- sweeps: one trial per GPU through Ray resources, on fake GPUs -------------------------------
-def test_ray_places_trials_on_distinct_fake_gpus(tmp_path):
-    ray = pytest.importorskip("ray")
-    from crosshand.learn.sweep.runner import result_path, run_trials
-
-    def _barrier_trial(trial: dict, sweep: dict) -> dict:
-        """Waits until all trials of its batch have started: they can only finish if Ray runs them at once.
-        (Nested: Ray workers cannot import this test module; cloudpickle ships the function by value.)"""
-        d = Path(sweep["barrier"])
-        d.mkdir(parents=True, exist_ok=True)
-        (d / trial["id"]).touch()
-        deadline = time.time() + 90
-        while len(list(d.iterdir())) < sweep["n"]:
-            if time.time() > deadline:
-                raise TimeoutError(f"only {len(list(d.iterdir()))} of {sweep['n']} trials ran at once")
-            time.sleep(0.05)
-        return {"trial": trial}
-
-    def placements(out: Path, trials: list[dict]) -> list[dict]:
-        return [json.loads(result_path(out, t["id"]).read_text())["placement"] for t in trials]
-
-    whole = [{"id": f"w{i}"} for i in range(4)]
-    half = [{"id": f"h{i}"} for i in range(8)]
-    try:
-        ray.init(num_cpus=2, num_gpus=4, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
-        rep = run_trials(whole, _barrier_trial, {"barrier": str(tmp_path / "b1"), "n": 4}, tmp_path / "whole",
-                         cpus_per_trial=0.5, gpus_per_trial=1)
-        assert sorted(rep.completed) == [t["id"] for t in whole], rep.failed
-        rep = run_trials(half, _barrier_trial, {"barrier": str(tmp_path / "b2"), "n": 8}, tmp_path / "half",
-                         cpus_per_trial=0.25, gpus_per_trial=0.5)
-        assert sorted(rep.completed) == [t["id"] for t in half], rep.failed
-        with pytest.raises(ValueError, match="has 4"):
-            run_trials([{"id": "big"}], _barrier_trial, {}, tmp_path / "big", gpus_per_trial=5)
-    finally:
-        ray.shutdown()
-    pw = placements(tmp_path / "whole", whole)
-    # four trials at once on four GPUs: each got one GPU of its own, and CUDA sees only that one
-    assert sorted(g for p in pw for g in p["gpu_ids"]) == ["0", "1", "2", "3"]
-    assert all(len(p["gpu_ids"]) == 1 and p["cuda_visible_devices"] == p["gpu_ids"][0] for p in pw)
-    assert len({p["pid"] for p in pw}) == 4 and all(p["pid"] != os.getpid() for p in pw)
-    # eight half-GPU trials at once: two per GPU
-    ph = placements(tmp_path / "half", half)
-    assert all(len(p["gpu_ids"]) == 1 for p in ph)
-    assert Counter(p["gpu_ids"][0] for p in ph) == {"0": 2, "1": 2, "2": 2, "3": 2}
 
 
 def test_gpu_sweep_refuses_a_cpu_training_config():

@@ -8,12 +8,13 @@ import signal
 import subprocess
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from crosshand.learn.sweep.aggregate import aggregate, scaling_table
+from crosshand.learn.sweep.aggregate import aggregate
 from crosshand.learn.sweep.config import SweepConfig
 from crosshand.learn.sweep.runner import result_path, run_trials
 from crosshand.learn.sweep.trials import enumerate_trials, trial_train_config, write_json_atomic
@@ -68,23 +69,68 @@ def test_failed_trial_is_reported_and_the_sweep_goes_on(tmp_path):
     assert not (tmp_path / "failed" / "t1.json").exists()
 
 
-def test_ray_backend_runs_trials_and_reports_failures(tmp_path):
+@pytest.fixture(scope="module")
+def ray_instance():
+    """One local Ray instance for this module's Ray tests (starting one costs 15-20 s on 2 cores):
+    2 CPUs and 4 fake GPUs. run_trials uses an instance already initialised as it is and leaves it
+    running, so each test's trials run on it; it ends with the module."""
     ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, num_gpus=4, include_dashboard=False, log_to_driver=False)
+    yield ray
+    ray.shutdown()
 
+
+def test_ray_backend_runs_trials_and_reports_failures(tmp_path, ray_instance):
     def fn(trial, sweep):
         if trial["id"] == "bad":
             raise ValueError("bad trial")
         return {"trial": trial, "pid": os.getpid(), "factor": sweep["factor"] * 2}
 
-    try:
-        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
-        rep = run_trials([{"id": "a"}, {"id": "bad"}, {"id": "c"}], fn, {"factor": 3}, tmp_path, backend="ray",
-                         cpus_per_trial=1)
-    finally:
-        ray.shutdown()
+    rep = run_trials([{"id": "a"}, {"id": "bad"}, {"id": "c"}], fn, {"factor": 3}, tmp_path, backend="ray",
+                     cpus_per_trial=1)
     assert sorted(rep.completed) == ["a", "c"] and "bad trial" in rep.failed["bad"]
     res = json.loads(result_path(tmp_path, "a").read_text())
     assert res["factor"] == 6 and res["pid"] != os.getpid()  # ran in a Ray worker process
+    assert ray_instance.is_initialized()  # an instance it did not start is left running
+
+
+# one trial per GPU through Ray resources, on fake GPUs
+def test_ray_places_trials_on_distinct_fake_gpus(tmp_path, ray_instance):
+    def _barrier_trial(trial: dict, sweep: dict) -> dict:
+        """Waits until all trials of its batch have started: they can only finish if Ray runs them at once.
+        (Nested: Ray workers cannot import this test module; cloudpickle ships the function by value.)"""
+        d = Path(sweep["barrier"])
+        d.mkdir(parents=True, exist_ok=True)
+        (d / trial["id"]).touch()
+        deadline = time.time() + 90
+        while len(list(d.iterdir())) < sweep["n"]:
+            if time.time() > deadline:
+                raise TimeoutError(f"only {len(list(d.iterdir()))} of {sweep['n']} trials ran at once")
+            time.sleep(0.05)
+        return {"trial": trial}
+
+    def placements(out: Path, trials: list[dict]) -> list[dict]:
+        return [json.loads(result_path(out, t["id"]).read_text())["placement"] for t in trials]
+
+    whole = [{"id": f"w{i}"} for i in range(4)]
+    half = [{"id": f"h{i}"} for i in range(8)]
+    rep = run_trials(whole, _barrier_trial, {"barrier": str(tmp_path / "b1"), "n": 4}, tmp_path / "whole",
+                     cpus_per_trial=0.5, gpus_per_trial=1)
+    assert sorted(rep.completed) == [t["id"] for t in whole], rep.failed
+    rep = run_trials(half, _barrier_trial, {"barrier": str(tmp_path / "b2"), "n": 8}, tmp_path / "half",
+                     cpus_per_trial=0.25, gpus_per_trial=0.5)
+    assert sorted(rep.completed) == [t["id"] for t in half], rep.failed
+    with pytest.raises(ValueError, match="has 4"):
+        run_trials([{"id": "big"}], _barrier_trial, {}, tmp_path / "big", gpus_per_trial=5)
+    pw = placements(tmp_path / "whole", whole)
+    # four trials at once on four GPUs: each got one GPU of its own, and CUDA sees only that one
+    assert sorted(g for p in pw for g in p["gpu_ids"]) == ["0", "1", "2", "3"]
+    assert all(len(p["gpu_ids"]) == 1 and p["cuda_visible_devices"] == p["gpu_ids"][0] for p in pw)
+    assert len({p["pid"] for p in pw}) == 4 and all(p["pid"] != os.getpid() for p in pw)
+    # eight half-GPU trials at once: two per GPU
+    ph = placements(tmp_path / "half", half)
+    assert all(len(p["gpu_ids"]) == 1 for p in ph)
+    assert Counter(p["gpu_ids"][0] for p in ph) == {"0": 2, "1": 2, "2": 2, "3": 2}
 
 
 def test_scaling_table_means_over_subsets(tmp_path):

@@ -70,13 +70,12 @@ def test_elastic_cube_recovers_its_shape_after_a_drop(ti_backend):
 def test_plasticine_pressed_by_a_plate_stays_deformed_and_keeps_its_volume(ti_backend):
     _colliders()
     from crosshand.sim.scene import load_scene_config, run_scene
-    from pathlib import Path
 
     cfg = load_scene_config(REPO_ROOT / "configs/sim/plasticine_press.yaml",
                             ["output.render=false", "output.ply=false", "output.states=false"])
     states = []
     summary = run_scene(cfg, None, progress=False, on_frame=lambda f, st: states.append(st))
-    first, last = states[0], summary["final_state"]
+    last = summary["final_state"]
     from crosshand.sim.scene import build_state
 
     st0 = build_state(cfg)
