@@ -22,6 +22,7 @@ from crosshand.sim.effects import Effect
 from crosshand.sim.materials import Material, VonMises
 
 SHAPES = ("cube", "cylinder", "blob", "random")
+UNSETTLED = ("error", "warn")  # what a dough that has not settled by dough.settle_max_time raises
 
 
 def _ratio(a: float, b: float, what: str) -> int:
@@ -87,11 +88,20 @@ class DoughConfig:
     height_ratio: list[float] = field(default_factory=lambda: [0.6, 1.0])  # [lo, hi] height / size (cube, cylinder)
     center: list[float] = field(default_factory=lambda: [0.0, 0.0])  # xy on the table [m]
     blob_roughness: float = 0.2             # relative radius variation of a blob [-]
+    blob_flat: float = 0.2                  # a blob's bottom is cut flat at this fraction of its height [-] (raised
+                                            # until its centre of mass lies over the cut face: sim/envs/dough.py)
     jitter: float = 0.5                     # lattice jitter, fraction of the particle spacing
     spacing: Optional[float] = None         # particle lattice spacing [m]; None: dx / 2 (8 per cell)
-    settle_time: float = 0.3                # [s] simulated under gravity, the hand's colliders off, before frame 0
-                                            # (then at rest: v = C = 0), so no episode records the dough's drop:
-                                            # 0.3 s leaves < 1 um per 20 ms frame (tiny preset; 0.1 s: 64 um, none: 1.2 mm)
+    # Settling before frame 0 (sim/envs/settle.py): the dough moves under gravity with the hand's colliders
+    # off, its velocities zeroed at each peak of its kinetic energy, until from rest (v = C = 0) no particle
+    # moves more than settle_drift in any of settle_check_frames frames (dt each); so no episode records
+    # the dough's drop (unsettled: a 1.2 mm drop and a 0.5 mm bounce on the tiny preset)
+    settle_drift: float = 1.0e-5            # [m] per frame: 1/20 of the depth sensor's 0.2 mm noise floor
+    settle_max_time: float = 2.0            # [s] simulated at most (whole frames); 0: no settle (the dough as cut)
+    settle_check_frames: int = 3            # frames from rest the criterion must hold in (> 1: a body that starts to
+                                            # roll from rest moves 3x as far in its 2nd frame, 5x in its 3rd)
+    settle_check_time: float = 0.0025       # [s] between the kinetic-energy readings (rounded to substeps)
+    settle_unsettled: str = "error"         # at the cap: error (SimulationError naming the scenes) | warn
 
     def validate(self, dx: float) -> None:
         if self.shape not in SHAPES:
@@ -104,10 +114,22 @@ class DoughConfig:
             raise ConfigError(f"dough.center must be xy (2 numbers) [m], got {self.center}")
         if not 0 <= self.blob_roughness < 0.5:
             raise ConfigError(f"dough.blob_roughness must lie in [0, 0.5), got {self.blob_roughness}")
+        if not 0 <= self.blob_flat < 0.5:
+            raise ConfigError(f"dough.blob_flat must lie in [0, 0.5), got {self.blob_flat}")
         if not 0 <= self.jitter <= 1:
             raise ConfigError(f"dough.jitter must lie in [0, 1], got {self.jitter}")
-        if not (math.isfinite(self.settle_time) and self.settle_time >= 0):
-            raise ConfigError(f"dough.settle_time must be >= 0 [s], got {self.settle_time}")
+        for name in ("settle_max_time", "settle_drift", "settle_check_time"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"dough.{name} must be a finite number >= 0, got {v}")
+        if self.settle_max_time > 0 and not (self.settle_drift > 0 and self.settle_check_time > 0):
+            raise ConfigError(f"dough.settle_drift [m] and dough.settle_check_time [s] must be > 0 when the dough "
+                              f"settles (settle_max_time {self.settle_max_time} s), got {self.settle_drift}, "
+                              f"{self.settle_check_time}")
+        if not isinstance(self.settle_check_frames, int) or self.settle_check_frames < 1:
+            raise ConfigError(f"dough.settle_check_frames must be an integer >= 1, got {self.settle_check_frames}")
+        if self.settle_unsettled not in UNSETTLED:
+            raise ConfigError(f"dough.settle_unsettled {self.settle_unsettled!r}: choose one of {', '.join(UNSETTLED)}")
         if self.size[0] < 2 * self.particle_spacing(dx):
             raise ConfigError(f"dough.size {self.size[0]} m is less than two particle spacings "
                               f"({self.particle_spacing(dx)} m)")

@@ -3,8 +3,12 @@
 Every shape is a (jittered) lattice of spacing s cut by an inside test, each particle carrying the
 rest volume s^3 (8 particles per cell at s = dx / 2). A blob is a sphere whose radius varies
 smoothly with direction, r(u) = R (1 + a sum_k c_k (u . d_k)^2 ...) normalised so the mean radius
-is R; it is flattened where it meets the table (the lowest particles sit one half spacing above
-z = 0, like the other shapes).
+is R. Its bottom is cut flat (`blob_flat` of its height, raised until its centre of mass lies well
+inside the cut face, FOOTPRINT_MARGIN): a blob resting on its curved underside is not in a stable
+equilibrium (its centre of mass need not lie over the lowest point; measured on the paper preset:
+a lobed blob sagged 5 mm and then rolled 24 mm across the table, still moving 0.4-0.8 mm per frame
+after 0.3 s), while a flat face holds it. Every shape's lowest particles then sit one half spacing
+above z = 0.
 """
 from __future__ import annotations
 
@@ -15,6 +19,11 @@ import numpy as np
 from crosshand.sim.envs.config import DoughConfig
 
 N_BLOB_LOBES = 4
+# The blob's centre of mass must lie at least this fraction of the cut face's equivalent radius
+# sqrt(area / pi) inside the face's convex hull (measured: a cut at 0.2 of the height gives 0.82-0.92
+# on seeds 0-11 of the paper preset, a cut at 0.1 gives 0.74-0.91)
+FOOTPRINT_MARGIN = 0.5
+FLAT_STEP = 0.05  # the cut is raised by this fraction of the height until the margin holds
 
 
 def _lattice(half: np.ndarray, spacing: float, jitter: float, rng: np.random.Generator) -> np.ndarray:
@@ -30,6 +39,39 @@ def _lattice(half: np.ndarray, spacing: float, jitter: float, rng: np.random.Gen
 def _rz(yaw: float) -> np.ndarray:
     c, s = math.cos(yaw), math.sin(yaw)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def footprint_margin(pts: np.ndarray, spacing: float) -> float:
+    """How far the centre of mass of `pts` lies inside the convex hull of its bottom layer (the
+    particles within one spacing of the lowest), over the layer's equivalent radius sqrt(area / pi);
+    negative outside, -inf for a layer of fewer than 3 points or no area."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    z = pts[:, 2]
+    foot = pts[z < z.min() + spacing][:, :2]
+    if len(foot) < 3:
+        return -math.inf
+    try:
+        hull = ConvexHull(foot)
+    except QhullError:  # collinear points: no area
+        return -math.inf
+    com = pts[:, :2].mean(0)
+    # facets n . x + d <= 0 inside (unit n): the signed distance inside is -max(n . c + d)
+    inside = -float((hull.equations[:, :2] @ com + hull.equations[:, 2]).max())
+    return inside / math.sqrt(hull.volume / math.pi)
+
+
+def _cut_flat(pts: np.ndarray, fraction: float, spacing: float) -> np.ndarray:
+    """The points above a horizontal cut at `fraction` of their height, the cut raised by FLAT_STEP
+    until the centre of mass lies FOOTPRINT_MARGIN inside the cut face (at most to half the height)."""
+    z = pts[:, 2]
+    lo, h = z.min(), z.max() - z.min()
+    f = fraction
+    while True:
+        kept = pts[z >= lo + f * h]
+        if footprint_margin(kept, spacing) >= FOOTPRINT_MARGIN or f >= 0.5:
+            return kept
+        f = min(f + FLAT_STEP, 0.5)
 
 
 def sample_dough(cfg: DoughConfig, dx: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, str]:
@@ -59,7 +101,7 @@ def sample_dough(cfg: DoughConfig, dx: float, rng: np.random.Generator) -> tuple
         # (u . d)^2 has mean 1/3 over the sphere: subtract it so the mean radius stays R
         bump = ((u @ d.T) ** 2 - 1.0 / 3.0) @ c
         radius = R * (1.0 + a * np.clip(bump / max(np.abs(c).sum() * 2.0 / 3.0, 1e-12), -1.0, 1.0))
-        pts = pts[r <= radius]
+        pts = _cut_flat(pts[r <= radius], cfg.blob_flat, s)
     pts = pts @ _rz(yaw).T
     pts[:, 2] += s / 2 - pts[:, 2].min()
     pts[:, 0] += cfg.center[0]

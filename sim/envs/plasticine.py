@@ -26,6 +26,10 @@ MATERIAL = "plasticine"
 COLLIDERS = "hand"
 
 
+class UnsettledDoughWarning(UserWarning):
+    """The dough still moved more than dough.settle_drift per frame at dough.settle_max_time."""
+
+
 def domain_grid(cfg: PlasticineConfig) -> tuple[tuple[float, float, float], tuple[int, int, int]]:
     """(lo, res) of the grid: the workspace box centred on the dough in x, y, from z = 0 up, with
     `padding` wall cells outside it on every side (so the floor wall plane is exactly z = 0)."""
@@ -75,6 +79,7 @@ class PlasticineEnv(HandEnv):
         self.shapes_drawn: list[str] = [""] * self.B
         self._dough_top = np.zeros(self.B)
         self._dough_xy = np.zeros((self.B, 2, 2))  # per scene: xy min, xy max of the dough at reset
+        self.settle_report = None  # what the last settle did (sim.envs.settle.SettleReport), after reset
 
     # ---- objects -----------------------------------------------------------------------------
     def _reset_objects(self, rngs: list[np.random.Generator]) -> None:
@@ -108,24 +113,42 @@ class PlasticineEnv(HandEnv):
             self._dough_xy[b] = x[:, :2].min(0), x[:, :2].max(0)
 
     def _settle_dough(self) -> None:
-        """dough.settle_time under gravity with the hand's colliders off, then at rest (v = C = 0).
-        Why: the lattice is cut with its lowest particles half a spacing above z = 0, not where the
-        floor condition holds them, and unloaded (no elastic sag): unsettled, every episode began
-        with a 1.2 mm drop and a 0.5 mm bounce before the hand arrived, motion a world model would
-        learn to predict from nothing. Zeroing the velocities afterwards removes the residual ring."""
-        n = int(round(self.config.dough.settle_time / self.config.mpm.dt))
-        if n > 0:
-            self.solver.set_active(COLLIDERS, np.zeros(self.B, bool))
-            try:
-                self.solver.step(n)
-            finally:
-                self.solver.set_active(COLLIDERS, np.ones(self.B, bool))
-            st = self.solver.get_state()
-            st.v[:] = 0.0
-            st.C[:] = 0.0
-            self.solver.set_state(st)
+        """Relax the dough to rest with the hand's colliders off (sim/envs/settle.py: kinetic damping
+        until, from v = C = 0, no particle moves more than dough.settle_drift in any of
+        dough.settle_check_frames frames; at most dough.settle_max_time), then leave it at rest. Why: the lattice is cut with its
+        lowest particles half a spacing above z = 0, not where the floor condition holds them, and
+        unloaded (no elastic sag): unsettled, every episode began with a 1.2 mm drop and a 0.5 mm
+        bounce before the hand arrived, motion a world model would learn to predict from nothing.
+        A scene still moving at the cap is an error (SimulationError naming the scenes; the
+        generator then records exactly those episodes as failed) or, with settle_unsettled: warn,
+        an UnsettledDoughWarning. `self.settle_report` tells what the last settle did."""
+        import warnings
+
+        from crosshand.core.errors import SimulationError
+        from crosshand.sim.envs.settle import settle_plasticine
+
+        d = self.config.dough
+        self.solver.set_active(COLLIDERS, np.zeros(self.B, bool))
+        try:
+            self.settle_report = settle_plasticine(self.solver, self.config)
+        finally:
+            self.solver.set_active(COLLIDERS, np.ones(self.B, bool))
         self.coupling.set_state(CouplingState.zeros(self.B, self.colliders.n_links))
         self._x_cache = self._active_cache = None
+        bad = np.flatnonzero(~self.settle_report.settled)
+        if bad.size:
+            seeds = [int(self._seeds[b]) for b in bad]
+            left = ", ".join(f"scene {b} (seed {s}, {self.shapes_drawn[b]}): {self.settle_report.drift[b] * 1e6:.1f} um"
+                             for b, s in zip(bad, seeds))
+            msg = (f"plasticine dough not settled after dough.settle_max_time = {d.settle_max_time} s "
+                   f"({self.settle_report.substeps} substeps); largest particle displacement in its last frame of "
+                   f"{self.config.dt} s (criterion dough.settle_drift = {d.settle_drift * 1e6:g} um): {left}; the shape may not rest stably "
+                   f"(dough.blob_flat) or needs longer (dough.settle_max_time)")
+            if d.settle_unsettled == "error":
+                err = SimulationError(msg)
+                err.scenes = [int(b) for b in bad]  # type: ignore[attr-defined]
+                raise err
+            warnings.warn(msg, UnsettledDoughWarning, stacklevel=3)
 
     def settle(self) -> None:
         """Settle the dough again where it is (e.g. after per-scene parameters such as the material's

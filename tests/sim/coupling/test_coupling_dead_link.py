@@ -14,9 +14,9 @@ TINY = "configs/envs/plasticine_tiny.yaml"
 def env(ti_backend):
     from crosshand.sim.envs import load_env_config, make_env
 
-    # dough.settle_time = 0: both checks stop the step before the MPM substep runs, so a reset without
+    # dough.settle_max_time = 0: both checks stop the step before the MPM substep runs, so a reset without
     # settling never compiles this two-scene solver model (the assertions do not involve the dough's rest)
-    e = make_env(load_env_config(TINY, ["batch=2", "dough.settle_time=0"]))
+    e = make_env(load_env_config(TINY, ["batch=2", "dough.settle_max_time=0"]))
     yield e
     e.close()
 

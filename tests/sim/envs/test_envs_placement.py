@@ -23,9 +23,9 @@ def test_working_part_is_the_palm_and_fingers_not_the_forearm(ti_backend):
 
 
 def test_plasticine_centres_the_palm_and_fingers_over_the_dough(ti_backend):
-    # dough.settle_time = 0: placement runs on the dough as sampled, the same code path as on a
+    # dough.settle_max_time = 0: placement runs on the dough as sampled, the same code path as on a
     # settled one, and no MPM step runs, so this hand's solver model is never compiled
-    env = make("configs/envs/plasticine_tiny.yaml", ["hand=shadow", "dough.settle_time=0"])
+    env = make("configs/envs/plasticine_tiny.yaml", ["hand=shadow", "dough.settle_max_time=0"])
     obs = env.reset(0)
     H = obs.hand_particles[0].astype(np.float64)
     W = H[env.working_mask()]

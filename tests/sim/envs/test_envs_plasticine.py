@@ -2,6 +2,8 @@
 correspondences, state round trips that replay, primitives; configs and dough shapes."""
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numpy as np
 import pytest
 
@@ -235,32 +237,99 @@ def test_simulation_error_names_the_scenes(env):
     env.reset(0)  # usable again
 
 
-def test_the_dough_starts_settled(env):
-    """No settling drop in an episode: with the hand held still above the dough (no contact), the
-    first frames move no particle by more than SETTLED per frame (10 um: under 1% of the 1.2 mm
-    drop an unsettled dough makes, and 1/20 of the depth sensor's 0.2 mm noise floor). An
-    unsettled dough (settle_time 0) fails the same check."""
+def _held_frame_motion(e, seed: int, frames: int = 3, touch_free: bool = True) -> list[float]:
+    """Largest particle displacement in each of the first `frames` frames after reset, the hand
+    held where the reset put it (a centimetre above the dough: no contact)."""
     from crosshand.sim.envs.base import Action
 
-    SETTLED = 1e-5
+    obs = e.reset(seed)
+    hold = Action(obs.qpos.copy(), obs.wrist_pose.copy())
+    x = [e.dough_particles(0)]
+    for _ in range(frames):
+        touched = e.step(hold).contact.any()
+        assert not (touch_free and touched)
+        x.append(e.dough_particles(0))
+    return [float(np.abs(b - a).max()) for a, b in zip(x, x[1:])]
 
-    def first_frame_motion(e, touch_free: bool) -> list[float]:
-        obs = e.reset(5)
-        hold = Action(obs.qpos.copy(), obs.wrist_pose.copy())
-        x = [e.dough_particles(0)]
-        for _ in range(3):
-            touched = e.step(hold).contact.any()
-            assert not (touch_free and touched)
-            x.append(e.dough_particles(0))
-        return [float(np.abs(b - a).max()) for a, b in zip(x, x[1:])]
 
-    moved = first_frame_motion(env, touch_free=True)
-    assert max(moved) < SETTLED, moved
-    # the unsettled twin: the same env with dough.settle_time = 0 (read at every reset), so no second
-    # solver of the same model is compiled beside the module's
-    settle_time = env.config.dough.settle_time
-    env.config.dough.settle_time = 0.0
-    try:  # (its bouncing dough even pushes on the hand a centimetre above it, through the grid)
-        assert first_frame_motion(env, touch_free=False)[0] > 100 * SETTLED
+@contextmanager
+def dough_settings(env, **values):
+    """Temporarily other dough settings on the module's env (read at every reset), so no second
+    solver of the same model is compiled beside the module's."""
+    old = {k: getattr(env.config.dough, k) for k in values}
+    for k, v in values.items():
+        setattr(env.config.dough, k, v)
+    try:
+        yield
     finally:
-        env.config.dough.settle_time = settle_time
+        for k, v in old.items():
+            setattr(env.config.dough, k, v)
+
+
+def test_the_dough_starts_settled(env):
+    """No settling drop in an episode: with the hand held still above the dough (no contact), the
+    first three frames move no particle by more than dough.settle_drift (10 um: under 1% of the
+    1.2 mm drop an unsettled dough makes, and 1/20 of the depth sensor's 0.2 mm noise floor). An
+    unsettled dough (settle_max_time 0: the dough as cut) fails the same check."""
+    criterion = env.config.dough.settle_drift
+    moved = _held_frame_motion(env, 5)
+    assert env.settle_report.settled.all()
+    assert max(moved) < criterion, moved
+    # the report's drift is what its own check measured (hand off), not more than the criterion
+    assert 0 < env.settle_report.drift[0] < criterion
+    # (its bouncing dough even pushes on the hand a centimetre above it, through the grid)
+    with dough_settings(env, settle_max_time=0.0):
+        assert _held_frame_motion(env, 5, touch_free=False)[0] > 100 * criterion
+
+
+def test_a_blob_that_would_roll_rests_on_its_flat_bottom(env):
+    """A lobed blob on its curved underside rolls while it settles (its centre of mass is not over
+    its lowest point); cut flat at the bottom (dough.blob_flat) it rests where it was cut: its
+    centre of mass moves by about the sag alone, and the first frames stay under the criterion.
+    The blob is 5 cm wide (about 500 particles at the tiny preset's 5 mm spacing), seed 0."""
+    from crosshand.sim.envs.dough import sample_dough
+    from crosshand.sim.envs.plasticine import UnsettledDoughWarning
+
+    def com_shift(seed: int) -> np.ndarray:
+        cut, _, _ = sample_dough(env.config.dough, env.config.mpm.dx, np.random.default_rng(seed))
+        moved = _held_frame_motion(env, seed)
+        assert env.settle_report.settled.all() and max(moved) < env.config.dough.settle_drift, moved
+        return env.dough_particles(0).mean(0) - cut.mean(0)
+
+    with dough_settings(env, shape="blob", size=[0.05, 0.05], jitter=0.0):
+        flat = com_shift(0)
+        # the sag: about one spacing down (the lowest particles start half a spacing up, then the
+        # floor layer and the elastic load); sideways far less than one spacing
+        assert abs(flat[2]) < 2 * env.config.dough.particle_spacing(env.config.mpm.dx)
+        assert np.linalg.norm(flat[:2]) < 1e-3, flat
+        # the same blob uncut rolls while it settles (measured: 14.6 mm in 0.9 s, 13.3 mm in 0.3 s
+        # against 0.2 mm cut flat); capped here at 0.3 s, where it is still rolling: a warning
+        with dough_settings(env, blob_flat=0.0, settle_max_time=0.3, settle_unsettled="warn"):
+            cut, _, _ = sample_dough(env.config.dough, env.config.mpm.dx, np.random.default_rng(0))
+            with pytest.warns(UnsettledDoughWarning):
+                env.reset(0)
+            rolled = env.dough_particles(0).mean(0) - cut.mean(0)
+        assert np.linalg.norm(rolled[:2]) > 5e-3, rolled
+
+
+def test_a_dough_still_moving_at_the_cap_is_an_error_or_a_warning(env):
+    """One frame of settling cannot pass a check of three frames: the default is an error naming
+    the scene, its seed and the drift left (the generator records that episode as failed); with
+    settle_unsettled: warn the reset goes on with the dough as it is, and the env stays usable."""
+    from crosshand.core.errors import SimulationError
+    from crosshand.sim.envs.base import Action
+    from crosshand.sim.envs.plasticine import UnsettledDoughWarning
+
+    with dough_settings(env, settle_max_time=env.config.dt):
+        with pytest.raises(SimulationError, match=r"not settled .*scene 0 \(seed 7, cube\): [0-9.]+ um") as info:
+            env.reset(7)
+        assert info.value.scenes == [0]
+        assert not env.settle_report.settled[0] and env.settle_report.drift[0] > env.config.dough.settle_drift
+        assert env.settle_report.substeps == int(round(env.config.dt / env.config.mpm.dt))
+        with dough_settings(env, settle_unsettled="warn"):
+            with pytest.warns(UnsettledDoughWarning, match="seed 7"):
+                obs = env.reset(7)
+    obs = env.step(Action(obs.qpos, obs.wrist_pose))
+    assert obs.step == 1
+    env.reset(0)
+    assert env.settle_report.settled.all()
