@@ -20,7 +20,7 @@ from __future__ import annotations
 from dataclasses import asdict
 from pathlib import Path
 
-from crosshand.core.errors import ConfigError
+from crosshand.core.errors import ConfigError, SchemaError
 from crosshand.learn.checkpoint import read_checkpoint
 from crosshand.learn.model.particle_model import WorldModelConfig, feature_spec
 
@@ -32,6 +32,16 @@ def model_config_differences(checkpoint_config: dict, cfg: WorldModelConfig) -> 
     new = asdict(cfg)
     return [f"model.{k} ({old.get(k)!r} in the checkpoint, {new.get(k)!r} here)"
             for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
+
+
+def model_config_of(path: str) -> WorldModelConfig:
+    """The model config of a checkpoint, to set as a fine-tune's `model` (cfg.model = ...), so that
+    init_from=path is accepted whatever preset the rest of the config comes from."""
+    stored = dict(read_checkpoint(path)["model_config"])
+    unknown = sorted(set(stored) - set(asdict(WorldModelConfig())))
+    if unknown:
+        raise SchemaError(f"{path}: model_config has keys this code does not know: {unknown}")
+    return WorldModelConfig(**stored)
 
 
 def read_initial_weights(path: str, cfg: WorldModelConfig) -> dict:

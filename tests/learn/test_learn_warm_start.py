@@ -15,6 +15,7 @@ from crosshand.learn.data.synthetic import PushingSpec, pushing_episodes
 from crosshand.learn.model import WorldModelConfig
 from crosshand.learn.train.config import TrainConfig
 from crosshand.learn.train.trainer import _setup, train
+from crosshand.learn.train.warm_start import model_config_of
 from crosshand.learn.train.distributed import DistContext
 from support.tolerance import rounding_atol
 
@@ -67,6 +68,8 @@ def test_warm_start_refuses_another_architecture_before_touching_the_folder(sour
     msg = str(e.value)
     assert "\n" not in msg and "model.hidden (16 in the checkpoint, 32 here)" in msg and "model.base" in msg
     assert not (root / "mismatch").exists()
+    cfg.model = model_config_of(str(ckpt))  # the fix the message asks for: the checkpoint's model keys
+    assert cfg.model == _cfg(root).model
     with pytest.raises(SchemaError, match="not found"):
         train(_cfg(root / "missing", init_from=str(root / "nope.pt")), episodes_by_source=[other])
 
