@@ -69,12 +69,17 @@ def run(ctx: Context) -> StepResult:
         if env is not None:
             env.close()
     co, hu = finals["cotrain"]["cd"], finals["human_only"]["cd"]
-    word = "lower" if co < hu else ("equal" if co == hu else "not lower")
+    # compared as shown (0.01 mm): two runs that executed the same press differ in float rounding only
+    a, b = round(co * 1e5), round(hu * 1e5)
+    word = "lower" if a < b else ("equal" if a == b else "not lower")
     lower = [titles[w].split(" (")[0] for w, f in finals.items() if f["cd"] < start]
     oracle = (f"; the simulator oracle {finals['simulator']['cd'] * 1e3:.2f} mm" if "simulator" in finals else "")
+    idle = [titles[w].split(" (")[0] for w, rows in all_steps.items() if rows[1:] and all(r.get("held") for r in rows[1:])]
     res.figures["verdict"] = (f"co-trained final Chamfer {co * 1e3:.2f} mm vs measured-only {hu * 1e3:.2f} mm: "
                               f"{word}{oracle}; from {start * 1e3:.2f} mm at the start, lower for: "
-                              f"{', '.join(lower) if lower else 'none'} (one trial each, no interval)")
+                              f"{', '.join(lower) if lower else 'none'}"
+                              + (f"; held every replan (its final is the start): {', '.join(idle)}" if idle else "")
+                              + " (one trial each, no interval)")
     p = ctx.cfg.plan
     floor = target_floor(plan_config(ctx.cfg, "simulator", folder / "floor").target)
     res.figures["the target's own scale: two samplings of the letter / the letter vs the unpressed slab [mm]"] = (
