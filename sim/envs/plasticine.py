@@ -115,10 +115,11 @@ class PlasticineEnv(HandEnv):
     def _settle_dough(self) -> None:
         """Relax the dough to rest with the hand's colliders off (sim/envs/settle.py: kinetic damping
         until, from v = C = 0, no particle moves more than dough.settle_drift in any of
-        dough.settle_check_frames frames; at most dough.settle_max_time), then leave it at rest. Why: the lattice is cut with its
-        lowest particles half a spacing above z = 0, not where the floor condition holds them, and
-        unloaded (no elastic sag): unsettled, every episode began with a 1.2 mm drop and a 0.5 mm
-        bounce before the hand arrived, motion a world model would learn to predict from nothing.
+        dough.settle_check_frames frames; at most dough.settle_max_time), then leave it at rest.
+        Why: the lattice is cut with its lowest particles half a spacing above z = 0, not where the
+        floor condition holds them, and unloaded (no elastic sag): unsettled, every episode began
+        with a 1.2 mm drop and a 0.5 mm bounce before the hand arrived, motion a world model would
+        learn to predict from nothing.
         A scene still moving at the cap is an error (SimulationError naming the scenes; the
         generator then records exactly those episodes as failed) or, with settle_unsettled: warn,
         an UnsettledDoughWarning. `self.settle_report` tells what the last settle did."""
@@ -138,12 +139,13 @@ class PlasticineEnv(HandEnv):
         bad = np.flatnonzero(~self.settle_report.settled)
         if bad.size:
             seeds = [int(self._seeds[b]) for b in bad]
-            left = ", ".join(f"scene {b} (seed {s}, {self.shapes_drawn[b]}): {self.settle_report.drift[b] * 1e6:.1f} um"
+            rep = self.settle_report
+            left = ", ".join(f"scene {b} (seed {s}, {self.shapes_drawn[b]}): {rep.drift[b] * 1e6:.1f} um"
                              for b, s in zip(bad, seeds))
             msg = (f"plasticine dough not settled after dough.settle_max_time = {d.settle_max_time} s "
-                   f"({self.settle_report.substeps} substeps); largest particle displacement in its last frame of "
-                   f"{self.config.dt} s (criterion dough.settle_drift = {d.settle_drift * 1e6:g} um): {left}; the shape may not rest stably "
-                   f"(dough.blob_flat) or needs longer (dough.settle_max_time)")
+                   f"({rep.substeps} substeps); largest particle displacement in its last frame of "
+                   f"{self.config.dt} s (criterion dough.settle_drift = {d.settle_drift * 1e6:g} um): {left}; "
+                   f"the shape may not rest stably (dough.blob_flat) or needs longer (dough.settle_max_time)")
             if d.settle_unsettled == "error":
                 err = SimulationError(msg)
                 err.scenes = [int(b) for b in bad]  # type: ignore[attr-defined]

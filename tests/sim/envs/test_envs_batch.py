@@ -2,9 +2,10 @@
 single-scene envs reset with the per-scene seeds and given the same per-scene actions.
 
 Tolerance: not a rounding bound. The two paths sum the same particle-to-grid contributions with
-float32 atomics in another order, and the ~1500 settling plus ~400 pressing substeps of an
-elastoplastic body carry those differences on (a return map near the yield surface can switch
-sides). Measured on this 2-core CPU: scene 0 bitwise equal, scene 1 at most 9.1e-7 m (particles),
+float32 atomics in another order, and the settling (600 substeps, each scene's own: its settled
+state is kept when its own check passes) plus ~400 pressing substeps of an elastoplastic body
+carry those differences on (a return map near the yield surface can switch sides). Measured on
+this 2-core CPU with the former 1500-substep settle: scene 0 bitwise equal, scene 1 at most 9.1e-7 m (particles),
 2.0e-7 rad (joints). The bound, 1e-4 m / rad (a hundred times that, for other machines' and CUDA's
 atomic orders; a hundredth of the 1 cm cell), is checked against a wrong batching: scene 0
 compared with the other seed's single-scene run differs by 4.8e-2 m, over 100x the bound, so the test fails if scenes are mixed up or if one scene's
