@@ -69,6 +69,24 @@ def interval_misses(accepted: list[dict[str, Any]], truth: dict[str, float]) -> 
     return out
 
 
+def nearest_rejected(log: list[dict[str, Any]]) -> str:
+    """The fitted, rejected candidate with the largest held-out gain, in words: what it fitted, how far
+    it lowered the held-out loss, and which gate(s) it failed ('' when none was fitted and rejected)."""
+    fitted = [e for e in log if not e.get("accepted") and e.get("gates") and e.get("held_out_gain") is not None]
+    if not fitted:
+        return ""
+    e = max(fitted, key=lambda x: float(x["held_out_gain"]))
+    failed = [g for g, ok in e["gates"].items() if not ok]
+    params = ", ".join(f"{k} = {float(v):.4g}" for k, v in (e.get("parameters") or {}).items())
+    text = (f"{e['candidate']} ({params}{', at its bound' if e.get('at_bound') else ''}): held-out loss "
+            f"{float(e.get('held_out_loss_before', float('nan'))):.4g} -> {float(e.get('held_out_loss', float('nan'))):.4g}, "
+            f"failed the {', '.join(failed) or '(no)'} gate(s)")
+    iv = e.get("interval") or []
+    if "identifiable" in failed and len(iv) == 2 and all(np.size(b) == 1 for b in iv):
+        text += f" (its interval [{float(np.ravel(iv[0])[0]):.3g}, {float(np.ravel(iv[1])[0]):.3g}])"
+    return text
+
+
 def verdict(rms_before: float, rms_after: float, accepted: list[dict[str, Any]], sentence: str) -> str:
     """One plain sentence: did an added effect make the error fall (a fall from the base refit alone,
     with no effect accepted, is said to be that)."""
@@ -163,6 +181,9 @@ def run(ctx: Context) -> StepResult:
                          f"measurements: at this scale the hidden effect moves the measured surface by less than "
                          f"the sensor noise, so no gate can pass. A stronger hidden effect (measured.hidden), "
                          f"more points or longer episodes make it visible.")
+    near = nearest_rejected(jsonable(att.to_json()).get("log", []))
+    if near:
+        res.figures["the best rejected candidate"] = near
     if not att.accepted:
         res.notes.append("No effect passed the gates: the model file written is the base refit only, so any "
                          "change in error is the refit of E and yield stress, not an added effect.")

@@ -222,3 +222,17 @@ def test_horizon_room_bounds_the_gain_by_the_motion_and_the_noise_floor():
     assert "the models see 200 of them" in text and "gains at most 1.60 mm" in text
     assert "see" not in train.horizon_room({"motion": 1.0, "step": 0.1, "noise": 1.0}, 2, {}, 0, 400)
     assert train.horizon_room(None, 4, rows, 200, 400) == "" and train.horizon_room({"noise": 0.0}, 4, rows, 0, 1) == ""
+
+
+def test_the_best_rejected_candidate_names_its_failed_gate():
+    log = [{"candidate": "floor_friction", "accepted": False, "held_out_gain": 0.69, "at_bound": True,
+            "gates": {"held_out_gain": True, "identifiable": False}, "parameters": {"floor.friction": 1.2},
+            "interval": [[-0.63], [3.03]], "held_out_loss_before": 22.58, "held_out_loss": 6.98},
+           {"candidate": "depth_bias", "accepted": False, "held_out_gain": 0.03, "gates": {"held_out_gain": False},
+            "parameters": {"observe.depth_bias": 0.008}, "held_out_loss_before": 22.58, "held_out_loss": 22.01},
+           {"candidate": "damping", "accepted": False, "reason": "not shortlisted", "gates": {}}]
+    text = diagnose.nearest_rejected(log)
+    assert text == ("floor_friction (floor.friction = 1.2, at its bound): held-out loss 22.58 -> 6.98, failed the "
+                    "identifiable gate(s) (its interval [-0.63, 3.03])")
+    assert diagnose.nearest_rejected(log[1:]).startswith("depth_bias (observe.depth_bias = 0.008): held-out loss 22.58 -> 22.01")
+    assert diagnose.nearest_rejected(log[2:]) == "" and diagnose.nearest_rejected([]) == ""
