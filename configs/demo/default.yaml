@@ -21,13 +21,13 @@ measured:                              # crosshand generate, profile real (confi
   hidden:                              # drawn per episode, sealed in label files outside the data
     floor.friction: {dist: uniform, low: 0.8, high: 1.2}   # the real table grips the dough (Coulomb mu)
   camera_pixels: [320, 240]            # the preset's four D435-like cameras, same field of view
-  points: 600                          # per frame (200 at 160x120: the noise floor was 0.8x the motion)
+  points: 400                          # per frame: the same noise floor as 600 (4.0 mm, SNR 1.69); 200 at 160x120: 0.8x
   surface_radius: 0.003
 train:                                 # crosshand train on configs/learn/cotrain.yaml, same budget for both
   preset: configs/learn/cotrain.yaml
   cotrain_ratio: 1.0                   # sim : measured
-  epochs: 3
-  steps_per_epoch: 6
+  epochs: 2                            # 2 x 9 = 18 optimiser steps: one validation pass per epoch, so
+  steps_per_epoch: 9                   # fewer, longer epochs cost less (3 x 6: one pass more per model)
   batch_size: 8
   hidden: 32
   n_clusters: 2
@@ -38,14 +38,16 @@ train:                                 # crosshand train on configs/learn/cotrai
                                        # this holds out 4 (both models are scored on the same 4, paired)
   horizons: [2, 4]
   cpu_threads: 1                       # torch threads (1: robust on shared cores; more on a machine of your own)
-  overrides: [model.pre_steps=2, model.cluster_steps=1, model.post_steps=1]   # lighter message passing than the preset
+  # lighter message passing than the preset; measured clouds trained on the Chamfer distance, the metric they
+  # are scored on (the preset's Sinkhorn runs ~150 log-domain iterations per batch: 3/4 of this step's time)
+  overrides: [model.pre_steps=2, model.cluster_steps=1, model.post_steps=1, loss.no_correspondence=chamfer]
 plan:                                  # crosshand plan on configs/plan/tiny.yaml
   preset: configs/plan/tiny.yaml
   hand: xhand                          # neither model saw it
   letter: X
   samples: 16
   iterations: 2
-  replans: 3
+  replans: 2
   oracle: false                        # true: also plan with the simulator itself as dynamics (the reference
                                        # row; ~4 CPU minutes more: 24 x 3 x 3 held all 3 replans on this scene)
   hold_if_worse: true                  # a replan whose best plan is predicted not to help executes nothing

@@ -14,5 +14,5 @@ solver:
 particle_spacing: 0.005   # the env's dough lattice: dx / 2
 surface_offset: 0.003     # the demo's cameras see particles as balls of 3 mm (measured.surface_radius)
 hand_friction: 0.5
-capacity: 600
+capacity: 800             # particles per scene: a fitted correction filled a 400-point cloud with 623
 scenes: 16
