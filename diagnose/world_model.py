@@ -17,8 +17,9 @@ far above the floor and close to each other: missing physics (they are wrong ali
 regenerated with the effect). `regenerate` writes that data: the measured hand motions replayed
 through the simulator with the accepted effect, as simulated episodes with correspondences.
 
-The fine-tuning itself is learn's training (`crosshand train`) on the regenerated episodes; learn
-has no warm start from a checkpoint yet, so "fine-tune" is a retrain there.
+The fine-tuning itself is learn's training on the regenerated episodes, warm-started from the
+world model's checkpoint: `crosshand train ... init_from=<checkpoint>` (docs/diagnose.md has the
+loop, measured).
 """
 from __future__ import annotations
 

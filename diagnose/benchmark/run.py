@@ -154,7 +154,7 @@ def score(results: list[dict[str, Any]]) -> dict[str, Any]:
         "error_within_1.25x_true": frac([x <= 1.25 for x in ratio]),
         "parameter_within_10pct_3x": frac(rec3), "parameter_within_5pct_10x": frac(rec10),
         "localisation_top_region_overlaps": frac(loc),
-        "world_model_error_fall": "not measured (the three-way view and regeneration are built: crosshand diagnose threeway / regenerate; no world model is retrained inside the benchmark)",
+        "world_model_error_fall": "not measured inside the benchmark (regenerate + init_from fine-tune + threeway, measured once on its floor-friction dataset: docs/diagnose.md)",
     }
 
 
