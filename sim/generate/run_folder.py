@@ -121,3 +121,47 @@ def hand_models_text(recorded: Path, digests: dict[str, str]) -> str:
 
     old = read_yaml(recorded) if recorded.is_file() else {}
     return yaml.safe_dump({**old, **digests}, sort_keys=True)
+
+
+ENV_CONFIGS_FILE = "env_configs.yaml"  # {task: {hand: resolved env config}}
+
+
+def refuse_changed_envs(recorded: Path, configs: dict[str, dict[str, Any]], folder: Path, hint: str,
+                        show_values: bool = True) -> None:
+    """ConfigError if `recorded` holds another resolved env config for a (task, hand) of `configs`:
+    the preset file or the env's code defaults changed since the folder was written (e.g. how the
+    dough settles), so new episodes would come from another scene than the old ones. A (task, hand)
+    the record lacks (a folder from before the record, or new to the run) is not refused here."""
+    from crosshand.core.config import read_yaml
+
+    if not recorded.is_file():
+        return
+    old = read_yaml(recorded)  # a damaged record is a ConfigError naming the file
+    for task, by_hand in sorted(configs.items()):
+        for hand, new in sorted(by_hand.items()):
+            before = (old.get(task) or {}).get(hand) if isinstance(old.get(task), dict) else None
+            if before is None:
+                continue
+            keys = differing_keys(before, new)
+            if not keys:
+                continue
+            a, b = flatten(before), flatten(new)
+            shown = ("; ".join(f"{k}: {_show(a.get(k, _MISSING))} -> {_show(b.get(k, _MISSING))}" for k in keys[:3])
+                     if show_values else "values not shown")
+            more = f" (and {len(keys) - 3} more)" if len(keys) > 3 else ""
+            raise ConfigError(f"{folder} was written with another {task} env for {hand}: {', '.join(keys[:8])} "
+                              f"differ ({shown}{more}; the preset file or the env's defaults changed since, "
+                              f"{recorded.name} records the old one): new episodes would mix two scenes; {hint}")
+
+
+def env_configs_text(recorded: Path, configs: dict[str, dict[str, Any]]) -> str:
+    """The YAML to record: the folder's earlier (task, hand) entries kept, this run's updated."""
+    import yaml
+
+    from crosshand.core.config import read_yaml
+
+    old = read_yaml(recorded) if recorded.is_file() else {}
+    merged = {t: dict(v) for t, v in old.items() if isinstance(v, dict)}
+    for task, by_hand in configs.items():
+        merged.setdefault(task, {}).update(by_hand)
+    return yaml.safe_dump(merged, sort_keys=True)

@@ -55,16 +55,31 @@ def plan(cfg: GenerateConfig, remove_stale: bool = True) -> tuple[list[WorkUnit]
     return units, n_done, removed
 
 
-def check_envs(cfg: GenerateConfig) -> None:
-    """Validate every env section before any work starts (typos fail at once, naming the key)."""
+def check_envs(cfg: GenerateConfig) -> dict[str, dict[str, Any]]:
+    """Validate every env section before any work starts (typos fail at once, naming the key).
+    Returns {task: {hand: resolved env config}} for the sections the factory's check decodes into a
+    config dataclass (the project's envs: preset file, overrides and the code's defaults resolved,
+    the generator's own `hand` and `batch` left out), which the run folder records."""
+    from dataclasses import is_dataclass
+
+    import yaml
+
+    from crosshand.core.config import config_to_dict
     from crosshand.sim.generate.envs import load_factory
 
     _, check = load_factory(cfg.env_factory)
+    resolved: dict[str, dict[str, Any]] = {}
     if check is None:
-        return
+        return resolved
     for task in cfg.tasks:
         for hand in cfg.hands:
-            check(task, hand, cfg.batch, dict(cfg.envs.get(task, {})))
+            decoded = check(task, hand, cfg.batch, dict(cfg.envs.get(task, {})))
+            if is_dataclass(decoded) and not isinstance(decoded, type):
+                data = yaml.safe_load(yaml.safe_dump(config_to_dict(decoded)))  # as the record reads back
+                data.pop("hand", None)
+                data.pop("batch", None)
+                resolved.setdefault(task, {})[hand] = data
+    return resolved
 
 
 def _labels_outside(cfg: GenerateConfig) -> None:
@@ -156,16 +171,30 @@ def _recorded_configs(cfg: GenerateConfig) -> list[tuple[Path, str, bool]]:
     return out
 
 
-def check_run_folder(cfg: GenerateConfig, digests: dict[str, str] | None = None) -> None:
+def env_configs_file(cfg: GenerateConfig) -> tuple[Path, bool]:
+    """(where the resolved env configs are recorded, whether their values may be shown): beside the
+    full config, i.e. next to the labels for the measured profile (which effects an env has can
+    say which one is hidden), in the data root otherwise."""
+    from crosshand.sim.generate.run_folder import ENV_CONFIGS_FILE
+
+    if cfg.domain.profile == "real":
+        return Path(labels_dir(cfg)) / ENV_CONFIGS_FILE, False
+    return Path(cfg.out) / ENV_CONFIGS_FILE, True
+
+
+def check_run_folder(cfg: GenerateConfig, digests: dict[str, str] | None = None,
+                     env_configs: dict[str, dict[str, Any]] | None = None) -> None:
     """Refuse (ConfigError naming the differing keys) a dataset root or labels folder written by
-    another resolved config, a root holding episodes without a recorded config, or one written with
-    other models of its hands (`digests`: hand_digests(cfg), computed here when not given).
+    another resolved config, a root holding episodes without a recorded config, one written with
+    other models of its hands (`digests`: hand_digests(cfg), computed here when not given), or with
+    other resolved env configs (`env_configs`: check_envs(cfg); a preset file edited or an env
+    default changed since: the generate config alone names only the preset's path).
     Writes nothing."""
     import yaml
 
     from crosshand.core.io import completed_episodes
-    from crosshand.sim.generate.run_folder import (HAND_MODELS_FILE, refuse_changed_hands, refuse_other_config,
-                                                   refuse_unrecorded)
+    from crosshand.sim.generate.run_folder import (HAND_MODELS_FILE, refuse_changed_envs, refuse_changed_hands,
+                                                   refuse_other_config, refuse_unrecorded)
 
     recorded = _recorded_configs(cfg)
     has_episodes = bool(completed_episodes(cfg.out, remove_stale=False).paths)
@@ -174,6 +203,9 @@ def check_run_folder(cfg: GenerateConfig, digests: dict[str, str] | None = None)
         refuse_other_config(path, yaml.safe_load(text), path.parent, EXECUTION_KEYS, HINT, show_values=show)
     refuse_changed_hands(Path(cfg.out) / HAND_MODELS_FILE, hand_digests(cfg) if digests is None else digests,
                          Path(cfg.out), HINT)
+    env_file, show = env_configs_file(cfg)
+    refuse_changed_envs(env_file, check_envs(cfg) if env_configs is None else env_configs, Path(cfg.out), HINT,
+                        show_values=show)
 
 
 def hand_digests(cfg: GenerateConfig) -> dict[str, str]:
@@ -201,20 +233,20 @@ def run(cfg: GenerateConfig, console: Any = None) -> Summary:
 
     from crosshand.core.atomic import write_bytes_atomic
     from crosshand.core.progress import progress_bar
-    from crosshand.sim.generate.run_folder import HAND_MODELS_FILE, hand_models_text
+    from crosshand.sim.generate.run_folder import HAND_MODELS_FILE, env_configs_text, hand_models_text
     from crosshand.sim.generate.sealed import SUMMARY_FILE as LABELS_SUMMARY
     from crosshand.sim.generate.sealed import resolve_secret, write_secret
 
     cfg.validate()
     _labels_outside(cfg)
-    check_envs(cfg)
+    env_configs = check_envs(cfg)
     real = cfg.domain.profile == "real"
     if real:
         from crosshand.sim.generate.measured import check_observe_keys
 
         check_observe_keys(list(cfg.domain.prior))
     digests = hand_digests(cfg)   # the hands' models, checked against the folder's record and then recorded
-    check_run_folder(cfg, digests)
+    check_run_folder(cfg, digests, env_configs)
     secret, new_secret = resolve_secret(labels_dir(cfg), cfg.domain.secret) if real else ("", False)
     console = console or Console(stderr=True)
     # the run is sure to start: from here on it writes
@@ -229,6 +261,8 @@ def run(cfg: GenerateConfig, console: Any = None) -> Summary:
         write_bytes_atomic(path, text.encode())
     hands_file = Path(cfg.out) / HAND_MODELS_FILE
     write_bytes_atomic(hands_file, hand_models_text(hands_file, digests).encode())
+    env_file, _ = env_configs_file(cfg)
+    write_bytes_atomic(env_file, env_configs_text(env_file, env_configs).encode())
     owed = sum(len(u.indices) for u in units)
     summary = Summary(requested=cfg.episodes * len(cfg.hands) * len(cfg.tasks), already_complete=n_done,
                       removed_temp=[str(p) for p in removed], backend=cfg.backend)
