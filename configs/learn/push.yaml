@@ -14,9 +14,12 @@ model:
   max_neighbors: 16
   n_clusters: 8
   hidden: 128
-  pre_steps: 3
+  # leaf propagation steps before / after the cluster stage: 3 + 2 -> 5 + 3 lowered every held-out
+  # column (one-step Chamfer -0.34 mm, significant; 10-step Chamfer 1.49 -> 1.43 cm, now below
+  # follows-the-hand; none worse) at this budget (docs/results.md, CPU ablations, third round)
+  pre_steps: 5
   cluster_steps: 2
-  post_steps: 2
+  post_steps: 3
   history: 1        # the last object displacement as input (velocity): see docs/results.md
   # the network corrects "the box moves with the hand particles touching it" (physics_prior.py):
   # held-out hand 10-step MSE 1.42e-3 -> 7.18e-4 m^2, Chamfer 3.5 -> 2.1 cm (docs/results.md, CPU
