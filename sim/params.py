@@ -240,7 +240,17 @@ class ParamHost:
                     np.broadcast_to(value, (self.batch,) + np.shape(value)[1:]), dtype=np.float32))
 
     def get_param(self, p: str) -> np.ndarray:
-        """Current per-scene values, [B] or [B, k] float32."""
+        """Current per-scene values, [B] or [B, k] float32: the host's copy of what set_param wrote
+        to the device, the only writer of a parameter field (the kernels only read them). Reading the
+        field back instead would compile one copy kernel per field (~0.1 s of CPU each, every built
+        model, every process); device_values reads the field where that is the point."""
+        self._param_shape(p)
+        if not self.built:
+            raise AttributeError(f"{type(self).__name__}.get_param({p!r}) before build: use value()")
+        return self._host_values[p].astype(np.float32)
+
+    def device_values(self, p: str) -> np.ndarray:
+        """The parameter field as the kernels see it, read back from the device ([B] or [B, k] float32)."""
         self._param_shape(p)
         return getattr(self.prm, p).to_numpy()
 

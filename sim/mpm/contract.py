@@ -148,5 +148,6 @@ def _check_per_scene(name: str, host: Any) -> None:
         assert not np.allclose(other, cur[0]), f"{name}.{p}: found no second in-bounds value"
         values = np.stack([cur[0], other])
         host.set_param(p, values)
-        np.testing.assert_allclose(host.get_param(p), values.astype(np.float32), err_msg=f"{name}.{p}")
+        np.testing.assert_allclose(host.device_values(p), values.astype(np.float32), err_msg=f"{name}.{p}")
+        np.testing.assert_array_equal(host.get_param(p), host.device_values(p), err_msg=f"{name}.{p}: host copy")
         host.set_param(p, cur)
