@@ -99,6 +99,12 @@ def effective_sample_size(episodes: Sequence[Sequence[tuple[np.ndarray, np.ndarr
             "spacing_m": d, "lag1_correlation": rho}
 
 
+def off_likelihood_ratio(loss_c: float, loss_0: float, n_eff: float) -> float:
+    """n_eff ln(L_0 / L_c): the (Gaussian, effective-sample) likelihood-ratio statistic of the model
+    without the candidate (L_0, its base refitted) against the model with it (L_c)."""
+    return float(n_eff * np.log(max(loss_0, 1e-300) / max(loss_c, 1e-300)))
+
+
 def delta_bic(loss_c: float, loss_0: float, k: int, n_eff: float) -> float:
     return float(n_eff * np.log(max(loss_c, 1e-300) / max(loss_0, 1e-300)) + k * np.log(max(n_eff, 2.0)))
 
@@ -174,6 +180,7 @@ class GateConfig:
     collinearity: float = 0.95    # |correlation| with a base parameter above this: not identifiable
     bound_margin: float = 0.01    # within this share of the range of a bound: stuck at it
     interval_z: float = 2.0       # interval = theta +- z se
+    off_level: float = 0.95       # ... or the likelihood-ratio test rejects the off value at this level
 
 
 @dataclass
@@ -187,12 +194,23 @@ class Decision:
 
 def decide(name: str, gain: float, se: float, dof: int, dbic: float, theta: np.ndarray, cov: np.ndarray, eff_index: Sequence[int],
            base_index: Sequence[int], off: np.ndarray, lo: np.ndarray, hi: np.ndarray, region_before: float | None,
-           region_after: float | None, cfg: GateConfig) -> Decision:
+           region_after: float | None, cfg: GateConfig, lr_off: float | None = None) -> Decision:
+    """The gates of one candidate. "Interval excludes off" holds when the linearised (Wald) interval
+    theta +- z se excludes the off value, or when `lr_off` = n_eff ln(L_off / L_fit) (the
+    likelihood ratio of the model without the effect, its base refitted, against the fit: a profile
+    likelihood at off) exceeds chi2_{off_level, k}. The Wald interval alone fails a saturating effect
+    (floor friction once the dough sticks: the loss is flat above the fit, so the curvature-based
+    interval is wide and symmetric, and reaches back past off although the loss there is far worse)."""
+    from scipy.stats import chi2
+
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
     ei = list(eff_index)
     th, s = theta[ei], sd[ei]
     lo_i, hi_i = th - cfg.interval_z * s, th + cfg.interval_z * s
-    excludes_off = bool(np.any((off > hi_i) | (off < lo_i)))
+    wald_excludes = bool(np.any((off > hi_i) | (off < lo_i)))
+    lr_threshold = float(chi2.ppf(cfg.off_level, max(len(ei), 1)))
+    lr_excludes = bool(lr_off is not None and np.isfinite(lr_off) and lr_off > lr_threshold)
+    excludes_off = wald_excludes or lr_excludes
     rng = hi[ei] - lo[ei]
     at_bound = bool(np.any((th - lo[ei] < cfg.bound_margin * rng) & (np.abs(off - lo[ei]) > cfg.bound_margin * rng)) or
                     np.any(hi[ei] - th < cfg.bound_margin * rng))
@@ -210,6 +228,8 @@ def decide(name: str, gain: float, se: float, dof: int, dbic: float, theta: np.n
     failed = [k for k, v in gates.items() if not v]
     figures = {"held_out_gain": gain, "gain_se": se, "gain_dof": dof, "gain_threshold": threshold, "delta_bic": dbic, "theta": th.tolist(),
                "interval": [lo_i.tolist(), hi_i.tolist()], "off": np.asarray(off).tolist(),
+               "off_likelihood_ratio": lr_off, "off_likelihood_ratio_threshold": lr_threshold,
+               "off_excluded_by": ("interval" if wald_excludes else "likelihood ratio" if lr_excludes else None),
                "max_base_correlation": corr, "at_bound": at_bound, "region_before": region_before,
                "region_after": region_after}
     return Decision(name, not failed, gates, figures, "accepted" if not failed else "failed: " + ", ".join(failed))

@@ -1,6 +1,7 @@
 """Noise floor, effective sample size and the decision gates: closed forms and error paths."""
 import numpy as np
 import pytest
+from scipy.stats import chi2
 
 from crosshand.core.errors import SchemaError
 from crosshand.diagnose import noise_floor as nf
@@ -87,8 +88,14 @@ def test_gates():
     assert not stats.decide("x", 0.3, 0.05, 4, 1.0, **args).gates["information_criterion"]
     wide = dict(args, cov=np.diag([1e-4, 1e-4, 1.0]))
     assert not stats.decide("x", 0.3, 0.05, 4, -10.0, **wide).gates["identifiable"]          # interval holds off
+    # a saturating effect: the Wald interval holds off, but the likelihood at off is far worse
+    lr_gate = float(chi2.ppf(cfg.off_level, 1))                                                    # 3.84
+    assert stats.decide("x", 0.3, 0.05, 4, -10.0, **wide, lr_off=1.01 * lr_gate).gates["identifiable"]
+    assert not stats.decide("x", 0.3, 0.05, 4, -10.0, **wide, lr_off=0.99 * lr_gate).gates["identifiable"]
+    assert stats.off_likelihood_ratio(1.0, np.e, 7.0) == pytest.approx(7.0, rel=1e-12)  # n_eff ln(L0 / Lc)
     stuck = dict(args, theta=np.array([0.0, 0.0, 3.0]))
     assert not stats.decide("x", 0.3, 0.05, 4, -10.0, **stuck).gates["identifiable"]         # at the bound
+    assert not stats.decide("x", 0.3, 0.05, 4, -10.0, **stuck, lr_off=100.0).gates["identifiable"]  # ... whatever the LR
     c = np.array([[1e-4, 0, 0.99e-4], [0, 1e-4, 0], [0.99e-4, 0, 1e-4]])
     assert not stats.decide("x", 0.3, 0.05, 4, -10.0, **dict(args, cov=c)).gates["identifiable"]  # collinear
     assert not stats.decide("x", 0.3, 0.05, 4, -10.0, **dict(args, region_after=3.5)).gates["flagged_region_improves"]
