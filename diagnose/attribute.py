@@ -37,6 +37,8 @@ class AttributeConfig:
     fitter: str = "gauss_newton"    # gauss_newton | cma
     cma_generations: int = 8
     max_rounds: int = 3
+    defer_to_unidentifiable: bool = True  # accept nothing in a round whose largest held-out gain fails only
+                                          # identifiability (a weaker candidate would be a wrong name)
     line_search: bool = True        # start each fit at the best point along the screen's step (effects
                                     # saturate: see line_search_starts)
     all_episodes: bool = True       # once decided, refit the accepted model on every episode and give
@@ -181,6 +183,16 @@ def line_search_starts(ev: Evaluator, fit0: FitResult, parts0: Parts, cands: Seq
     return starts, notes
 
 
+def stronger_unidentifiable(decisions: list[stats.Decision]) -> list[stats.Decision]:
+    """The rejected candidates that fail only the identifiability gate with a larger held-out gain
+    than every accepted one ([] when none is accepted)."""
+    accepted = [d.figures["held_out_gain"] for d in decisions if d.accepted]
+    if not accepted:
+        return []
+    return [d for d in decisions if not d.accepted and d.figures["held_out_gain"] > max(accepted)
+            and [k for k, v in d.gates.items() if not v] == ["identifiable"]]
+
+
 def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = None,
               calibration: list[int] | None = None, held_out: list[int] | None = None) -> Attribution:
     cfg = cfg or AttributeConfig()
@@ -303,6 +315,23 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
                 numerical = _numerical(ev, replay, parts_cur, fit_cur, held, loss_held_cur, [kinds[e] for e in held],
                                        cfg.gates, cfg.numerical_grid)
         passing = [x for x in decisions if x[0].accepted]
+        if passing and cfg.defer_to_unidentifiable:
+            # a candidate that explains more of the held-out error than the best passing one and fails
+            # only identifiability (a saturated effect whose fit ran to its bound) says the residual
+            # is most likely its effect: accepting the weaker one would name a wrong effect, which is
+            # worse than no confident answer (DIAGNOSE.md). So nothing is accepted this round.
+            shadow = stronger_unidentifiable([d for d, *_ in decisions])
+            if shadow:
+                names = ", ".join(f"{d.candidate} (gain {d.figures['held_out_gain']:.3f})" for d in shadow)
+                for d, *_ in passing:
+                    entry = next(e for e in reversed(log) if e["candidate"] == d.candidate and e.get("round") == rnd + 1)
+                    entry["accepted"] = d.accepted = False
+                    entry["reason"] = d.reason = (f"held back: {names} explains more of the held-out error but "
+                                                  f"is not identifiable")
+                    for r in ranking if rnd == 0 else []:
+                        if r["candidate"] == d.candidate:
+                            r["accepted"] = False
+                passing = []
         if not passing:
             break
         d, f, loss_h, loc_c = max(passing, key=lambda x: x[0].figures["held_out_gain"])

@@ -199,3 +199,22 @@ def test_the_null_dataset_that_two_standard_errors_accepted_is_rejected():
     true = stats.decide("floor_friction", 0.6288320362524403, 0.06076977675837275, dof, -977.0, **args)
     assert true.accepted
 
+
+
+def test_a_stronger_unidentifiable_candidate_holds_a_weaker_one_back():
+    """Accepting a weaker candidate while a stronger one fails only identifiability would name a
+    wrong effect (the demo: extrinsic offset accepted while floor friction, fitted at its bound,
+    explained more): attribute accepts nothing in that round."""
+    from crosshand.diagnose.attribute import stronger_unidentifiable
+
+    def dec(name, gain, failed=()):
+        gates = {"held_out_gain": True, "information_criterion": True, "identifiable": True,
+                 "flagged_region_improves": True}
+        gates.update({k: False for k in failed})
+        return stats.Decision(name, not failed, gates, {"held_out_gain": gain})
+
+    weak, strong = dec("offset", 0.27), dec("friction", 0.63, ["identifiable"])
+    assert [d.candidate for d in stronger_unidentifiable([weak, strong])] == ["friction"]
+    assert stronger_unidentifiable([dec("offset", 0.7), strong]) == []                     # the passing one is stronger
+    assert stronger_unidentifiable([weak, dec("f", 0.63, ["identifiable", "held_out_gain"])]) == []  # fails more
+    assert stronger_unidentifiable([strong]) == []                                          # nothing accepted anyway
