@@ -78,11 +78,15 @@ def refuse_other_config(recorded: Path, new: dict[str, Any], folder: Path, ignor
     if keys and not show_values:
         raise ConfigError(f"{folder} was written by another config: {', '.join(keys)} differ; {hint}")
     if keys:
-        a, b = flatten(old), flatten(new)
-        shown = "; ".join(f"{k}: {_show(a.get(k, _MISSING))} -> {_show(b.get(k, _MISSING))}" for k in keys[:3])
-        more = f" (and {len(keys) - 3} more)" if len(keys) > 3 else ""
-        raise ConfigError(f"{folder} was written by another config: {', '.join(keys)} differ ({shown}{more}); "
-                          f"{hint}")
+        raise ConfigError(f"{folder} was written by another config: {', '.join(keys)} differ "
+                          f"({_changes(old, new, keys)}); {hint}")
+
+
+def _changes(old: dict[str, Any], new: dict[str, Any], keys: list[str]) -> str:
+    """`key: old -> new` for the first three differing keys, and how many more."""
+    a, b = flatten(old), flatten(new)
+    shown = "; ".join(f"{k}: {_show(a.get(k, _MISSING))} -> {_show(b.get(k, _MISSING))}" for k in keys[:3])
+    return shown + (f" (and {len(keys) - 3} more)" if len(keys) > 3 else "")
 
 
 def refuse_unrecorded(folder: Path, recorded: Path, has_outputs: bool, hint: str) -> None:
@@ -145,12 +149,10 @@ def refuse_changed_envs(recorded: Path, configs: dict[str, dict[str, Any]], fold
             keys = differing_keys(before, new)
             if not keys:
                 continue
-            a, b = flatten(before), flatten(new)
-            shown = ("; ".join(f"{k}: {_show(a.get(k, _MISSING))} -> {_show(b.get(k, _MISSING))}" for k in keys[:3])
-                     if show_values else "values not shown")
-            more = f" (and {len(keys) - 3} more)" if len(keys) > 3 else ""
+            shown = (_changes(before, new, keys) if show_values else
+                     "values not shown" + (f" (and {len(keys) - 3} more)" if len(keys) > 3 else ""))
             raise ConfigError(f"{folder} was written with another {task} env for {hand}: {', '.join(keys[:8])} "
-                              f"differ ({shown}{more}; the preset file or the env's defaults changed since, "
+                              f"differ ({shown}; the preset file or the env's defaults changed since, "
                               f"{recorded.name} records the old one): new episodes would mix two scenes; {hint}")
 
 
