@@ -28,6 +28,7 @@ from crosshand.plan.motion import ActionSpaceConfig
 from crosshand.plan.targets import TargetConfig
 
 COSTS = ("chamfer", "emd")
+HOLD_REFERENCES = ("still", "observed")
 HISTORY_FRAMES = 4  # object displacements kept for world models with history
 
 
@@ -48,13 +49,20 @@ class PlanRunConfig:
     replans: int = 3                   # K
     execute: int = 1                   # primitives executed per replan
     hold_if_worse: bool = True         # execute nothing when the best plan's predicted cost (penalties
-                                       # aside) is not below the observed object's (no candidate helps)
+                                       # aside) is not below the reference by hold_margin (no candidate helps)
+    hold_reference: str = "still"      # still: the dynamics' own prediction of holding the hand still
+                                       # (a model's bias is in both sides); observed: the observed object's cost
+    hold_margin: float = 0.0           # m of cost a plan must be predicted to gain over the reference
     out: str = "runs/plan"
     gif: bool = True
 
     def validate(self) -> None:
         self.action.validate()
         self.planner.validate()
+        if self.hold_reference not in HOLD_REFERENCES:
+            raise ConfigError(f"hold_reference {self.hold_reference!r}: choose one of {', '.join(HOLD_REFERENCES)}")
+        if not np.isfinite(self.hold_margin) or self.hold_margin < 0:
+            raise ConfigError(f"hold_margin must be a finite cost >= 0, got {self.hold_margin}")
         if self.cost not in COSTS:
             raise ConfigError(f"cost {self.cost!r}: choose one of {', '.join(COSTS)}")
         if self.replans < 1 or not 1 <= self.execute <= self.action.horizon or self.sim_batch < 1:
@@ -62,6 +70,12 @@ class PlanRunConfig:
                               f"sim_batch >= 1 needed, got {self.replans}, {self.execute}, {self.sim_batch}")
         if self.dynamics != "simulator" and not Path(self.dynamics).is_file():
             raise ConfigError(f"dynamics {self.dynamics!r}: give `simulator` or an existing checkpoint file")
+
+
+def should_hold(plan_cost: float, reference_cost: float, margin: float = 0.0) -> bool:
+    """Execute nothing unless the best plan is predicted to beat the reference by more than margin
+    (a NaN on either side holds: nothing is known to help)."""
+    return not plan_cost < reference_cost - margin
 
 
 def score(obj: np.ndarray, target: Any) -> dict[str, float]:
@@ -145,14 +159,15 @@ def run(cfg: PlanRunConfig, progress: bool = True, dynamics: Any = None,
 
             plan = mpc.replan(state, executed=cfg.execute, on_iteration=tick)
             now = float(mpc.cost(torch.as_tensor(state.object_particles[None], dtype=torch.float32), target)[0])
-            held = cfg.hold_if_worse and not plan.task_cost < now
+            still = mpc.predict_still(state) if cfg.hold_if_worse and cfg.hold_reference == "still" else None
+            held = cfg.hold_if_worse and should_hold(plan.task_cost, now if still is None else still, cfg.hold_margin)
             q, w = plan.actions(cfg.execute)
             for t in range(0 if held else len(q)):
                 obs = env.step(Action(q[t][None], w[t][None]))
                 recent = (recent + [np.asarray(obs.object_particles[0], np.float64)])[-HISTORY_FRAMES - 1:]
             objs.append(np.asarray(obs.object_particles[0], np.float64))
             row = {"step": k + 1, **score(objs[-1], target), "predicted_cost": plan.task_cost, "predicted_cost_with_penalties": plan.cost,
-                   "cost_before": now,
+                   "cost_before": now, "predicted_cost_still": still,
                    "held": held,
                    "plan": [{"name": n, "params": p} for n, p in plan.primitives],
                    "executed": cfg.execute, "replan_s": plan.seconds, "evaluations": plan.evaluations}

@@ -199,6 +199,21 @@ class ActionSpace:
         return HandMotion(q=q, wrist=W, choice=choice, params=params, names=self.names,
                           steps_per_primitive=n)
 
+    def still(self, q_now: np.ndarray, wrist_now: np.ndarray) -> HandMotion:
+        """The plan of doing nothing (S = 1): the hand held at q_now / wrist_now for as many control
+        steps as a plan has, so a prediction of it is the dynamics' own reference for "no action"."""
+        from crosshand.core.frames import pose_to_matrix
+
+        W_now = np.asarray(wrist_now, np.float64)
+        if W_now.shape == (7,):
+            W_now = pose_to_matrix(W_now[:3], W_now[3:])
+        N1 = 1 + self.n_steps
+        q = np.broadcast_to(np.asarray(q_now, np.float64), (1, N1, self.hand.dof)).copy()
+        W = np.broadcast_to(W_now, (1, N1, 4, 4)).copy()
+        return HandMotion(q=q, wrist=W, choice=np.zeros((1, self.horizon), np.int64),
+                          params=np.zeros((1, self.horizon, self.param_dim)), names=self.names,
+                          steps_per_primitive=self.steps_per_primitive)
+
     def particles(self, motion: HandMotion, chunk: int = 4096) -> HandMotion:
         """Fill motion.hand_particles = Phi(q, W) [S, N + 1, Ne, 3] (float32, on self.device)."""
         import torch

@@ -63,6 +63,14 @@ class MPC:
             c = c + p(motion).to(torch.float64).cpu()
         return c.numpy(), pred, motion
 
+    def predict_still(self, state: PlanState) -> float:
+        """The predicted cost (penalties aside) of holding the hand still for a plan's length: what
+        the dynamics expect without any action, the fair reference for "does the best plan help?"
+        (a model's bias toward or away from the target is in both predictions)."""
+        motion = self.space.particles(self.space.still(state.qpos, state.wrist))
+        pred = self.dynamics(state, motion)
+        return float(self.cost(pred[:1], self.target).to(torch.float64).cpu()[0])
+
     def replan(self, state: PlanState, executed: int = 1,
                on_iteration: Optional[Callable[[int, float], None]] = None) -> Plan:
         """Search from `state`; `executed`: plan steps run since the last replan (warm start shift)."""
