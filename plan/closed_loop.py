@@ -15,7 +15,6 @@ Each file is written atomically; a rerun overwrites the directory's files.
 from __future__ import annotations
 
 import json
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Optional
