@@ -27,6 +27,9 @@ from crosshand.diagnose.noise_floor import NoiseFloor
 from crosshand.diagnose.replay import Replay
 
 
+SCREEN_SCALES = (1.0 / 16.0, 0.25, 1.0)   # probe sizes of the screen, as shares of each parameter's probe
+
+
 @dataclass
 class AttributeConfig:
     shortlist: int = 3              # candidates fully fitted per round (ranked by the linear pass)
@@ -39,6 +42,7 @@ class AttributeConfig:
     max_rounds: int = 3
     defer_to_unidentifiable: bool = True  # accept nothing in a round whose largest held-out gain fails only
                                           # identifiability (a weaker candidate would be a wrong name)
+    screen_scales: tuple[float, ...] = SCREEN_SCALES  # probe sizes of the sensitivity screen (shares of each probe)
     line_search: bool = True        # start each fit at the best point along the screen's step (effects
                                     # saturate: see line_search_starts)
     all_episodes: bool = True       # once decided, refit the accepted model on every episode and give
@@ -113,25 +117,55 @@ def _cell(loc: dict[str, Any], top: dict[str, Any] | None) -> float | None:
     return None if v is None else v["excess"]
 
 
-def _linear_screen(fit0: FitResult, J_extra: np.ndarray, cols: dict[str, list[int]], cands: dict[str, lib.Candidate],
-                   theta0: np.ndarray, parts0: Parts) -> tuple[dict[str, float], dict[str, np.ndarray]]:
-    """Predicted calibration loss of each candidate from the linearised residual (bounded LS), and
-    the candidate's part of that step (natural units, from its off value)."""
+def screen_sets(cands: Sequence[lib.Candidate], base_over: dict[str, Any], scales: Sequence[float] = SCREEN_SCALES
+                ) -> tuple[list[dict[str, Any]], dict[tuple[str, float], list[int]], np.ndarray]:
+    """The screen's parameter sets: every parameter of every candidate at off + s x probe for each
+    share s in `scales` (the others at off, the current model's values beneath). Returns the sets,
+    the columns of each (candidate, share) and every column's step.
+
+    Why several sizes: an effect's residual is far from linear in its strength (measured on the
+    benchmark's reference worlds, the 90th-percentile displacement of floor friction: 2.7 mm at mu
+    0.026, 6.3 at 0.12, 8.0 at 0.56; damping 2.5 mm at 4.3 /s, 6.0 at 20; hardening 3.4 mm at 500
+    Pa, 8.3 at 5000). One secant sized for the 10x datasets (mu 0.3) describes a saturated, sticking
+    dough, and a 3x friction (mu 0.023) only slows the slide: its residual lies along another
+    direction, and the screen shortlisted other candidates on every 3x dataset."""
+    sets, cols, steps = [], {}, []
+    for c in cands:
+        for s in scales:
+            idx = []
+            for j, p in enumerate(c.params):
+                th = c.off.astype(float).copy()
+                h = s * (p.probe or p.step)
+                th[j] += h
+                sets.append({**base_over, **c.apply(th, base_over)})
+                idx.append(len(steps))
+                steps.append(h)
+            cols[(c.name, float(s))] = idx
+    return sets, cols, np.array(steps)
+
+
+def _linear_screen(fit0: FitResult, J_extra: np.ndarray, cols: dict[tuple[str, float], list[int]],
+                   cands: dict[str, lib.Candidate], theta0: np.ndarray, parts0: Parts
+                   ) -> tuple[dict[str, float], dict[str, np.ndarray], dict[str, float]]:
+    """Predicted calibration loss of each candidate from the linearised residual (bounded LS), the
+    candidate's part of that step (natural units, from its off value) and the probe share it came
+    from: of a candidate's secants (one per probe size) the one that predicts the lowest loss."""
     from scipy.optimize import lsq_linear
 
-    out, steps = {}, {}
+    out, steps, scale = {}, {}, {}
     lo0, hi0 = parts0.bounds()
     h0 = parts0.steps()
-    for name, idx in cols.items():
+    for (name, s), idx in cols.items():
         c = cands[name]
         h = np.concatenate([h0, [p.step for p in c.params]])
         lo = np.concatenate([lo0 - theta0, [p.lo for p in c.params] - c.off])
         hi = np.concatenate([hi0 - theta0, [p.hi for p in c.params] - c.off])
         J = np.concatenate([fit0.J, J_extra[:, idx]], axis=1) * h
         res = lsq_linear(J, -fit0.r, bounds=(lo / h, hi / h), method="bvls")
-        out[name] = float(np.mean((fit0.r + J @ res.x) ** 2))
-        steps[name] = (res.x * h)[len(h0):]
-    return out, steps
+        loss = float(np.mean((fit0.r + J @ res.x) ** 2))
+        if name not in out or loss < out[name]:
+            out[name], steps[name], scale[name] = loss, (res.x * h)[len(h0):], s
+    return out, steps, scale
 
 
 LINE_SEARCH = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)   # multiples of the screen's linearised step
@@ -183,6 +217,31 @@ def line_search_starts(ev: Evaluator, fit0: FitResult, parts0: Parts, cands: Seq
     return starts, notes
 
 
+def _bound_verdicts(ev: Evaluator, fits: Sequence[FitResult], cands: Sequence[lib.Candidate], p_cur: int,
+                    episodes: Sequence[int], n_eff: float, gates: stats.GateConfig) -> list[list[dict[str, Any] | None]]:
+    """Per fit, per effect parameter: estimate.bound_verdict of its profile over its range on the
+    calibration episodes where the fit ended at a bound (None elsewhere; one batched solve per fit
+    with a parameter at a bound, none otherwise)."""
+    from crosshand.diagnose.estimate import bound_verdict, profile_losses
+
+    out = []
+    for f, c in zip(fits, cands):
+        lo, hi = f.parts.bounds()
+        idx = list(range(p_cur, p_cur + c.k))
+        at = stats.at_bound(f.theta[idx], c.off, lo[idx], hi[idx], gates.bound_margin)
+        row: list[dict[str, Any] | None] = [None] * c.k
+        if np.any(at):
+            prof = profile_losses(ev, f.parts, f.theta, [j for j, a in zip(idx, at) if a], episodes)
+            for i, j in enumerate(idx):
+                if at[i]:
+                    g, L = prof[j]
+                    b = lo[j] if f.theta[j] - lo[j] < hi[j] - f.theta[j] else hi[j]
+                    row[i] = {**bound_verdict(g, L, float(b), float(lo[j]), float(hi[j]), n_eff),
+                              "grid": g.tolist(), "losses": L.tolist()}
+        out.append(row)
+    return out
+
+
 def stronger_unidentifiable(decisions: list[stats.Decision]) -> list[stats.Decision]:
     """The rejected candidates that fail only the identifiability gate with a larger held-out gain
     than every accepted one ([] when none is accepted)."""
@@ -228,23 +287,13 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
         remaining = [c for name, c in library.items() if name not in {a.name for a, _ in accepted}]
         if not remaining:
             break
-        # (2) sensitivities of every remaining candidate at its off value: one batched solve
-        sets, cols, k = [], {}, 0
-        base_over = parts_cur.overrides(fit_cur.theta)
-        for c in remaining:
-            idx = []
-            for j, p in enumerate(c.params):
-                th = c.off.astype(float).copy()
-                th[j] += p.probe or p.step
-                sets.append({**base_over, **c.apply(th, base_over)})
-                idx.append(k)
-                k += 1
-            cols[c.name] = idx
+        # (2) sensitivities of every remaining candidate at its off value, secants at several
+        # probe sizes (screen_sets): one batched solve
+        sets, cols, steps = screen_sets(remaining, parts_cur.overrides(fit_cur.theta), cfg.screen_scales)
         vecs = ev.vectors(sets, cal)
-        steps = np.array([p.probe or p.step for c in remaining for p in c.params])
         J_extra = np.stack([(v - fit_cur.r) for v in vecs], axis=1) / steps
-        predicted, screen_steps = _linear_screen(fit_cur, J_extra, cols, {c.name: c for c in remaining},
-                                                 fit_cur.theta, parts_cur)
+        predicted, screen_steps, screen_scale = _linear_screen(fit_cur, J_extra, cols, {c.name: c for c in remaining},
+                                                               fit_cur.theta, parts_cur)
         order = sorted(predicted, key=predicted.get)
         short = order[:cfg.shortlist]
         if cfg.line_search:
@@ -276,8 +325,10 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
             loc_cur = localise(_comparison(replay, held, null_raw, floor), replay.floor_z)
             if rnd == 0:   # the base refit: the "before" of the whole attribution
                 first_base, held_before, loc_before = fit_cur, float(np.sum(loss_held_cur)), loc_cur
+        verdicts = _bound_verdicts(ev, fits, [library[n] for n in short], len(fit_cur.theta), cal, neff["n_eff"],
+                                   cfg.gates)
         decisions = []
-        for name, f, hr, line in zip(short, fits, held_raws, line_notes):
+        for name, f, hr, line, bv in zip(short, fits, held_raws, line_notes, verdicts):
             loss_h = ev.episode_losses(hr)
             strata = [kinds[e] for e in held]
             gain, se = stats.held_out_gain(loss_h, loss_held_cur, strata)
@@ -292,14 +343,16 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
             flagged = flagged_cells(loc_cur, cfg.unexplained_contrast)
             d = stats.decide(name, gain, se, dof, dbic, f.theta, cov, eff_idx, list(range(base.k)), c.off, lo, hi,
                              flagged_excess(loc_cur, flagged), flagged_excess(loc_c, flagged), cfg.gates,
-                             lr_off=stats.off_likelihood_ratio(f.loss, fit_cur.loss, neff["n_eff"]))
+                             lr_off=stats.off_likelihood_ratio(f.loss, fit_cur.loss, neff["n_eff"]),
+                             bound_verdicts=bv)
             d.figures["flagged_cells"] = flagged
             d.figures["line_search"] = line
             d.figures.update({"calibration_loss": f.loss, "calibration_loss_before": fit_cur.loss,
                               "held_out_loss": float(np.sum(loss_h)), "held_out_loss_before": float(np.sum(loss_held_cur)),
                               "held_out_episode_losses": loss_h.tolist(),
                               "held_out_episode_losses_before": np.asarray(loss_held_cur).tolist(),
-                              "linear_prediction": predicted[name], "round": rnd + 1, "kind": c.kind,
+                              "linear_prediction": predicted[name], "screen_probe_share": screen_scale[name],
+                              "round": rnd + 1, "kind": c.kind,
                               "parameters": {p.name: float(t) for p, t in zip(c.params, f.theta[p_cur:])},
                               "base": {p.name: float(np.exp(t) if p.log else t) for p, t in zip(base.params, f.theta[:base.k])}})
             decisions.append((d, f, loss_h, loc_c))
@@ -341,7 +394,6 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
                                        len(fit_cur.theta), c, log, rnd + 1)
         accepted.append((c, f.theta[len(fit_cur.theta):]))
         parts_cur, fit_cur, loss_held_cur, loc_cur = f.parts, f, loss_h, loc_c
-    answer = _answer(accepted, loc_cur, cfg, numerical)
     final = parts_cur.overrides(fit_cur.theta)
     acc = [{"candidate": c.name, "parameters": {p.name: float(t) for p, t in zip(c.params, th)},
             **next(x for x in log if x["candidate"] == c.name and x["accepted"])} for c, th in accepted]
@@ -370,6 +422,10 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
                           "se": est.se[sl].tolist(),
                           "estimate": "all episodes; jackknife over episodes united with the profile interval",
                           "parameters": {p.name: float(t) for p, t in zip(c.params, est.theta[sl])}})
+            verdicts = [(est.profile or {}).get(str(j), {}).get("bound") for j in range(sl.start, sl.stop)]
+            entry["one_sided"] = [v.get("one_sided") if v else None for v in verdicts]
+            entry["bound_verdicts_all_episodes"] = verdicts
+    answer = _answer(accepted, loc_cur, cfg, numerical, acc)
     return Attribution(
         accepted=acc, split={"calibration": cal, "held_out": held, "kinds": kinds}, ranking=ranking, log=log,
         answer=answer,
@@ -474,10 +530,26 @@ def structured(loc: dict[str, Any], cfg: AttributeConfig) -> bool:
                 and top["excess"] >= cfg.unexplained_excess * min(resting_excess(loc), 1.0))
 
 
-def _answer(accepted: list, loc: dict[str, Any], cfg: AttributeConfig, numerical: list[dict[str, Any]]) -> str:
+def _one_sided_note(entry: dict[str, Any], c: lib.Candidate) -> str:
+    """' (name >= a: ...)' for each parameter of an accepted entry whose value is only bounded on one
+    side (the loss flat up to its range's end), '' otherwise."""
+    notes = []
+    lo, hi = entry.get("interval") or (None, None)
+    for i, (p, side) in enumerate(zip(c.params, entry.get("one_sided") or [])):
+        if side and lo is not None:
+            rel, end = (">=", lo[i]) if side == "lower bound" else ("<=", hi[i])
+            notes.append(f"{p.name} {rel} {end:.3g}: the loss is flat up to the end of its range, "
+                         f"{p.hi if side == 'lower bound' else p.lo:g}; the value is a {side}")
+    return f" ({'; '.join(notes)})" if notes else ""
+
+
+def _answer(accepted: list, loc: dict[str, Any], cfg: AttributeConfig, numerical: list[dict[str, Any]],
+            entries: list[dict[str, Any]] | None = None) -> str:
     parts = []
     if accepted:
-        parts.append("missing effect(s): " + ", ".join(c.name for c, _ in accepted))
+        entries = entries or [{} for _ in accepted]
+        parts.append("missing effect(s): " + ", ".join(c.name + _one_sided_note(e, c)
+                                                        for (c, _), e in zip(accepted, entries)))
     num = [n["variant"] for n in numerical if n["blames_discretisation"]]
     if num:
         parts.append("discretisation error: a finer " + " and a finer ".join(num) + " alone lowers the held-out "

@@ -29,7 +29,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from crosshand.diagnose.evaluate import Evaluator
-from crosshand.diagnose.fit import FitResult, Parts, _perturbed, gauss_newton
+from crosshand.diagnose.fit import FitResult, Parts, gauss_newton, perturbed
 
 
 @dataclass
@@ -103,9 +103,78 @@ def profile_interval(grid: np.ndarray, losses: np.ndarray, n_eff: float, level: 
     return (cross(a, a - 1) if a > 0 else float(g[0])), (cross(b, b + 1) if b < len(g) - 1 else float(g[-1]))
 
 
+def at_bound_of(value: float, lo: float, hi: float, margin: float = 0.01) -> bool:
+    """Within `margin` x the range of either bound."""
+    return bool(min(value - lo, hi - value) < margin * (hi - lo))
+
+
+def _interp(grid: np.ndarray, losses: np.ndarray, v: float) -> float:
+    order = np.argsort(grid)
+    return float(np.interp(v, np.asarray(grid, float)[order], np.asarray(losses, float)[order]))
+
+
+def bound_verdict(grid: np.ndarray, losses: np.ndarray, bound: float, lo: float, hi: float, n_eff: float,
+                  share: float = 0.125, level: float = 0.95) -> dict[str, Any]:
+    """What a fit at `bound` (lo or hi) means, from the profile loss over the parameter's range.
+
+    * "past bound": the loss still falls significantly over the last `share` of the range before
+      the bound, n_eff ln(L(bound - w) / L(bound)) > chi2_{level,1} (w = share x (hi - lo)): the data
+      want a value beyond it, so the bound, not the data, decides the fit (an effect that wants more
+      than its plausible range is most likely absorbing another misfit). For a loss convex beyond
+      the bound, L(bound) - L(bound - w) also bounds what extending the range by w could gain, so
+      a fall that is not significant over the last stretch is not one past it either.
+    * "interior minimum": the profile's minimum lies inside and the bound is outside its
+      likelihood-ratio interval (n_eff ln(L(bound) / L_min) > chi2): the fit is not at the optimum.
+    * "plateau": neither: the loss is flat up to the bound, the data determine a one-sided interval
+      (profile_interval's, from the value where the loss has risen by chi2 to the bound) and the
+      value is a lower bound (at hi) or an upper bound (at lo): a saturating effect such as floor
+      friction once the dough sticks (the demo: 28.9 -> 11.3 from mu 0 to 0.7, 11.1 at 1.2).
+    """
+    from scipy.stats import chi2
+
+    g, L = np.asarray(grid, float), np.asarray(losses, float)
+    upper = abs(bound - hi) <= abs(bound - lo)
+    inside = bound - share * (hi - lo) if upper else bound + share * (hi - lo)
+    l_bound, l_inside = _interp(g, L, bound), _interp(g, L, inside)
+    l_min = float(min(L.min(), l_bound))
+    threshold = float(chi2.ppf(level, 1))
+    slope_lr = float(n_eff * np.log(max(l_inside, 1e-300) / max(l_bound, 1e-300)))
+    bound_lr = float(n_eff * np.log(max(l_bound, 1e-300) / max(l_min, 1e-300)))
+    a, b = profile_interval(g, L, n_eff, level)
+    if slope_lr > threshold:
+        verdict = "past bound"
+    elif bound_lr > threshold:
+        verdict = "interior minimum"
+    else:
+        verdict = "plateau"
+    return {"verdict": verdict, "bound": float(bound), "side": "upper" if upper else "lower",
+            "slope_likelihood_ratio": slope_lr, "bound_likelihood_ratio": bound_lr, "threshold": threshold,
+            "stretch": [float(min(inside, bound)), float(max(inside, bound))], "interval": [a, b],
+            "one_sided": (("lower bound" if upper else "upper bound") if verdict == "plateau" else None)}
+
+
+def profile_losses(ev: Evaluator, parts: Parts, theta: np.ndarray, indices: Sequence[int], episodes: Sequence[int],
+                   points: int = 9) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """Per parameter index j in `indices`: (grid, mean squared residual) with theta_j at `points`
+    values across its bounds and at theta_j itself, every other parameter held at theta; one
+    batched solve for all (the profile of the loss, not re-optimised over the others)."""
+    lo, hi = parts.bounds()
+    theta = np.asarray(theta, float)
+    grids = {j: np.unique(np.concatenate([np.linspace(lo[j], hi[j], points), [theta[j]]])) for j in indices}
+    sets, where = [], []
+    for j, g in grids.items():
+        for v in g:
+            th = theta.copy()
+            th[j] = v
+            sets.append(parts.overrides(th))
+            where.append(j)
+    losses = [float(np.mean(v ** 2)) for v in ev.vectors(sets, episodes)] if sets else []
+    return {j: (g, np.array([x for x, w in zip(losses, where) if w == j])) for j, g in grids.items()}
+
+
 def over_all_episodes(ev: Evaluator, parts: Parts, start: np.ndarray, episodes: Sequence[int],
                       iterations: int = 4, profiled: Sequence[int] = (), n_eff: float | None = None,
-                      points: int = 9) -> Estimate:
+                      points: int = 9, margin: float = 0.01) -> Estimate:
     """Refit `parts` from `start` on every episode, then the jackknife interval at the optimum
     (one more batched solve for the Jacobian there) and, for the parameter indices `profiled`
     (with n_eff, the effective sample size of all episodes), the profile interval: `points`
@@ -114,7 +183,7 @@ def over_all_episodes(ev: Evaluator, parts: Parts, start: np.ndarray, episodes: 
 
     episodes = list(episodes)
     fit: FitResult = gauss_newton(ev, [parts], [np.asarray(start, float)], episodes, iterations)[0]
-    sets, hs = _perturbed(parts, fit.theta)
+    sets, hs = perturbed(parts, fit.theta)
     vecs = ev.vectors([parts.overrides(th) for th in sets], episodes)
     r = vecs[0]
     J = np.stack([(vecs[1 + j] - r) / hs[j] for j in range(len(hs))], axis=1)
@@ -125,19 +194,14 @@ def over_all_episodes(ev: Evaluator, parts: Parts, start: np.ndarray, episodes: 
     lo_i, hi_i = fit.theta - q * se, fit.theta + q * se
     prof = None
     if profiled and n_eff:
-        grids = {j: np.unique(np.concatenate([np.linspace(lo[j], hi[j], points), [fit.theta[j]]])) for j in profiled}
-        sets, where = [], []
-        for j, g in grids.items():
-            for v in g:
-                th = fit.theta.copy()
-                th[j] = v
-                sets.append(parts.overrides(th))
-                where.append(j)
-        losses = [float(np.mean(v ** 2)) for v in ev.vectors(sets, episodes)]
         prof = {}
-        for j, g in grids.items():
-            L = np.array([x for x, w in zip(losses, where) if w == j])
+        for j, (g, L) in profile_losses(ev, parts, fit.theta, profiled, episodes, points).items():
             a, b = profile_interval(g, L, n_eff)
             prof[str(j)] = {"grid": g.tolist(), "losses": L.tolist(), "interval": [a, b], "n_eff": float(n_eff)}
+            if at_bound_of(fit.theta[j], lo[j], hi[j], margin):
+                # at a bound: a plateau makes the interval one-sided (the value is a lower or upper
+                # bound); a loss still falling there is reported as such (the bound decided it)
+                prof[str(j)]["bound"] = bound_verdict(g, L, float(lo[j] if fit.theta[j] - lo[j] < hi[j] - fit.theta[j]
+                                                                  else hi[j]), lo[j], hi[j], n_eff)
             lo_i[j], hi_i[j] = min(lo_i[j], a), max(hi_i[j], b)
     return Estimate(parts, fit.theta.copy(), (lo_i, hi_i), se, loo, episodes, float(np.mean(r ** 2)), prof)

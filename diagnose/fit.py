@@ -72,7 +72,10 @@ class FitResult:
         return cov * (self.n / max(n_eff, 1.0))
 
 
-def _perturbed(parts: Parts, theta: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+def perturbed(parts: Parts, theta: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+    """The parameter sets of a forward-difference Jacobian at theta: theta itself, then theta with
+    parameter j moved by its step (backwards where the step would cross the upper bound), and the
+    signed steps [p]."""
     lo, hi = parts.bounds()
     h = parts.steps()
     sets = [theta]
@@ -98,7 +101,7 @@ def gauss_newton(ev: Evaluator, parts_list: Sequence[Parts], starts: Sequence[np
             if final:
                 th_sets, hs = [st["theta"]], None
             else:
-                th_sets, hs = _perturbed(st["parts"], st["theta"])
+                th_sets, hs = perturbed(st["parts"], st["theta"])
             meta.append((i, len(sets), len(th_sets), hs))
             sets += [st["parts"].overrides(t) for t in th_sets]
         vecs = ev.vectors(sets, episodes)
@@ -162,7 +165,7 @@ def cma_es(ev: Evaluator, parts: Parts, start: np.ndarray, episodes: Sequence[in
         if best is None or losses[k] < best[0]:
             best = (losses[k], thetas[k], vecs[k])
     # a Jacobian at the optimum for the intervals (one more batched solve)
-    sets, hs = _perturbed(parts, best[1])
+    sets, hs = perturbed(parts, best[1])
     vecs = ev.vectors([parts.overrides(t) for t in sets], episodes)
     J = np.stack([(vecs[1 + j] - vecs[0]) / hs[j] for j in range(len(hs))], axis=1)
     return FitResult(parts, best[1], float(np.mean(vecs[0] ** 2)), vecs[0], J, len(vecs[0]), hist)

@@ -192,15 +192,30 @@ class Decision:
     reason: str = ""
 
 
+def at_bound(theta: np.ndarray, off: np.ndarray, lo: np.ndarray, hi: np.ndarray, margin: float) -> np.ndarray:
+    """Per parameter: the fit lies within `margin` x the range of a bound (a lower bound that is
+    also the off value does not count: an effect may well be off)."""
+    theta, off, lo, hi = (np.asarray(x, float) for x in (theta, off, lo, hi))
+    rng = hi - lo
+    return ((theta - lo < margin * rng) & (np.abs(off - lo) > margin * rng)) | (hi - theta < margin * rng)
+
+
 def decide(name: str, gain: float, se: float, dof: int, dbic: float, theta: np.ndarray, cov: np.ndarray, eff_index: Sequence[int],
            base_index: Sequence[int], off: np.ndarray, lo: np.ndarray, hi: np.ndarray, region_before: float | None,
-           region_after: float | None, cfg: GateConfig, lr_off: float | None = None) -> Decision:
+           region_after: float | None, cfg: GateConfig, lr_off: float | None = None,
+           bound_verdicts: Sequence[dict[str, Any] | None] | None = None) -> Decision:
     """The gates of one candidate. "Interval excludes off" holds when the linearised (Wald) interval
     theta +- z se excludes the off value, or when `lr_off` = n_eff ln(L_off / L_fit) (the
     likelihood ratio of the model without the effect, its base refitted, against the fit: a profile
     likelihood at off) exceeds chi2_{off_level, k}. The Wald interval alone fails a saturating effect
     (floor friction once the dough sticks: the loss is flat above the fit, so the curvature-based
-    interval is wide and symmetric, and reaches back past off although the loss there is far worse)."""
+    interval is wide and symmetric, and reaches back past off although the loss there is far worse).
+
+    "Not stuck at a bound": a parameter fitted at a bound fails unless its `bound_verdicts` entry
+    (estimate.bound_verdict of its profile) says "plateau": the loss is flat up to the bound, so the
+    data determine a one-sided interval (the value is a lower or upper bound) and the bound only
+    ends the range. Where the loss still falls at the bound ("past bound": the bound, not the data,
+    decides the value) or the profile's minimum lies inside (the fit is not at it), it fails."""
     from scipy.stats import chi2
 
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
@@ -208,12 +223,17 @@ def decide(name: str, gain: float, se: float, dof: int, dbic: float, theta: np.n
     th, s = theta[ei], sd[ei]
     lo_i, hi_i = th - cfg.interval_z * s, th + cfg.interval_z * s
     wald_excludes = bool(np.any((off > hi_i) | (off < lo_i)))
+    wald = [lo_i.tolist(), hi_i.tolist()]
     lr_threshold = float(chi2.ppf(cfg.off_level, max(len(ei), 1)))
     lr_excludes = bool(lr_off is not None and np.isfinite(lr_off) and lr_off > lr_threshold)
     excludes_off = wald_excludes or lr_excludes
-    rng = hi[ei] - lo[ei]
-    at_bound = bool(np.any((th - lo[ei] < cfg.bound_margin * rng) & (np.abs(off - lo[ei]) > cfg.bound_margin * rng)) or
-                    np.any(hi[ei] - th < cfg.bound_margin * rng))
+    at = at_bound(th, off, lo[ei], hi[ei], cfg.bound_margin)
+    verdicts = list(bound_verdicts) if bound_verdicts is not None else [None] * len(ei)
+    plateau = np.array([v is not None and v.get("verdict") == "plateau" for v in verdicts], bool)
+    stuck = bool(np.any(at & ~plateau))
+    for i in np.flatnonzero(at & plateau):
+        # on a plateau the curvature interval says nothing; the profile's one-sided interval is the answer
+        lo_i[i], hi_i[i] = verdicts[i]["interval"]
     corr = 0.0
     for i in ei:
         for j in base_index:
@@ -222,14 +242,17 @@ def decide(name: str, gain: float, se: float, dof: int, dbic: float, theta: np.n
     threshold = gain_threshold(se, dof, cfg)
     gates = {"held_out_gain": bool(gain >= threshold),
              "information_criterion": bool(dbic < 0.0),
-             "identifiable": bool(excludes_off and not at_bound and corr < cfg.collinearity),
+             "identifiable": bool(excludes_off and not stuck and corr < cfg.collinearity),
              "flagged_region_improves": bool(region_before is not None and region_after is not None
                                              and region_after < region_before)}
     failed = [k for k, v in gates.items() if not v]
     figures = {"held_out_gain": gain, "gain_se": se, "gain_dof": dof, "gain_threshold": threshold, "delta_bic": dbic, "theta": th.tolist(),
-               "interval": [lo_i.tolist(), hi_i.tolist()], "off": np.asarray(off).tolist(),
+               "interval": [lo_i.tolist(), hi_i.tolist()], "wald_interval": wald, "off": np.asarray(off).tolist(),
                "off_likelihood_ratio": lr_off, "off_likelihood_ratio_threshold": lr_threshold,
                "off_excluded_by": ("interval" if wald_excludes else "likelihood ratio" if lr_excludes else None),
-               "max_base_correlation": corr, "at_bound": at_bound, "region_before": region_before,
+               "max_base_correlation": corr, "at_bound": bool(np.any(at)), "stuck_at_bound": stuck,
+               "bound_verdicts": [v if a else None for v, a in zip(verdicts, at)],
+               "one_sided": [v.get("one_sided") if (a and p) else None for v, a, p in zip(verdicts, at, plateau)],
+               "region_before": region_before,
                "region_after": region_after}
     return Decision(name, not failed, gates, figures, "accepted" if not failed else "failed: " + ", ".join(failed))
