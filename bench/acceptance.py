@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import re
 import shlex
 import sys
 import time
@@ -68,16 +69,32 @@ def model_table(a) -> dict:
     return table
 
 
-def train_one(task: str, label: str, train_hands: list[str], a, work: Path):
+def seeds_of(a) -> list[int]:
+    """The training seeds of a run: --seeds, else the one --seed."""
+    return list(a.seeds) if getattr(a, "seeds", None) else [a.seed]
+
+
+def seeded(label: str, seed: int) -> str:
+    """The row label of one seed's training of a model ("ours [seed 1]")."""
+    return f"{label} [seed {seed}]"
+
+
+SEEDED = re.compile(r"^(?P<label>.*) \[seed (?P<seed>-?\d+)\]$")
+
+
+def train_one(task: str, label: str, train_hands: list[str], a, work: Path, seed: int | None = None):
     from crosshand.learn.train.config import TrainConfig
     from crosshand.learn.train.trainer import train
 
     preset, extra = model_table(a)[label]
+    seed = a.seed if seed is None else seed
     sources = ", ".join(f"{{path: {Path(a.data) / h / task}, domain: sim, name: {h}}}" for h in train_hands)
-    run = work / task / f"{label.replace(' ', '_').replace(',', '')}__{'+'.join(train_hands)}"
+    # one folder per seed under --seeds: a folder holds one run (another seed would resume it)
+    tail = f"__seed{seed}" if getattr(a, "seeds", None) else ""
+    run = work / task / f"{label.replace(' ', '_').replace(',', '')}__{'+'.join(train_hands)}{tail}"
     overrides = [f"data.sources=[{sources}]", f"run_dir={run}", f"device={a.device}", f"optim.batch_size={a.batch}",
                  f"optim.epochs={a.epochs}", f"optim.steps_per_epoch={max(1, a.steps // a.epochs)}",
-                 "early_stopping_patience=0", "final_eval=false", "progress=false", f"seed={a.seed}", *extra]
+                 "early_stopping_patience=0", "final_eval=false", "progress=false", f"seed={seed}", *extra]
     cfg = load_config(TrainConfig, str(REPO_ROOT / preset.format(task=task)), overrides)
     t0 = time.perf_counter()
     res = train(cfg, episodes_by_source=[load_episodes(a, h, task) for h in train_hands])
@@ -192,7 +209,9 @@ def markdown(results: dict, a, argv: list[str]) -> str:
             lines.append(f"| {label} | " + " | ".join(cells) + f" | {'' if t is None else f'{t:.0f} s'} |")
         baselines = list(BASELINE_LABELS.values())
         dpi = ["DPI-Net config"] if "DPI-Net config" in preds else []
-        for label in [x for x in preds if x not in baselines + dpi]:
+        # rows of one seed of a model trained at several: compared in the seed section below
+        multi = {row for rows in seed_groups(preds).values() if len(rows) > 1 for row in rows.values()}
+        for label in [x for x in preds if x not in baselines + dpi and x not in multi]:
             if label == "ours":
                 against, what = [x for x in preds if x != "ours"], "every other row"
             else:  # an ablation variant: against what the acceptance asks for
@@ -204,6 +223,7 @@ def markdown(results: dict, a, argv: list[str]) -> str:
             lines += paired_lines(r, label, against)
             if label != "ours" and "ours" in preds:  # an ablation against the preset it changes
                 lines += paired_lines(r, label, ["ours"], "the preset (ours)")
+        lines += seed_lines(r)
         if "ours" in preds and "ours, no history" in preds:
             hist = wins(preds, "ours", ["ours, no history"])
             lines += [f"History (velocity) input: ours with history beats ours without on {len(hist)} of "
@@ -211,7 +231,7 @@ def markdown(results: dict, a, argv: list[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-MERGE_KEYS = ("data", "hands", "steps", "epochs", "batch", "seed", "hand_points")
+MERGE_KEYS = ("data", "hands", "steps", "epochs", "batch", "hand_points")
 
 
 def merge_results(runs: list[dict], names: list[str]) -> dict:
@@ -223,7 +243,11 @@ def merge_results(runs: list[dict], names: list[str]) -> dict:
         diff = [k for k in MERGE_KEYS if r["args"].get(k) != first["args"].get(k)]
         if diff:
             raise SystemExit(f"--merge: {name} differs from {names[0]} in {', '.join(diff)}")
-    out = {"machine": first["machine"], "args": dict(first["args"]), "runs": {}, "merged_from": list(names)}
+    seeds = sorted({s for r in runs for s in seeds_of(argparse.Namespace(**r["args"]))})
+    if len(seeds) > 1:  # runs of other seeds: every plain model row is named by its seed
+        runs = [_label_seed(r) for r in runs]
+    out = {"machine": first["machine"], "args": {**first["args"], "seeds": seeds if len(seeds) > 1 else None},
+           "runs": {}, "merged_from": list(names)}
     for r, name in zip(runs, names):
         if r["machine"] != out["machine"]:
             out["machine"] += f"; {r['machine']}"
@@ -243,6 +267,101 @@ def merge_results(runs: list[dict], names: list[str]) -> dict:
             ev.setdefault("per_episode", {}).update(new.get("per_episode", {}))
             have["train_s"].update(run["train_s"])
     return out
+
+
+def _label_seed(r: dict) -> dict:
+    """A copy of a run whose model rows without a seed in their label get its --seed ("ours" ->
+    "ours [seed 1]"); baselines keep their names (they do not depend on a seed)."""
+    r = json.loads(json.dumps(r))
+    seed = r["args"].get("seed", 0)
+
+    def name(label):
+        return label if label in BASELINE_LABELS.values() or SEEDED.match(label) else seeded(label, seed)
+
+    for run in r["runs"].values():
+        ev = run["eval"]
+        ev["predictors"] = {name(k): v for k, v in ev["predictors"].items()}
+        ev["per_episode"] = {name(k): v for k, v in ev.get("per_episode", {}).items()}
+        run["train_s"] = {name(k): v for k, v in run["train_s"].items()}
+    return r
+
+
+def seed_groups(labels) -> dict[str, dict[int, str]]:
+    """model label -> {seed: row label} for the rows named "LABEL [seed N]"."""
+    groups: dict[str, dict[int, str]] = {}
+    for row in labels:
+        m = SEEDED.match(row)
+        if m:
+            groups.setdefault(m["label"], {})[int(m["seed"])] = row
+    return groups
+
+
+def seed_summary(preds: dict, rows: dict[int, str]) -> dict[str, dict]:
+    """column -> mean over seeds of the column's episode mean, the seeds' standard deviation
+    (ddof 1) and range, and the seeds' values."""
+    out = {}
+    for key, _ in COLUMNS:
+        v = np.array([preds[rows[s]][key]["mean"] for s in sorted(rows)], np.float64)
+        out[key] = {"mean": float(v.mean()), "sd": float(v.std(ddof=1)) if len(v) > 1 else float("nan"),
+                    "range": float(v.max() - v.min()), "values": v.tolist()}
+    return out
+
+
+def seed_paired(preds: dict, mine: dict[int, str], other: dict[int, str] | str) -> dict[str, dict]:
+    """column -> the difference mine - other of the episode means, paired by seed (the same seed:
+    the same batch order, and the same initial weights where the networks match), its mean over
+    the common seeds and 95% Student-t interval over them: the training-seed uncertainty of the
+    difference (the episodes fixed). `other` a baseline row name: the same value for every seed."""
+    from crosshand.core.stats import t_half_width
+
+    seeds = sorted(set(mine) & (set(other) if isinstance(other, dict) else set(mine)))
+    out = {}
+    for key, _ in COLUMNS:
+        d = [preds[mine[s]][key]["mean"] - preds[other[s] if isinstance(other, dict) else other][key]["mean"]
+             for s in seeds]
+        out[key] = {"mean": float(np.mean(d)), "ci95": t_half_width(d), "n": len(d)}
+    return out
+
+
+def seed_lines(r: dict) -> list[str]:
+    """Markdown: per model trained at several seeds, the seed mean and spread of every column, the
+    columns its seed mean wins, and its seed-paired differences to the best rival of each column."""
+    preds = r["eval"]["predictors"]
+    groups = {k: v for k, v in seed_groups(preds).items() if len(v) > 1}
+    if not groups:
+        return []
+    summary = {g: seed_summary(preds, rows) for g, rows in groups.items()}
+    lines = ["Seed spread: per model, the mean over its training seeds of each column's episode mean ± the "
+             "seeds' standard deviation (range in brackets); seeds " + "; ".join(
+                 f"{g}: {', '.join(str(s) for s in sorted(rows))}" for g, rows in groups.items()) + ".", "",
+             "| model (seed mean ± sd [range]) | " + " | ".join(c for _, c in COLUMNS) + " |",
+             "|---" * (len(COLUMNS) + 1) + "|"]
+    for g in groups:
+        cells = [f"{summary[g][k]['mean']:.2e} ± {summary[g][k]['sd']:.0e} [{summary[g][k]['range']:.0e}]"
+                 for k, _ in COLUMNS]
+        lines.append(f"| {g} | " + " | ".join(cells) + " |")
+    lines.append("")
+    baselines = list(BASELINE_LABELS.values())
+    for g, rows in groups.items():
+        won, cells, sig = [], [], 0
+        for key, name in COLUMNS:
+            rivals = {b: preds[b][key]["mean"] for b in baselines if b in preds and preds[b][key]["n"]}
+            rivals.update({o: summary[o][key]["mean"] for o in groups if o != g})
+            best = min(rivals, key=rivals.get)
+            if summary[g][key]["mean"] < rivals[best]:
+                won.append(key)
+            d = seed_paired(preds, rows, groups[best] if best in groups else best)[key]
+            ok = d["n"] > 1 and d["mean"] + d["ci95"] < 0
+            bad = d["n"] > 1 and d["mean"] - d["ci95"] > 0
+            sig += ok
+            cells.append(f"{name.split(' [')[0]} vs {best}: {d['mean']:+.2e} ± {d['ci95']:.0e} ({d['n']} seeds"
+                         + (", significant" if ok else ", significantly worse" if bad else "") + ")")
+        lines += [f"{g}: the seed mean beats every other model's seed mean and the baselines on {len(won)} of "
+                  f"{len(COLUMNS)} columns" + ("" if len(won) == len(COLUMNS) else
+                                              f" (not on: {', '.join(k for k, _ in COLUMNS if k not in won)})")
+                  + f"; seed-paired differences to the best rival of each column ({sig} significant): "
+                  + "; ".join(cells) + ".", ""]
+    return lines
 
 
 SECTION_BEGIN, SECTION_END = "<!-- bench/acceptance.py: begin -->", "<!-- bench/acceptance.py: end -->"
@@ -272,6 +391,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--batch", type=int, default=32)
     p.add_argument("--device", default="auto")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seeds", type=int, nargs="+",
+                   help="train every model once per seed (rows 'LABEL [seed N]') and add the seed-to-seed "
+                        "spread and the seed-paired comparisons to the table")
     p.add_argument("--hand-points", type=int, default=0,
                    help="keep this many hand particles per episode (reduced size for CPUs; 0: all)")
     p.add_argument("--first-frame", type=int, default=0,
@@ -310,11 +432,13 @@ def main(argv: list[str] | None = None) -> int:
             train_hands = [h for h in a.hands if h != held]
             trained, times = {}, {}
             for label in model_table(a):
-                print(f"[{task} / held-out {held}] training {label} on {', '.join(train_hands)}", flush=True)
-                res, secs, _ = train_one(task, label, train_hands, a, work)
-                trained[label] = (res, secs, None)
-                times[label] = secs
-                print(f"  {secs:.0f} s, best validation {res.selection} {res.best_val_loss:.4g}", flush=True)
+                for seed in seeds_of(a):
+                    row = seeded(label, seed) if a.seeds else label
+                    print(f"[{task} / held-out {held}] training {row} on {', '.join(train_hands)}", flush=True)
+                    res, secs, _ = train_one(task, label, train_hands, a, work, seed)
+                    trained[row] = (res, secs, None)
+                    times[row] = secs
+                    print(f"  {secs:.0f} s, best validation {res.selection} {res.best_val_loss:.4g}", flush=True)
             ev = evaluate_models(task, held, trained, a)
             results["runs"][f"{task}/{held}"] = {"train_hands": train_hands, "train_s": times, "eval": ev}
             Path(a.json).parent.mkdir(parents=True, exist_ok=True)

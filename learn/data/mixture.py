@@ -24,7 +24,7 @@ below val_fraction, so a given episode is in the same split whatever other files
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Sequence
 
@@ -66,6 +66,9 @@ class DataConfig:
     num_workers: int = 0            # DataLoader worker processes
     noise_std: float = 0.0          # m: random-walk input noise on the object (training windows, simulated
                                     # data; learn/data/windows.py)
+    noise_anneal_end: float = 0.0   # > 0: the noise std falls linearly from noise_std at the run's first
+                                    # optimiser step to 0 at this fraction of the run, and stays 0 after
+                                    # (noise_scale below); 0: constant noise
 
     def validate(self) -> None:
         if not self.sources:
@@ -81,8 +84,21 @@ class DataConfig:
             raise ConfigError(f"data.cotrain_ratio must be >= 0, got {self.cotrain_ratio}")
         if not self.noise_std >= 0:
             raise ConfigError(f"data.noise_std must be >= 0 m, got {self.noise_std}")
+        if not 0.0 <= self.noise_anneal_end <= 1.0:
+            raise ConfigError(f"data.noise_anneal_end is a fraction of the run in [0, 1], got {self.noise_anneal_end}")
         if not 0.0 <= self.val_fraction < 1.0:
             raise ConfigError(f"data.val_fraction must be in [0, 1), got {self.val_fraction}")
+
+
+def noise_scale(progress: float, anneal_end: float) -> float:
+    """The factor on data.noise_std at `progress` (optimiser steps done / steps of the run, in
+    [0, 1]): 1 throughout without annealing (anneal_end = 0), else 1 - progress / anneal_end down to
+    0 at anneal_end and 0 after it. Why: the noise trains the model to pull a perturbed state back
+    (what its rollouts need), but a model trained only on perturbed inputs is less exact on clean
+    ones; annealing ends the run on the clean one-step data."""
+    if anneal_end <= 0.0:
+        return 1.0
+    return max(0.0, 1.0 - progress / anneal_end)
 
 
 def is_validation_episode(name: str, val_fraction: float, split_seed: int) -> bool:
@@ -225,9 +241,15 @@ class Mixture:
         real = sum(n for n, s in zip(sizes, self.sources) if s.domain == "real")
         return max(1, int(round(real * (1.0 + self.cfg.cotrain_ratio))))
 
-    def train_sample(self, row: Sequence[int]):
+    def train_sample(self, row: Sequence[int], noise_scale: float = 1.0, keep_clean: bool = False):
+        """The training window of `row` (source, index, seed); noise_scale multiplies data.noise_std
+        (the annealing schedule, `noise_scale` below); keep_clean also returns the window's noise-free
+        positions (Sample.obj_pos_clean, for loss.clean_one_step_weight)."""
         s, i, seed = (int(v) for v in row)
-        return self.train_sets[s].sample(i, self.train_opts, np.random.default_rng(seed))
+        opts = self.train_opts
+        if noise_scale != 1.0 or keep_clean:
+            opts = replace(opts, noise_std=opts.noise_std * noise_scale, keep_clean=keep_clean)
+        return self.train_sets[s].sample(i, opts, np.random.default_rng(seed))
 
     def val_rows(self) -> list[tuple[int, int]]:
         return [(s, i) for s, ws in enumerate(self.val_sets) for i in range(len(ws))]

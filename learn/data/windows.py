@@ -15,7 +15,8 @@ positions of frames t-k .. t get a random walk of k+1 independent Gaussian steps
 noise_std / sqrt(k+1) per coordinate, so X_t^(o) is perturbed by noise_std per coordinate and
 each history displacement by one step of the walk. The targets stay the true positions, so the
 model learns to bring a perturbed state back to the recorded one, as it must along its own
-rollouts.
+rollouts. With keep_clean the sample also carries the state without the noise (the same rotation),
+for a one-step loss on clean inputs beside the noisy one (loss.clean_one_step_weight).
 """
 from __future__ import annotations
 
@@ -37,6 +38,7 @@ class SampleOptions:
     n_clusters: int = 0           # >0: FPS cluster labels computed here (CPU, fpsample)
     unroll: int = 1               # >1: the sample carries K-1 future steps (multi-step training)
     noise_std: float = 0.0        # m per coordinate: random-walk input noise on X_t^(o) (module docstring)
+    keep_clean: bool = False      # also return the noise-free X_t^(o) and history (Sample.obj_pos_clean)
 
 
 @dataclass
@@ -50,6 +52,8 @@ class Sample:
     obj_cluster: np.ndarray | None = None  # [No]
     future_hand_disp: np.ndarray | None = None  # [K-1, Ne, 3]
     future_obj: np.ndarray | None = None        # [K-1, No, 3]
+    obj_pos_clean: np.ndarray | None = None     # [No, 3] keep_clean: X_t^(o) without the input noise (rotated alike)
+    obj_hist_clean: np.ndarray | None = None    # [No, k, 3] keep_clean: the history without the input noise
     meta: dict[str, Any] = field(default_factory=dict)
 
 
@@ -98,6 +102,7 @@ class WindowSet:
                 raise ValueError(f"{ep.name}: multi-step windows need correspondences (simulated data)")
             fut_disp = ep.hand_disp[t + 1:t + opts.unroll]
             fut_obj = ep.obj[t + 2:t + opts.unroll + 1]
+        clean = (obj, hist) if opts.keep_clean else None
         if opts.noise_std > 0 and ep.has_correspondence:
             if rng is None:
                 raise ValueError("input noise needs a random generator")
@@ -120,6 +125,8 @@ class WindowSet:
                 hist = hist @ R.T
             if fut_disp is not None:
                 fut_disp, fut_obj = fut_disp @ R.T, (fut_obj - centre) @ R.T + centre
+            if clean is not None:  # the same rigid motion as the noisy state (centre included)
+                clean = ((clean[0] - centre) @ R.T + centre, None if clean[1] is None else clean[1] @ R.T)
         cl = clusters_numpy(obj, opts.n_clusters) if opts.n_clusters > 0 else None
         meta = {"episode": ep.name, "t": t, "domain": ep.domain, "embodiment": ep.embodiment, "task": ep.task}
         return Sample(obj_pos=np.ascontiguousarray(obj, dtype=np.float32), hand_pos=np.ascontiguousarray(hand, dtype=np.float32),
@@ -127,7 +134,9 @@ class WindowSet:
                       has_corr=ep.has_correspondence, obj_hist=None if hist is None else hist.astype(np.float32),
                       obj_cluster=cl, meta=meta,
                       future_hand_disp=None if fut_disp is None else np.ascontiguousarray(fut_disp, dtype=np.float32),
-                      future_obj=None if fut_obj is None else np.ascontiguousarray(fut_obj, dtype=np.float32))
+                      future_obj=None if fut_obj is None else np.ascontiguousarray(fut_obj, dtype=np.float32),
+                      obj_pos_clean=None if clean is None else np.ascontiguousarray(clean[0], dtype=np.float32),
+                      obj_hist_clean=None if clean is None or clean[1] is None else clean[1].astype(np.float32))
 
 
 def collate(samples: Sequence[Sample]):
@@ -158,8 +167,14 @@ def collate(samples: Sequence[Sample]):
             raise ValueError(f"samples of different unroll lengths in one batch: {sorted(steps)}")
         fut_disp = torch.from_numpy(np.concatenate([s.future_hand_disp for s in samples], axis=1))
         fut_obj = torch.from_numpy(np.concatenate([s.future_obj for s in samples], axis=1))
+    clean_pos = clean_hist = None
+    if all(s.obj_pos_clean is not None for s in samples):
+        clean_pos = cat("obj_pos_clean")
+        if all(s.obj_hist_clean is not None for s in samples):
+            clean_hist = cat("obj_hist_clean")
     return ParticleBatch(obj_pos=cat("obj_pos"), obj_batch=batch_vec("obj_pos"), hand_pos=cat("hand_pos"),
                          hand_disp=cat("hand_disp"), hand_batch=batch_vec("hand_pos"), num_graphs=len(samples),
                          obj_hist=hist, obj_cluster=cl, obj_next=cat("obj_next"), next_batch=batch_vec("obj_next"),
-                         future_hand_disp=fut_disp, future_obj=fut_obj,
+                         future_hand_disp=fut_disp, future_obj=fut_obj, obj_pos_clean=clean_pos,
+                         obj_hist_clean=clean_hist,
                          has_corr=torch.tensor([s.has_corr for s in samples]), meta=[s.meta for s in samples])

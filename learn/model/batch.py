@@ -29,6 +29,8 @@ class ParticleBatch:
     obj_base [No, 3] m         optional: the model's base displacement (physics_prior.py; a gated base: [No, 6], its two candidates), set by the
                                model itself so that its features and its output use one computation
     obj_prior [No, 3k] m       optional: displacements of the model's prior_inputs predictors, set by the model
+    obj_pos_clean [No, 3] m    optional (training with input noise): obj_pos without the noise
+    obj_hist_clean [No, k, 3] m  optional: obj_hist without the noise
     meta                       per scene dicts (embodiment, domain, episode, t) for evaluation
     """
 
@@ -47,6 +49,8 @@ class ParticleBatch:
     future_obj: torch.Tensor | None = None
     obj_base: torch.Tensor | None = None
     obj_prior: torch.Tensor | None = None
+    obj_pos_clean: torch.Tensor | None = None
+    obj_hist_clean: torch.Tensor | None = None
     meta: list[dict[str, Any]] = field(default_factory=list)
 
     def to(self, device: torch.device | str, non_blocking: bool = False) -> "ParticleBatch":

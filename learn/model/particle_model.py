@@ -79,6 +79,9 @@ class WorldModelConfig:
                                   # velocity_or_follows_hand | velocity_or_follows_hand_rigid |
                                   # gated_velocity_follows_hand | gated_velocity_follows_hand_rigid
     base_contact_distance: float = 0.01  # m, contact of the follows-hand bases
+    residual_scale: float = 1.0   # with a base: the network's correction is residual_scale x s_o x f, so
+                                  # one unit of output moves the prediction by residual_scale x s_o (below
+                                  # 1: a finer correction of a base that is already close; with_prior)
     rigid_projection: bool = False  # project the prediction onto a rigid motion (rigid objects)
     prior_inputs: list[str] = field(default_factory=list)  # further simple-physics predictors whose
                                   # displacements are node inputs only (not added to the output), e.g.
@@ -97,6 +100,10 @@ class WorldModelConfig:
             raise ValueError(f"model.base {self.base!r}; known: {', '.join(BASES)}")
         if self.base in NEEDS_HISTORY and self.history < 1:
             raise ValueError(f"model.base={self.base} needs model.history >= 1 (the last displacement)")
+        if not self.residual_scale > 0:
+            raise ValueError(f"model.residual_scale must be > 0, got {self.residual_scale}")
+        if self.residual_scale != 1.0 and self.base == "none":
+            raise ValueError("model.residual_scale scales the correction of a base: it needs model.base")
         if any("follows_hand" in n for n in (self.base, *self.prior_inputs)) and not self.base_contact_distance > 0:
             raise ValueError(f"model.base_contact_distance must be > 0 m, got {self.base_contact_distance}")
         for name in self.prior_inputs:
@@ -134,6 +141,9 @@ def feature_spec(cfg: WorldModelConfig) -> dict:
                          "output": "(base displacement + s_o f) projected onto a rigid motion if rigid_projection"}
         if cfg.prior_inputs:
             spec["prior"]["inputs"] = list(cfg.prior_inputs)
+        if cfg.residual_scale != 1.0:  # only then: earlier specs stay equal
+            spec["prior"]["output"] = (f"(base displacement + {cfg.residual_scale:g} s_o f) projected onto a "
+                                       "rigid motion if rigid_projection")
     return spec
 
 
@@ -282,7 +292,7 @@ class ParticleWorldModel(nn.Module):
         base = b.obj_base if b.obj_base is not None else self.base_displacement(b)
         if cfg.base in GATED:  # the fourth output is the gate's logit
             base, raw = gated_base(base.to(dt), raw[:, 3:4]), raw[:, :3]
-        d = raw.to(dt) * s
+        d = raw.to(dt) * (s * cfg.residual_scale if base is not None else s)
         if base is not None:
             d = d + base.to(dt)
         if cfg.rigid_projection:

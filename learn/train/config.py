@@ -30,6 +30,12 @@ class LossConfig:
                                          # model's own K-step rollout (learn/train/objective.py); simulated data
     first_step_weight: float = 1.0       # unroll > 1: weight of the first (one-step) loss against each later
                                          # step's (1: the plain mean; learn/train/objective.py)
+    unroll_after: float = 0.0            # unroll > 1: curriculum, the first fraction of the run's optimiser
+                                         # steps trains the one-step loss only, the unrolled loss after it
+                                         # (0: unrolled from the start; learn/train/objective.py)
+    clean_one_step_weight: float = 0.0   # > 0: adds this weight x the one-step loss of the window without
+                                         # input noise to the (unrolled) loss: DPI-Net's plain objective
+                                         # alongside ours (learn/train/objective.py)
 
 
 @dataclass
@@ -73,6 +79,10 @@ class TrainConfig:
             raise ConfigError(f"loss.unroll must be >= 1 (1: one-step loss), got {self.loss.unroll}")
         if not self.loss.first_step_weight > 0:
             raise ConfigError(f"loss.first_step_weight must be > 0, got {self.loss.first_step_weight}")
+        if not 0.0 <= self.loss.unroll_after < 1.0:
+            raise ConfigError(f"loss.unroll_after is a fraction of the run in [0, 1), got {self.loss.unroll_after}")
+        if not self.loss.clean_one_step_weight >= 0:
+            raise ConfigError(f"loss.clean_one_step_weight must be >= 0, got {self.loss.clean_one_step_weight}")
         if self.loss.no_correspondence not in NO_CORR_LOSSES:
             raise ConfigError(f"loss.no_correspondence {self.loss.no_correspondence!r}; known: {', '.join(NO_CORR_LOSSES)}")
         if self.optim.batch_size < 1 or self.optim.epochs < 1:

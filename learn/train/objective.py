@@ -14,6 +14,15 @@ K steps), so the network is trained on the states its rollouts reach and is pena
 that grow along them. With a first-step weight w (loss.first_step_weight) the mean is weighted,
 (w L_0 + L_1 + ... + L_{K-1}) / (w + K - 1): w > 1 keeps more of the one-step accuracy, which the
 plain mean trades for the later steps (w = 1: the plain mean).
+
+Two further terms of the objective (loss config):
+- curriculum (loss.unroll_after): while the run is in its first fraction, the loss is the one-step
+  loss alone (one_step_only), the futures of the batch unused; the unrolled loss after it. The
+  model first learns the one-step map the unrolled steps are made of, then its own rollouts.
+- clean one-step term (loss.clean_one_step_weight = c): with input noise on, the total is
+  L_unrolled + c L_clean, L_clean the one-step loss of the same window without the noise
+  (b.obj_pos_clean): the plain one-step objective of DPI-Net alongside the unrolled one at weight
+  c (c = 1: full weight). Without noise L_clean equals the first step's loss.
 """
 from __future__ import annotations
 
@@ -66,13 +75,28 @@ def scene_losses(pred_norm: torch.Tensor, b: ParticleBatch, scale: torch.Tensor,
 
 
 def unrolled_loss(net, b: ParticleBatch, scale: torch.Tensor, no_corr: str = "sinkhorn",
-                  sinkhorn_eps: float = 0.0, first_step_weight: float = 1.0) -> torch.Tensor:
+                  sinkhorn_eps: float = 0.0, first_step_weight: float = 1.0, one_step_only: bool = False,
+                  clean_weight: float = 0.0) -> torch.Tensor:
     """Scalar: the (first-step weighted) mean over the K steps of the batch-mean scene loss along
     the model's own rollout (module docstring); K = 1 + len(b.future_obj), the plain one-step loss
-    without futures (the weight then cancels)."""
+    without futures or with one_step_only (the weight then cancels); plus clean_weight x the
+    one-step loss of the noise-free window when the batch carries it (b.obj_pos_clean)."""
+    total = _multi_step_loss(net, b, scale, no_corr, sinkhorn_eps, first_step_weight, one_step_only)
+    if clean_weight > 0.0:
+        if b.obj_pos_clean is None:
+            raise ValueError("clean_weight > 0 needs batches with obj_pos_clean (samples drawn with keep_clean)")
+        clean = b.replace(obj_pos=b.obj_pos_clean, obj_hist=b.obj_hist_clean if b.obj_hist is not None else None,
+                          future_obj=None, future_hand_disp=None, obj_base=None, obj_prior=None,
+                          obj_pos_clean=None, obj_hist_clean=None)
+        total = total + clean_weight * scene_losses(net(clean), clean, scale, no_corr, sinkhorn_eps)[0].mean()
+    return total
+
+
+def _multi_step_loss(net, b: ParticleBatch, scale: torch.Tensor, no_corr: str, sinkhorn_eps: float,
+                     first_step_weight: float, one_step_only: bool) -> torch.Tensor:
     pred = net(b)
     first = scene_losses(pred, b, scale, no_corr, sinkhorn_eps)[0].mean()
-    if b.future_obj is None:
+    if b.future_obj is None or one_step_only:
         return first
     total = first * first_step_weight
     steps = b.future_obj.shape[0]
@@ -85,7 +109,7 @@ def unrolled_loss(net, b: ParticleBatch, scale: torch.Tensor, no_corr: str = "si
         cur = cur.replace(obj_pos=cur.obj_pos + disp.to(cur.obj_pos.dtype), hand_pos=cur.hand_pos + cur.hand_disp,
                           hand_disp=b.future_hand_disp[j], obj_hist=hist, obj_next=b.future_obj[j], next_batch=None,
                           future_obj=None, future_hand_disp=None, obj_base=None,
-                          obj_prior=None)
+                          obj_prior=None, obj_pos_clean=None, obj_hist_clean=None)
         pred = net(cur)
         total = total + scene_losses(pred, cur, scale, no_corr, sinkhorn_eps)[0].mean()
     return total / (steps + first_step_weight)

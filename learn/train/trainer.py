@@ -39,7 +39,7 @@ from crosshand.core.atomic import is_stale_temp
 from crosshand.core.config import config_to_dict, save_config
 from crosshand.core.errors import ConfigError, CrosshandError
 from crosshand.learn.checkpoint import load_weights, read_checkpoint, resolve_device, save_checkpoint
-from crosshand.learn.data.mixture import Mixture
+from crosshand.learn.data.mixture import Mixture, noise_scale
 from crosshand.learn.data.stats import compute_stats
 from crosshand.learn.data.windows import collate
 from crosshand.learn.model.particle_model import ParticleWorldModel, WorldModelConfig
@@ -144,9 +144,12 @@ def _train_epoch(run: _Run, epoch: int, bar) -> tuple[float, float, int]:
     if len(rows) < need:  # a fixed step count: cycle the epoch order
         rows = np.concatenate([rows] * (-(-need // max(1, len(rows)))))
     losses, norms, graphs = [], [], 0
-    for k, b in enumerate(_loader(run.mixture.train_sample, rows[:need], bs, cfg.data.num_workers)):
+    first_step, total_steps = epoch * run.steps, cfg.optim.epochs * run.steps
+    samples = _ScheduledSamples(run, rows[:need], first_step, total_steps, bs)
+    for k, b in enumerate(_loader(samples, range(need), bs, cfg.data.num_workers)):
         b = b.to(ctx.device, non_blocking=True)
-        loss = _loss(run.net, model, b, cfg, ctx.device)
+        one_step_only = (first_step + k) / total_steps < cfg.loss.unroll_after  # the curriculum's first part
+        loss = _loss(run.net, model, b, cfg, ctx.device, one_step_only)
         if not torch.isfinite(loss):
             raise TrainingDiverged(f"epoch {epoch} step {k}: the training loss is {loss.item()} on finite data: "
                                    f"the optimisation diverged; lower optim.lr (now {cfg.optim.lr:g}) or "
@@ -167,10 +170,31 @@ def _train_epoch(run: _Run, epoch: int, bar) -> tuple[float, float, int]:
     return float(mean) / ctx.world_size, float(torch.stack(norms).float().mean()), graphs
 
 
-def _loss(net, model: ParticleWorldModel, b, cfg: TrainConfig, device: torch.device) -> torch.Tensor:
+def _loss(net, model: ParticleWorldModel, b, cfg: TrainConfig, device: torch.device,
+          one_step_only: bool = False) -> torch.Tensor:
     with _amp_context(device, cfg.amp):
         return unrolled_loss(net, b, model.obj_disp_scale, cfg.loss.no_correspondence, cfg.loss.sinkhorn_eps,
-                             cfg.loss.first_step_weight)
+                             cfg.loss.first_step_weight, one_step_only, cfg.loss.clean_one_step_weight)
+
+
+def _train_sample(run: _Run, row, progress: float = 0.0):
+    """One training window at `progress` (optimiser steps done / steps of the run): the input noise
+    scaled by the annealing schedule (mixture.noise_scale), the clean state kept when the loss has
+    a clean one-step term."""
+    cfg = run.cfg
+    return run.mixture.train_sample(row, noise_scale(progress, cfg.data.noise_anneal_end),
+                                    keep_clean=cfg.loss.clean_one_step_weight > 0)
+
+
+class _ScheduledSamples:
+    """Sample j of an epoch's rows belongs to optimiser step first_step + j // batch_size: its
+    noise follows that step's place in the run."""
+
+    def __init__(self, run: _Run, rows, first_step: int, total_steps: int, batch_size: int):
+        self.run, self.rows, self.first, self.total, self.bs = run, rows, first_step, total_steps, batch_size
+
+    def __call__(self, j: int):
+        return _train_sample(self.run, self.rows[j], (self.first + j // self.bs) / self.total)
 
 
 def _early_stopping(run: _Run, val: dict, train_loss: float) -> tuple[bool, bool]:
@@ -301,7 +325,7 @@ def _announce(run: _Run) -> None:
     rows = run.mixture.sampler.epoch(run.start_epoch, run.ctx.rank, run.ctx.world_size)[:cfg.optim.batch_size]
 
     def load():
-        return collate([run.mixture.train_sample(r) for r in rows]).to(dev)
+        return collate([_train_sample(run, r) for r in rows]).to(dev)
 
     b = load()
 
@@ -454,5 +478,5 @@ def _amp_context(device: torch.device, enabled: bool):
 def _probe_unused(model: ParticleWorldModel, mixture: Mixture, device: torch.device, cfg: TrainConfig) -> list[str]:
     """Parameters that a training step on one scene leaves without gradient (decides DDP's
     find_unused_parameters; see distributed.unused_parameters)."""
-    b = collate([mixture.train_sample(mixture.sampler.epoch(0)[0])]).to(device)
+    b = collate([mixture.train_sample(mixture.sampler.epoch(0)[0], keep_clean=cfg.loss.clean_one_step_weight > 0)]).to(device)
     return unused_parameters(model, lambda m: _loss(m, model, b, cfg, device))

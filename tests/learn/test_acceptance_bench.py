@@ -71,3 +71,47 @@ def test_merge_unions_the_model_rows_and_keeps_the_baselines_last():
         a.merge_results([_run({"ours": 1.0}), _run({"DPI-Net config": 2.0}, first_frame=3)], ["x", "y"])
     with pytest.raises(SystemExit, match="steps"):  # another budget
         a.merge_results([_run({"ours": 1.0}), _run({"DPI-Net config": 2.0}, steps=600)], ["x", "y"])
+
+
+def _seed_run(rows: dict, seed: int) -> dict:
+    """A run at one seed whose every column of a row has the row's value."""
+    a = load_bench_script("acceptance")
+    r = _run(rows)
+    r["args"]["seed"] = seed
+    stat = {"ci95": 0.1, "n": 4, "nonfinite": 0, "applicable": 4}
+    r["runs"]["push/b"]["eval"]["predictors"] = {label: {k: dict(stat, mean=v) for k, _ in a.COLUMNS}
+                                                 for label, v in rows.items()}
+    return r
+
+
+def test_runs_of_other_seeds_merge_into_seed_rows_with_their_spread():
+    """Three seeds of "ours" (1, 2, 6) and of the DPI-Net config (2, 3, 4), a baseline at 5: the
+    rows are named by seed, the seed mean and sd are 3 and 2.6458 (sqrt(7)) for ours, 3 and 1 for
+    DPI-Net; paired by seed ours - DPI-Net is (-1, -1, +2): mean 0, sd sqrt(3), half-width
+    t(0.975, 2) sqrt(3) / sqrt(3) = 4.3027; against the baseline (-4, -3, +1): mean -2."""
+    import pytest
+
+    a = load_bench_script("acceptance")
+    runs = [_seed_run({"ours": o, "DPI-Net config": d, "nothing moves": 5.0}, s)
+            for s, o, d in ((0, 1.0, 2.0), (1, 2.0, 3.0), (2, 6.0, 4.0))]
+    m = a.merge_results(runs, ["s0", "s1", "s2"])
+    preds = m["runs"]["push/b"]["eval"]["predictors"]
+    assert set(preds) == {f"{x} [seed {s}]" for x in ("ours", "DPI-Net config") for s in (0, 1, 2)} | {"nothing moves"}
+    assert m["args"]["seeds"] == [0, 1, 2]
+    groups = a.seed_groups(preds)
+    assert groups["ours"] == {0: "ours [seed 0]", 1: "ours [seed 1]", 2: "ours [seed 2]"}
+    s = a.seed_summary(preds, groups["ours"])["one_step_mse"]
+    assert s["mean"] == pytest.approx(3.0, abs=1e-15) and s["sd"] == pytest.approx(7 ** 0.5, abs=1e-12)
+    assert s["range"] == 5.0 and s["values"] == [1.0, 2.0, 6.0]
+    d = a.seed_paired(preds, groups["ours"], groups["DPI-Net config"])["rollout10_emd"]
+    assert d["n"] == 3 and abs(d["mean"]) < 1e-15 and d["ci95"] == pytest.approx(4.302652729, abs=1e-8)
+    assert a.seed_paired(preds, groups["ours"], "nothing moves")["one_step_mse"]["mean"] == pytest.approx(-2.0)
+    text = "\n".join(a.seed_lines(m["runs"]["push/b"]))
+    # ours' seed mean 3.0 ties DPI-Net's 3.0: not a win (strictly lower is asked)
+    assert "ours: the seed mean beats every other model's seed mean and the baselines on 0 of 5" in text
+    assert "3.00e+00 ± 3e+00 [5e+00]" in text
+    # one seed alone (plain labels) merges as before, without seed rows
+    plain = a.merge_results([_seed_run({"ours": 1.0, "nothing moves": 5.0}, 0),
+                             _seed_run({"DPI-Net config": 2.0, "nothing moves": 5.0}, 0)], ["x", "y"])
+    assert set(plain["runs"]["push/b"]["eval"]["predictors"]) == {"ours", "DPI-Net config", "nothing moves"}
+    assert a.seed_lines(plain["runs"]["push/b"]) == []
