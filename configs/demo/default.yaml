@@ -23,6 +23,9 @@ measured:                              # crosshand generate, profile real (confi
   camera_pixels: [320, 240]            # the preset's four D435-like cameras, same field of view
   points: 400                          # per frame: the same noise floor as 600 (4.0 mm, SNR 1.69); 200 at 160x120: 0.8x
   surface_radius: 0.003
+  # secret: the key of the hidden draws and the sensor noise; left out, a fixed public key
+  # (crosshand/pipeline/config.py DEMO_SECRET), so every run measures the same data; secret="" draws a
+  # fresh key per run (then two runs differ in their hidden frictions and noise)
 train:                                 # crosshand train on configs/learn/cotrain.yaml, same budget for both
   preset: configs/learn/cotrain.yaml
   cotrain_ratio: 1.0                   # sim : measured

@@ -9,10 +9,19 @@ changes the scale or the story, so a bigger run is a matter of these numbers.
 """
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 
 from crosshand.core.errors import ConfigError
 from crosshand.sim.generate.config import PriorSpec
+
+# The key of the measured domain's hidden draws (sim/generate/sealed.py): the prior's values and the
+# sensor noise of every episode come from it. Left to generate, a fresh one is drawn per labels
+# folder, so two runs of the same demo on the same seeds measured different hidden frictions and
+# noise (4.00 vs 3.87 mm) and the diagnosis answered differently. The demo fixes it: the same data on
+# every machine and every run. It is public, so the labels are sealed from the diagnosis code (which
+# never reads them before its answer), not from a person; `measured.secret=""` draws a fresh one.
+DEMO_SECRET = hashlib.sha256(b"crosshand demo: measured domain").hexdigest()
 
 
 @dataclass
@@ -41,6 +50,7 @@ class MeasuredConfig:
     camera_pixels: list[int] = field(default_factory=lambda: [160, 120])  # per camera (the preset: 640 x 480)
     points: int = 200                           # measured points per frame
     surface_radius: float = 0.003               # m: particle ball radius the cameras see (half the 1 cm grid's spacing)
+    secret: str = DEMO_SECRET                   # the hidden draws' key (above); "" = a fresh one per run
 
 
 @dataclass
@@ -123,6 +133,13 @@ class DemoConfig:
                               f"diagnosis, validation episodes for training), got {self.measured.episodes}")
         if len(self.measured.camera_pixels) != 2 or min(self.measured.camera_pixels) < 8:
             raise ConfigError(f"measured.camera_pixels must be [width, height] >= 8, got {self.measured.camera_pixels}")
+        if self.measured.secret:
+            try:
+                ok = len(bytes.fromhex(self.measured.secret)) >= 16
+            except ValueError:
+                ok = False
+            if not ok:
+                raise ConfigError("measured.secret must be at least 32 hex digits, or \"\" for a fresh one per run")
         for k, spec in self.measured.hidden.items():
             spec.validate(f"measured.hidden.{k}")
         if not self.train.cotrain_ratio > 0:

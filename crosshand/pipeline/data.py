@@ -48,6 +48,7 @@ def measured_generate_config(cfg: Any, folder: Path):
     d["envs"] = {"plasticine": {"preset": cfg.env}}   # the robots' env: the gap is the hidden effect alone
     dom = copy.deepcopy(d.get("domain", {}))
     dom["labels"] = str(folder / LABELS)
+    dom["secret"] = str(m.secret)   # fixed by default: the same hidden draws and noise in every run
     dom["prior"] = {k: {f: v for f, v in config_to_dict(s).items() if v is not None} for k, s in m.hidden.items()}
     obs = dom.setdefault("observe", {})
     w, h = (int(x) for x in m.camera_pixels)
