@@ -236,3 +236,25 @@ def test_the_best_rejected_candidate_names_its_failed_gate():
                     "identifiable gate(s) (its interval [-0.63, 3.03])")
     assert diagnose.nearest_rejected(log[1:]).startswith("depth_bias (observe.depth_bias = 0.008): held-out loss 22.58 -> 22.01")
     assert diagnose.nearest_rejected(log[2:]) == "" and diagnose.nearest_rejected([]) == ""
+
+
+def test_measured_data_use_one_fixed_key_unless_told_otherwise(tmp_path):
+    """The hidden draws and sensor noise come from the labels' key: the demo fixes it, so two runs
+    (or two machines) measure the same data; "" leaves generate to draw a fresh one; a malformed
+    key is a one-line error before any work."""
+    from crosshand.core.errors import ConfigError
+    from crosshand.pipeline.config import DEMO_SECRET
+    from crosshand.sim.generate.sealed import resolve_secret
+
+    a = data.measured_generate_config(DemoConfig(), tmp_path / "a").domain.secret
+    b = data.measured_generate_config(DemoConfig(), tmp_path / "b").domain.secret
+    assert a == b == DEMO_SECRET
+    assert resolve_secret(tmp_path / "labels", a) == (DEMO_SECRET, True)    # accepted by generate as given
+    fresh = DemoConfig()
+    fresh.measured.secret = ""
+    fresh.validate()
+    assert data.measured_generate_config(fresh, tmp_path / "c").domain.secret == ""
+    bad = DemoConfig()
+    bad.measured.secret = "not hex"
+    with pytest.raises(ConfigError, match="measured.secret"):
+        bad.validate()
