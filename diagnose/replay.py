@@ -17,6 +17,7 @@ import numpy as np
 
 from crosshand.core.errors import ConfigError
 from crosshand.diagnose import hand_proxy
+from crosshand.diagnose.fill import fill_cloud  # noqa: F401  (re-exported: the replay's initial state)
 from crosshand.diagnose.measured import Measurement
 from crosshand.diagnose.model import DiagnosisModel
 
@@ -84,85 +85,6 @@ def correction_key(params: dict[str, Any] | None) -> tuple:
                  for k in POINT_CORRECTIONS if k in params and np.any(np.asarray(params[k], float) != 0.0))
 
 
-def fill_cloud(points: np.ndarray, spacing: float, floor_z: float = 0.0, floor_margin: float | None = None,
-               offset: float | None = None, align: bool = True, settle_drop: float = 0.0) -> np.ndarray:
-    """Particles [n, 3] on a lattice of `spacing` filling the measured shape (points [m, 3]).
-
-    The cameras see the top and the sides, never the bottom: inside the convex hull of the cloud's
-    footprint shrunk by the surface offset (the surface lies that far beyond the outermost
-    particles), each column is filled from the floor if the cloud comes within `floor_margin` of
-    it (the object rests there; its bottom is never seen), else from the cloud's lowest point (a
-    lifted object), up to the highest point seen near the
-    column, less the surface offset (default half a spacing), plus `settle_drop` for columns on the
-    floor (the lattice is cut as it was before it settled: a model that settles its fill first sinks
-    it by that much into the floor layer again). Exact for boxes and cylinders on the table; an
-    object with overhangs or a concave footprint is filled too fully."""
-    from scipy.spatial import ConvexHull, cKDTree
-
-    pts = np.asarray(points, np.float64)
-    off = 0.5 * spacing if offset is None else float(offset)
-    if len(pts) < 8:
-        raise ConfigError(f"fill: {len(pts)} measured points; at least 8 are needed to fill a shape")
-    margin = 2.0 * spacing if floor_margin is None else floor_margin
-    xy = pts[:, :2]
-    hull = ConvexHull(xy)
-    lo, hi = xy.min(axis=0), xy.max(axis=0)
-    gx = np.arange(lo[0] + off, hi[0] - off + 1e-9, spacing)
-    gy = np.arange(lo[1] + off, hi[1] - off + 1e-9, spacing)
-    cols = np.stack(np.meshgrid(gx, gy, indexing="ij"), -1).reshape(-1, 2)
-    # a column belongs to the body when its centre lies more than off - spacing / 2 inside the
-    # outline: the outermost true column lies `off` inside it, the next one out `off - spacing`, so
-    # the midpoint separates them with the most room for what moves the outline: the rounded
-    # corners of a body of balls (the hull's chords cut a corner ball up to (1 - 1/sqrt 2) off
-    # inside) and sub-mm noise
-    inside = np.all(cols @ hull.equations[:, :2].T + hull.equations[:, 2] <= -off + 0.5 * spacing, axis=1)
-    cols = cols[inside]
-    tree = cKDTree(xy)
-    # the neighbourhood of a column: about two cloud spacings (cloud density from its footprint)
-    area = max(hull.volume, spacing * spacing)
-    radius = max(2.0 * np.sqrt(area / len(pts)), spacing)
-    z_lo = pts[:, 2].min()
-    bottom = floor_z if z_lo < floor_z + margin else z_lo + off - spacing / 2
-    out = []
-    for c, nb in zip(cols, tree.query_ball_point(cols, radius)):
-        if not nb:
-            continue
-        z = pts[nb, 2]
-        # the top seen over the column: the median of the neighbours in the band within a spacing
-        # below the highest (its 95th percentile: an outlier does not set it), so that side points
-        # among the neighbours of an edge column do not pull it down (a 90th percentile of all
-        # neighbours did: on settled doughs, 1 mm lower than cut, the edge columns lost their top
-        # layer, 4-8% of the particles, and a true model then left 1.2-3x the sensor noise)
-        z_ref = np.percentile(z, 95)
-        top = float(np.median(z[z >= z_ref - spacing])) - off + (settle_drop if bottom == floor_z else 0.0)
-        # the layer whose centre lies nearest below the surface seen, less the offset: rounded,
-        # not floored, so that noise on the top surface does not drop a whole layer
-        n_layers = int(np.floor((top - bottom - spacing / 2) / spacing + 0.5)) + 1
-        zs = bottom + spacing / 2 + spacing * np.arange(max(n_layers, 0))
-        out.append(np.column_stack([np.repeat(c[None], len(zs), 0), zs]))
-    if not out:
-        raise ConfigError("fill: no lattice column inside the measured footprint (spacing too coarse?)")
-    x = np.concatenate(out)
-    return align_lattice(x, pts, spacing, off) if align else x
-
-
-def align_lattice(x: np.ndarray, points: np.ndarray, spacing: float, offset: float) -> np.ndarray:
-    """The filled lattice shifted horizontally by the sub-spacing offset (steps of a tenth of a
-    spacing) that minimises the median |signed distance| of the measured points: the lattice's
-    phase is not measurable from the cloud's extent alone (noise and rounded edges move it)."""
-    from crosshand.diagnose.residuals import signed_distance
-
-    best, best_x = np.inf, x
-    shifts = np.linspace(-0.4, 0.4, 9) * spacing
-    for dx in shifts:
-        for dy in shifts:
-            y = x + np.array([dx, dy, 0.0])
-            score = float(np.median(np.abs(signed_distance(points, y, spacing, offset))))
-            if score < best - 1e-12:
-                best, best_x = score, y
-    return best_x
-
-
 @dataclass
 class Job:
     """One scene of a batched replay."""
@@ -194,6 +116,7 @@ class Replay:
         self.poses = [hand_proxy.link_poses(self.proxies, m.hand, m.link_ids, m.link_names) for m in self.measurements]
         self.solver_config = augmented_solver_config(model, extra_effects or {}, hand_proxy.shape_specs(self.proxies, model.hand_friction))
         self._fills: dict[tuple[int, int], np.ndarray] = {}
+        self._static: dict[int, np.ndarray] = {}   # per episode: its static frames (fill_evidence)
         self._settled: dict[tuple, tuple] = {}
         self._drop: float | None = None     # the model's settling drop (settle_drop), once measured
         self._solver = None
@@ -216,12 +139,26 @@ class Replay:
         if key not in self._fills:
             m = self.measurements[episode]
             x = fill_cloud(corrected_points(m, frame, params), self.model.particle_spacing, self.floor_z,
-                           offset=self.model.surface, settle_drop=settle_drop)
+                           offset=self.model.surface, settle_drop=settle_drop,
+                           evidence=self.fill_evidence(episode, frame, params))
             if len(x) > self.model.capacity:
                 raise ConfigError(f"{m.name} frame {frame}: {len(x)} particles fill the measured shape; "
                                   f"model.capacity is {self.model.capacity} (raise it or coarsen particle_spacing)")
             self._fills[key] = x
         return self._fills[key]
+
+    def fill_evidence(self, episode: int, frame: int, params: dict[str, Any] | None = None) -> np.ndarray:
+        """The points the fill's phase and column heights are judged on: every static frame's
+        (the object at rest before the hand comes near: more points, the same shape) when `frame` is
+        one of them, else that frame's; corrected as `params` say."""
+        m = self.measurements[episode]
+        static = self._static.get(episode)
+        if static is None:
+            from crosshand.diagnose.measured import static_frames
+
+            static = self._static[episode] = static_frames(m)
+        frames = static if frame in static else [frame]
+        return np.concatenate([corrected_points(m, t, params) for t in frames])
 
     def _fill_key(self, episode: int, frame: int, params: dict[str, Any] | None) -> tuple:
         if (episode, frame, None) in self._fills:
