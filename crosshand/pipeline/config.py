@@ -111,6 +111,9 @@ class DemoConfig:
     plan: PlanStepConfig = field(default_factory=PlanStepConfig)
     diagnose: DiagnoseStepConfig = field(default_factory=DiagnoseStepConfig)
     min_free_disk_mb: float = 500.0             # refused before any work below this
+    # steps whose Taichi kernels build without the advanced optimisation passes (compile_mode.py):
+    # the compile-bound ones; the diagnosis steps its model for minutes and keeps the optimised build
+    fast_compile: list[str] = field(default_factory=lambda: ["1_data", "3_plan"])
     progress: bool = True
 
     def validate(self) -> None:
@@ -145,6 +148,11 @@ class DemoConfig:
         if not self.train.cotrain_ratio > 0:
             raise ConfigError(f"train.cotrain_ratio must be > 0 (the co-trained model sees sim data), got "
                               f"{self.train.cotrain_ratio}")
+        taichi_steps = ("1_data", "3_plan", "4_diagnose")
+        unknown = [k for k in self.fast_compile if k not in taichi_steps]
+        if unknown:
+            raise ConfigError(f"fast_compile: {unknown} are not steps that build Taichi kernels; choose from "
+                              f"{', '.join(taichi_steps)}")
         if self.min_free_disk_mb < 0:
             raise ConfigError(f"min_free_disk_mb must be >= 0, got {self.min_free_disk_mb}")
 

@@ -16,17 +16,19 @@ from typing import Callable
 
 from crosshand.core.errors import ConfigError, CrosshandError
 from crosshand.pipeline import data, diagnose, plan, train
+from crosshand.pipeline.compile_mode import kernel_build
 from crosshand.pipeline.config import DemoConfig
 from crosshand.pipeline.steps import Context, Step, run_step
 
 STEPS = [
     Step("1_data", "1. Data: simulated robot hands, measured human hand with a hidden effect", data.run,
-         ("env", "sim", "measured")),
+         ("env", "sim", "measured"), taichi=True),
     Step("2_train", "2. World models: co-trained (sim + measured, 1:1) vs measured only", train.run, ("train",),
          ("1_data",)),
-    Step("3_plan", "3. Planning on an unseen robot hand toward a letter", plan.run, ("env", "plan"), ("2_train",)),
+    Step("3_plan", "3. Planning on an unseen robot hand toward a letter", plan.run, ("env", "plan"), ("2_train",),
+         taichi=True),
     Step("4_diagnose", "4. Diagnosis of the measured data: where, which effect, added, error again", diagnose.run,
-         ("diagnose",), ("1_data",)),
+         ("diagnose",), ("1_data",), taichi=True),
 ]
 CONFIG_FILE = "demo_config.yaml"
 # module -> the distribution to install (what a user types)
@@ -93,7 +95,8 @@ def run_demo(cfg: DemoConfig, force: bool = False, log: Callable[[str], None] = 
     index = out / "index.html"
     ran: set[str] = set()
     for step in steps or STEPS:
-        rec = run_step(step, ctx, force=force or bool(ran & set(step.needs)), log=log)
+        with kernel_build(step.taichi and step.key in cfg.fast_compile):
+            rec = run_step(step, ctx, force=force or bool(ran & set(step.needs)), log=log)
         if not rec["skipped"]:
             ran.add(step.key)
         ctx.records[step.key] = rec

@@ -43,6 +43,7 @@ class Step:
     run: Callable[["Context"], StepResult]
     sections: tuple[str, ...] = ()   # config sections whose values the step's outputs depend on
     needs: tuple[str, ...] = ()      # the steps whose outputs it reads: when one of them runs, it runs again
+    taichi: bool = False             # builds Taichi kernels (DemoConfig.fast_compile may apply to it)
 
 
 @dataclass
