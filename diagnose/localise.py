@@ -131,17 +131,43 @@ def localise(comparison: Any, floor_z: float = 0.0, cfg: LocaliseConfig | None =
             "top": top}
 
 
+def resting_by_region(table: dict[str, Any], min_points: int = 30) -> dict[str, float]:
+    """Per region, the excess the replay leaves there before the hand acts (its approach cell):
+    sensor noise, the filled initial state and the settling, which differ between regions (near
+    the hand the fingers occlude and the proxies approximate; near the floor the points are the
+    sides' lowest). A region whose approach cell holds fewer than `min_points` points takes the
+    pooled approach excess of all regions; none at all: 1 (the noise floor)."""
+    cells = {r: table.get(f"{r}|approach") for r in REGIONS[:3]}
+    seen = [v for v in cells.values() if v and v["excess"] is not None and v["n"]]
+    pooled = (float(np.sqrt(sum(v["n"] * v["excess"] ** 2 for v in seen) / sum(v["n"] for v in seen)))
+              if seen else 1.0)
+    return {r: (float(v["excess"]) if v and v["excess"] is not None and v["n"] >= min_points else pooled)
+            for r, v in cells.items()}
+
+
 def top_cell(table: dict[str, Any], min_points: int = 30) -> dict[str, Any] | None:
+    """The cell (not the approach phase, at least `min_points` points) whose excess stands out most
+    from what the replay leaves in the same region at rest (excess / resting_by_region).
+
+    Why relative to the region's rest, not the largest excess itself (measured on the benchmark's
+    floor-friction 10x dataset, the model without the friction): near the hand the replay leaves
+    1.03 floors at rest, near the floor 0.64; the largest excess was near the hand after the last
+    contact (2.38, 55 points), where the hidden friction had moved 18% of the surface particles it
+    moved (the benchmark asks 20%), and the largest rise over the region's rest near the floor
+    after the contact (1.81 = 2.8x its rest; 55% of the moved particles)."""
+    rest = resting_by_region(table, min_points)
     best = None
     for k, v in table.items():
         if v["excess"] is None or v["n"] < min_points or k.endswith("approach"):
             continue
-        if best is None or v["excess"] > best[1]["excess"]:
-            best = (k, v)
+        region = k.split("|")[0]
+        score = v["excess"] / max(rest[region], 1e-12)
+        if best is None or score > best[2]:
+            best = (k, v, score)
     if best is None:
         return None
     region, phase = best[0].split("|")
-    return {"region": region, "phase": phase, "excess": best[1]["excess"],
+    return {"region": region, "phase": phase, "excess": best[1]["excess"], "over_rest": best[2],
             "direction": "measured outside the prediction" if (best[1]["mean_signed_m"] or 0) > 0
             else "measured inside the prediction"}
 
