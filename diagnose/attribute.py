@@ -149,12 +149,16 @@ def _linear_screen(fit0: FitResult, J_extra: np.ndarray, cols: dict[tuple[str, f
                    ) -> tuple[dict[str, float], dict[str, np.ndarray], dict[str, float]]:
     """Predicted calibration loss of each candidate from the linearised residual (bounded LS), the
     candidate's part of that step (natural units, from its off value) and the probe share it came
-    from: of a candidate's secants (one per probe size) the one that predicts the lowest loss."""
+    from. Of a candidate's secants (one per probe size) the one that spans the step it predicts:
+    the smallest |ln rho|, rho = |d / (s probe)| (the step in units of that secant's probes; a
+    secant is exact at its own probe, and its linear prediction degrades away from it). Not the
+    lowest predicted loss: a small secant's straight line extrapolated far past its probe
+    promises more than the curved response gives (measured on the fast benchmark's tilt)."""
     from scipy.optimize import lsq_linear
 
-    out, steps, scale = {}, {}, {}
     lo0, hi0 = parts0.bounds()
     h0 = parts0.steps()
+    per: dict[str, list[tuple[float, float, np.ndarray, float]]] = {}
     for (name, s), idx in cols.items():
         c = cands[name]
         h = np.concatenate([h0, [p.step for p in c.params]])
@@ -163,8 +167,14 @@ def _linear_screen(fit0: FitResult, J_extra: np.ndarray, cols: dict[tuple[str, f
         J = np.concatenate([fit0.J, J_extra[:, idx]], axis=1) * h
         res = lsq_linear(J, -fit0.r, bounds=(lo / h, hi / h), method="bvls")
         loss = float(np.mean((fit0.r + J @ res.x) ** 2))
-        if name not in out or loss < out[name]:
-            out[name], steps[name], scale[name] = loss, (res.x * h)[len(h0):], s
+        d = (res.x * h)[len(h0):]
+        probes = s * np.array([p.probe or p.step for p in c.params])
+        rho = float(np.linalg.norm(d / probes))
+        per.setdefault(name, []).append((abs(np.log(rho)) if rho > 0 else np.inf, loss, d, s))
+    out, steps, scale = {}, {}, {}
+    for name, rows in per.items():
+        _, loss, d, s = min(rows, key=lambda x: (x[0], x[1]))
+        out[name], steps[name], scale[name] = loss, d, s
     return out, steps, scale
 
 

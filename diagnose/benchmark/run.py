@@ -42,14 +42,18 @@ def specs(size: str) -> list[G.DatasetSpec]:
         # the order they run in (a run cut short has reached the first): one of each figure first
         ten = [G.DatasetSpec(f"{e}_10x_s0", 100 + i, hidden=[(e, 10.0)], families=fam, n_frames=12)
                for i, e in enumerate(("floor_friction", "damping", "hardening", "gravity_tilt"))]
+        three = [G.DatasetSpec(f"{e}_3x_s0", 150 + i, hidden=[(e, 3.0)], families=fam, n_frames=12)
+                 for i, e in enumerate(("floor_friction", "damping", "hardening", "gravity_tilt"))]
+        levels = size == "tiny_levels"
         out.append(ten[0])
         out.append(G.DatasetSpec("null_s0", 200, families=fam, n_frames=12))
         out.append(G.DatasetSpec("outside_swelling_10x_s0", 300, outside="swelling", outside_level=10.0,
                                  families=fam, n_frames=12))
-        out += ten[1:]
-        if size == "tiny_levels":
-            for i, e in enumerate(("floor_friction", "damping", "hardening", "gravity_tilt")):
-                out.append(G.DatasetSpec(f"{e}_3x_s0", 150 + i, hidden=[(e, 3.0)], families=fam, n_frames=12))
+        if levels:
+            out.append(three[0])
+        for a, b in zip(ten[1:], three[1:]):     # tiny_levels: each effect's 3x after its 10x
+            out += [a, b] if levels else [a]
+        if levels:
             out.append(G.DatasetSpec("hand_adhesion_10x_s0", 104, hidden=[("hand_adhesion", 10.0)], families=fam,
                                      n_frames=12))
         return out
@@ -76,29 +80,57 @@ def _families(k: int) -> list[str]:
     return list(three) * 3
 
 
+def reference_key(spec: G.DatasetSpec) -> str:
+    """The reference worlds a dataset's strengths are calibrated on: its own action families (in
+    its proportions) and frame count."""
+    return "+".join(spec.families) + f"/{spec.n_frames}"
+
+
 def _strengths(model, spec_list: list[G.DatasetSpec], rig: G.RigConfig, cache: Path) -> dict:
-    """Strength per (effect, level), calibrated once on reference worlds at the nominal base."""
+    """Strength per (effect, level, reference_key), calibrated once per key on reference worlds of
+    that key's action families at the nominal base (a fixed seed, not the dataset's own worlds).
+
+    Why the dataset's own families: how far an effect moves particles depends on the action (a
+    floor friction of 0.026 moved them 2.7 mm in reference worlds of press, pinch, push-slide and
+    lift-release, 0.50 mm in presses and push-slides: measured), and calibrating the press /
+    push-slide datasets on the four-family worlds made their "3x" friction 0.023 and damping 4.2 /s,
+    with which even the true model lowers the held-out loss by 3.4% and 2.3% (below the gate's 5%)."""
     known = json.loads(cache.read_text()) if cache.is_file() else {}
-    need: dict[str, set] = {}
+    need: dict[str, dict[str, set]] = {}
+    refs: dict[str, G.DatasetSpec] = {}
     for sp in spec_list:
+        key = reference_key(sp)
+        refs.setdefault(key, sp)
         for name, lv in sp.hidden:
-            need.setdefault(name, set()).add(lv)
+            need.setdefault(key, {}).setdefault(name, set()).add(lv)
         if sp.outside:
-            need.setdefault(sp.outside, set()).add(sp.outside_level)
-    rng = np.random.default_rng(0)
-    worlds = G.episode_worlds(G.DatasetSpec("reference", 0, families=list(G.probe.FAMILIES[:4]),
-                                            n_frames=spec_list[0].n_frames), rng)
+            need.setdefault(key, {}).setdefault(sp.outside, set()).add(sp.outside_level)
     m = model.solver.materials[model.material_name]
     base = {f"{model.material_name}.E": float(m.E), f"{model.material_name}.yield_stress": float(m.yield_stress)}
-    for name, levels in need.items():
-        missing = [lv for lv in sorted(levels) if f"{name}@{lv}" not in known]
-        if missing:
-            got = G.calibrate(model, name, worlds, FRAME_DT, rig.sigma, missing, base)
-            known.update({f"{name}@{lv}": v for lv, v in got.items()})
-            from crosshand.diagnose.session import write_json
+    for key, effects in need.items():
+        rng = np.random.default_rng(0)
+        worlds = G.episode_worlds(G.DatasetSpec("reference", 0, families=list(refs[key].families),
+                                                n_frames=refs[key].n_frames), rng)
+        for name, levels in effects.items():
+            missing = [lv for lv in sorted(levels) if f"{name}@{lv}@{key}" not in known]
+            if missing:
+                got = G.calibrate(model, name, worlds, FRAME_DT, rig.sigma, missing, base)
+                known.update({f"{name}@{lv}@{key}": v for lv, v in got.items()})
+                from crosshand.diagnose.session import write_json
 
-            write_json(cache, known)
-    return {(k.split("@")[0], float(k.split("@")[1])): v for k, v in known.items()}
+                write_json(cache, known)
+    out = {}
+    for k, v in known.items():
+        parts = k.split("@")
+        if len(parts) == 3:       # caches of the four-family reference (name@level) are not used
+            out[(parts[0], float(parts[1]), parts[2])] = v
+    return out
+
+
+def spec_strengths(strengths: dict, spec: G.DatasetSpec) -> dict[tuple[str, float], float]:
+    """The (effect, level) -> strength map of one dataset (its reference key's)."""
+    key = reference_key(spec)
+    return {(n, lv): v for (n, lv, k), v in strengths.items() if k == key}
 
 
 def attribute_config(size: str):
@@ -262,7 +294,8 @@ def run_benchmark(size: str, out: Path, model_path: str | None = None) -> Iterat
                 continue
             truth_file = labels / f"{sp.name}.truth.json"
             if not truth_file.is_file():
-                G.write_dataset(model, sp, strengths, data / sp.name, labels, rig, FRAME_DT, G.BenchPrior())
+                G.write_dataset(model, sp, spec_strengths(strengths, sp), data / sp.name, labels, rig, FRAME_DT,
+                                G.BenchPrior())
             files = sorted((data / sp.name).glob("*.h5"))
             att, rp, cost = _diagnose(model, files, attribute_config(size))
             label = json.loads(truth_file.read_text())     # read only now, after the answer

@@ -1,12 +1,15 @@
 """The loop on one small sealed hidden-effect dataset, in the default suite.
 
-Two presses and two push-slides (one of each calibrates, the others are held out) of a dough on a
+Three presses and three push-slides (one of each calibrates, the other four are held out) of a dough on a
 table that is tilted by (tx, ty) = 0.03 (1.7 deg: on the frictionless table the dough drifts ~6 mm
 in the 0.2 s of an episode, ~7x the rig's 0.8 mm depth noise), which the model lacks, seen through
 the benchmark's virtual depth rig. With the tilt in the library the loop must accept it (and no
 floor friction beside it) and recover its direction; with a library that lacks it (floor friction
 and hardening: the first could absorb a sideways drift in the pushes) it must accept nothing.
-Small: 8 scenes per batched solve, 10 frames, two candidates, one round.
+Small: 8 scenes per batched solve, 10 frames, two candidates, one round. Three episodes per kind,
+not two: with one held-out episode per kind the held-out gain's standard error has one degree of
+freedom and the gate asks t_{0.975,1} = 12.7 s.e.; measured there, the tilt's gain of 0.51 (held-out
+loss 2.90 -> 1.42) at s.e. 0.051 failed it. With two per kind it has two (4.30 s.e.).
 """
 import json
 from pathlib import Path
@@ -27,7 +30,7 @@ def dataset(ti_backend, tmp_path_factory):
     model.scenes = 8
     out = tmp_path_factory.mktemp("fast_bench")
     spec = G.DatasetSpec("gravity_tilt_fast", 43, hidden=[("gravity_tilt", 10.0)],
-                         families=["press", "push_slide"] * 2, n_frames=10)
+                         families=["press", "push_slide"] * 3, n_frames=10)
     G.write_dataset(model, spec, {("gravity_tilt", 10.0): TILT}, out / "data", out / "labels",
                     G.RigConfig(), 0.02, G.BenchPrior())
     return model, sorted((out / "data").glob("*.h5")), out
