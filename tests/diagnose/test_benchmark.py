@@ -46,3 +46,24 @@ def test_tiny_benchmark(ti_backend, tmp_path):
     assert res["null_s0"]["accepted"] == []
     out = res["outside_swelling_10x_s0"]
     assert out["accepted"] == [] and "unexplained" in out["answer"], out["answer"]
+
+
+def test_each_dataset_takes_the_strengths_of_its_own_action_families():
+    # the strengths are calibrated per reference key (families in order, frame count): a dataset
+    # of presses and push-slides must not get those of the four-family reference (measured: a 3x
+    # friction of 0.023 where its own families need ~0.24)
+    from crosshand.diagnose.benchmark import generate as G
+    from crosshand.diagnose.benchmark.run import reference_key, spec_strengths, specs
+
+    pp = G.DatasetSpec("a", 1, hidden=[("floor_friction", 3.0)], families=["press", "push_slide"] * 4, n_frames=12)
+    four = G.DatasetSpec("b", 2, hidden=[("floor_friction", 3.0)], families=list(G.probe.FAMILIES[:4]), n_frames=12)
+    assert reference_key(pp) == "press+push_slide+press+push_slide+press+push_slide+press+push_slide/12"
+    assert reference_key(four) != reference_key(pp)
+    table = {("floor_friction", 3.0, reference_key(pp)): 0.24, ("floor_friction", 3.0, reference_key(four)): 0.023,
+             ("damping", 10.0, reference_key(four)): 53.0}
+    assert spec_strengths(table, pp) == {("floor_friction", 3.0): 0.24}
+    assert spec_strengths(table, four) == {("floor_friction", 3.0): 0.023, ("damping", 10.0): 53.0}
+    # tiny_levels: every effect's 3x dataset right after its 10x one (a run cut short has both)
+    names = [s.name for s in specs("tiny_levels")]
+    for e in ("floor_friction", "damping", "hardening", "gravity_tilt"):
+        assert names.index(f"{e}_3x_s0") == names.index(f"{e}_10x_s0") + (3 if e == "floor_friction" else 1)
