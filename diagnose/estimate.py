@@ -20,6 +20,11 @@ from mu 0.7 to 1.2) has every episode agree on a point of a plateau. So each par
 accepted effect also gets a profile over its bounds (the others held at the estimate; one batched
 solve) and the likelihood-ratio interval on the effective sample size: the values where
 n_eff ln(L / L_min) <= chi2_{0.95, 1} (3.84). The reported interval is the union of the two.
+
+A parameter at a bound of its range gets the profile's verdict (bound_verdict): a plateau (the
+loss flat up to the bound: a one-sided interval, the value a lower or upper bound), a loss still
+falling at the bound (the bound, not the data, decided the value), or a minimum inside. The
+diagnosis's identifiability gate uses the same verdict on the calibration episodes.
 """
 from __future__ import annotations
 
