@@ -361,6 +361,11 @@ def seed_lines(r: dict) -> list[str]:
                                               f" (not on: {', '.join(k for k, _ in COLUMNS if k not in won)})")
                   + f"; seed-paired differences to the best rival of each column ({sig} significant): "
                   + "; ".join(cells) + ".", ""]
+        if g != "ours" and "ours" in groups:  # an ablation against the preset it changes, seed by seed
+            d = seed_paired(preds, rows, groups["ours"])
+            lines += [f"{g} - ours, paired by seed: " + "; ".join(
+                f"{name.split(' [')[0]} {d[key]['mean']:+.2e} ± {d[key]['ci95']:.0e} ({d[key]['n']} seeds)"
+                for key, name in COLUMNS) + ".", ""]
     return lines
 
 
