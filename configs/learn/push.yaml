@@ -8,6 +8,10 @@ data:
   # random-walk input noise on the object (m; learn/data/windows.py): with the base below, the
   # held-out hand's 10-step MSE 7.18e-4 -> 5.09e-4 m^2 at 3e-4 (docs/results.md, CPU ablations)
   noise_std: 0.0003
+  # the noise falls linearly to 0 over the run (learn/data/mixture.py noise_scale): held-out one-step
+  # MSE -9.1e-7 +- 5e-7 m^2 paired over 3 training seeds (2.10e-5 -> 2.01e-5), the 10-step columns
+  # unchanged within the seed spread (docs/results.md, CPU ablations, fourth round)
+  noise_anneal_end: 1.0
 model:
   radius_object: 0.02
   radius_hand: 0.025
