@@ -89,8 +89,9 @@ def train_one(task: str, label: str, train_hands: list[str], a, work: Path, seed
     preset, extra = model_table(a)[label]
     seed = a.seed if seed is None else seed
     sources = ", ".join(f"{{path: {Path(a.data) / h / task}, domain: sim, name: {h}}}" for h in train_hands)
-    # one folder per seed under --seeds: a folder holds one run (another seed would resume it)
-    tail = f"__seed{seed}" if getattr(a, "seeds", None) else ""
+    # one folder per seed (seed 0 of a one-seed run keeps the plain name): a folder holds one run, and
+    # a run of another seed in it would be resumed, not trained
+    tail = f"__seed{seed}" if (getattr(a, "seeds", None) or seed != 0) else ""
     run = work / task / f"{label.replace(' ', '_').replace(',', '')}__{'+'.join(train_hands)}{tail}"
     overrides = [f"data.sources=[{sources}]", f"run_dir={run}", f"device={a.device}", f"optim.batch_size={a.batch}",
                  f"optim.epochs={a.epochs}", f"optim.steps_per_epoch={max(1, a.steps // a.epochs)}",
