@@ -545,11 +545,17 @@ def _one_sided_note(entry: dict[str, Any], c: lib.Candidate) -> str:
     side (the loss flat up to its range's end), '' otherwise."""
     notes = []
     lo, hi = entry.get("interval") or (None, None)
-    for i, (p, side) in enumerate(zip(c.params, entry.get("one_sided") or [])):
+    verdicts = entry.get("bound_verdicts_all_episodes") or [None] * c.k
+    for i, (p, side, v) in enumerate(zip(c.params, entry.get("one_sided") or [None] * c.k, verdicts)):
         if side and lo is not None:
             rel, end = (">=", lo[i]) if side == "lower bound" else ("<=", hi[i])
             notes.append(f"{p.name} {rel} {end:.3g}: the loss is flat up to the end of its range, "
                          f"{p.hi if side == 'lower bound' else p.lo:g}; the value is a {side}")
+        elif v and v.get("verdict") == "past bound":
+            # accepted on the calibration episodes, but over all of them the loss still falls at
+            # the bound: the range, not the data, ends the estimate
+            notes.append(f"{p.name} = {v['bound']:g}, the end of its range: the loss still falls there, "
+                         f"the value may lie beyond")
     return f" ({'; '.join(notes)})" if notes else ""
 
 

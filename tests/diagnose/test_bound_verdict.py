@@ -103,3 +103,17 @@ def test_the_gate_accepts_a_plateau_at_the_bound_and_reports_its_one_sided_inter
     # away from the bound a verdict changes nothing
     mid = _decide(0.6, [past])
     assert mid.accepted and not mid.figures["at_bound"] and mid.figures["one_sided"] == [None]
+
+
+def test_the_answer_says_when_a_value_is_only_bounded_or_ended_by_its_range():
+    from crosshand.diagnose.attribute import _one_sided_note
+    from crosshand.diagnose.library import Candidate, Param
+
+    c = Candidate("floor_friction", "physical", "near floor", (Param("floor.friction", "-", LO, HI, 0.05),),
+                  np.array([0.0]), lambda th, v: {"floor.friction": float(th[0])})
+    plateau = _one_sided_note({"interval": [[0.77], [HI]], "one_sided": ["lower bound"]}, c)
+    assert "floor.friction >= 0.77" in plateau and "lower bound" in plateau
+    past = _one_sided_note({"interval": [[1.19], [HI]], "one_sided": [None],
+                            "bound_verdicts_all_episodes": [{"verdict": "past bound", "bound": HI}]}, c)
+    assert "= 1.2" in past and "may lie beyond" in past
+    assert _one_sided_note({"interval": [[0.5], [0.6]]}, c) == ""        # inside its range: nothing to add
