@@ -146,29 +146,40 @@ def resting_by_region(table: dict[str, Any], min_points: int = 30) -> dict[str, 
 
 
 def top_cell(table: dict[str, Any], min_points: int = 30) -> dict[str, Any] | None:
-    """The cell (not the approach phase, at least `min_points` points) whose excess stands out most
-    from what the replay leaves in the same region at rest (excess / resting_by_region).
+    """The flagged region and phase: the region whose error after the hand first acts (its cells
+    but the approach, pooled: their RMS excess) rises most over what the replay leaves in that
+    region at rest (resting_by_region), and in it the phase cell (at least `min_points` points) of
+    the largest excess.
 
-    Why relative to the region's rest, not the largest excess itself (measured on the benchmark's
-    floor-friction 10x dataset, the model without the friction): near the hand the replay leaves
-    1.03 floors at rest, near the floor 0.64; the largest excess was near the hand after the last
-    contact (2.38, 55 points), where the hidden friction had moved 18% of the surface particles it
-    moved (the benchmark asks 20%), and the largest rise over the region's rest near the floor
-    after the contact (1.81 = 2.8x its rest; 55% of the moved particles)."""
+    Why the rise over the region's rest, not the largest excess, and the region's cells pooled
+    (measured on the benchmark's friction datasets, the model without the friction): near the hand
+    the replay leaves 1.03 floors at rest, near the floor 0.64; at 10x the largest excess lay near
+    the hand after the contact (2.38, 55 points), where the hidden friction had moved 19% of the
+    surface particles it moved (the benchmark asks 20%), near the floor 55%; at 3x the largest
+    rise of a single cell was near the hand during the release (71 points, one frame per episode:
+    2.1 over 0.77), where the pooled rise near the floor (all 2085 points of its load, hold,
+    release and relax) was the largest (2.1x against 1.9x near the hand)."""
     rest = resting_by_region(table, min_points)
     best = None
-    for k, v in table.items():
-        if v["excess"] is None or v["n"] < min_points or k.endswith("approach"):
+    for region in REGIONS[:3]:
+        cells = {k: v for k, v in table.items() if k.startswith(region + "|") and not k.endswith("|approach")
+                 and v["excess"] is not None and v["n"]}
+        n = sum(v["n"] for v in cells.values())
+        if n < min_points:
             continue
-        region = k.split("|")[0]
-        score = v["excess"] / max(rest[region], 1e-12)
+        pooled = float(np.sqrt(sum(v["n"] * v["excess"] ** 2 for v in cells.values()) / n))
+        score = pooled / max(rest[region], 1e-12)
         if best is None or score > best[2]:
-            best = (k, v, score)
+            best = (region, cells, score)
     if best is None:
         return None
-    region, phase = best[0].split("|")
-    return {"region": region, "phase": phase, "excess": best[1]["excess"], "over_rest": best[2],
-            "direction": "measured outside the prediction" if (best[1]["mean_signed_m"] or 0) > 0
+    region, cells, score = best
+    big = {k: v for k, v in cells.items() if v["n"] >= min_points} or cells
+    key = max(big, key=lambda k: big[k]["excess"])
+    v = big[key]
+    return {"region": region, "phase": key.split("|")[1], "excess": v["excess"],
+            "over_rest": v["excess"] / max(rest[region], 1e-12), "region_over_rest": score,
+            "direction": "measured outside the prediction" if (v["mean_signed_m"] or 0) > 0
             else "measured inside the prediction"}
 
 

@@ -115,3 +115,18 @@ def test_lagged_correlation_peaks_at_the_latency(lag):
     c = L.lagged_correlation(err, speed, 3)
     assert int(np.nanargmax(c)) - 3 == lag
     assert c[lag + 3] > 0.99
+
+
+def test_one_short_phase_does_not_outrank_a_region_raised_throughout():
+    # near the hand one frame (the release) rises to sqrt(1 + 2.2^2) = 2.4 floors; near the floor
+    # load, hold and relax (7 of its 8 frames after the approach) rise to sqrt(1 + 1.3^2) = 1.64:
+    # pooled, near hand sqrt((7 + 5.84) / 8) = 1.27 floors, near floor sqrt((7 x 2.69 + 1) / 8) =
+    # 1.58: the floor is flagged (the largest single cell would name the hand's release)
+    rng = np.random.default_rng(5)
+    extra = {("near hand", "release"): 2.2 * SIGMA}
+    extra.update({("near floor", p): 1.3 * SIGMA for p in ("load", "hold", "relax")})
+    loc = L.localise(_comparison([_episode(rng, extra) for _ in range(2)]))
+    assert loc["table"]["near hand|release"]["excess"] > 1.3 * loc["table"]["near floor|hold"]["excess"]
+    top = loc["top"]
+    assert top["region"] == "near floor" and top["phase"] in ("load", "hold", "relax")
+    assert top["region_over_rest"] == pytest.approx(np.sqrt((7 * (1 + 1.3 ** 2) + 1) / 8), rel=0.1)
