@@ -13,6 +13,13 @@ and rollouts start at the largest history of the compared models).
 
 --data is a `crosshand generate` output root (<data>/<hand>/<task>/*.h5). The table, the command
 that made it, the device and the wall times go to --out; every number with its interval to --json.
+
+Training seeds: `--seeds 0 1 2` trains every model once per seed (rows "LABEL [seed N]"), and
+`--merge` of runs made with other --seed values names their rows the same way. The table then gets
+a seed section: per model the seed mean, standard deviation and range of each column, the columns
+its seed mean wins, and its differences to the best rival (and an ablation's to the preset) paired
+by seed with a Student-t interval over the seeds. The per-episode intervals are the uncertainty over
+the held-out episodes at one seed; the seed-paired ones the uncertainty over training seeds.
 """
 from __future__ import annotations
 
