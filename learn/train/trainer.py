@@ -188,13 +188,17 @@ def _train_sample(run: _Run, row, progress: float = 0.0):
 
 class _ScheduledSamples:
     """Sample j of an epoch's rows belongs to optimiser step first_step + j // batch_size: its
-    noise follows that step's place in the run."""
+    noise follows that step's place in the run. Holds the mixture and the schedule only (not the
+    model or optimiser), so DataLoader workers get nothing else."""
 
     def __init__(self, run: _Run, rows, first_step: int, total_steps: int, batch_size: int):
-        self.run, self.rows, self.first, self.total, self.bs = run, rows, first_step, total_steps, batch_size
+        self.mixture, self.rows, self.first, self.total, self.bs = run.mixture, rows, first_step, total_steps, batch_size
+        self.anneal_end = run.cfg.data.noise_anneal_end
+        self.keep_clean = run.cfg.loss.clean_one_step_weight > 0
 
     def __call__(self, j: int):
-        return _train_sample(self.run, self.rows[j], (self.first + j // self.bs) / self.total)
+        progress = (self.first + j // self.bs) / self.total
+        return self.mixture.train_sample(self.rows[j], noise_scale(progress, self.anneal_end), keep_clean=self.keep_clean)
 
 
 def _early_stopping(run: _Run, val: dict, train_loss: float) -> tuple[bool, bool]:
