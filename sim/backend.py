@@ -6,7 +6,8 @@ Entry points (CLI verbs, benchmarks) and the test fixture call `init()`; library
 from __future__ import annotations
 
 import os
-from typing import Any
+from contextlib import contextmanager
+from typing import Any, Iterator
 
 _STATE: dict[str, Any] = {"arch": None}
 
@@ -33,6 +34,12 @@ def init(arch: str = "auto", debug: bool = False, random_seed: int = 0, **kwargs
         # compiles ~4x faster and steps ~1.8x slower (measured on 2 CPU cores, docs/benchmarks.md):
         # the trade for short runs on a cold cache, not for long data generation
         kwargs.setdefault("advanced_optimization", False)
+    if deterministic() and want == "cpu":
+        # Taichi's CPU kernels spread a loop over threads, and the float atomics of the MPM
+        # particle-to-grid scatter then add in an order that changes from run to run (scenes of one
+        # batch diverge by ~1e-9 at first, ~1e-2 rad in a hand joint after an episode): one thread
+        # fixes the order. CUDA atomics have no such switch.
+        kwargs.setdefault("cpu_max_num_threads", 1)
     kwargs.setdefault("log_level", ti.WARN)
     if "TI_OFFLINE_CACHE_FILE_PATH" in os.environ:
         kwargs.setdefault("offline_cache_file_path", os.environ["TI_OFFLINE_CACHE_FILE_PATH"])
@@ -50,6 +57,37 @@ def fast_compile() -> bool:
     advanced optimisation (opt-in, for short runs on a cold cache; `make test` sets it;
     docs/benchmarks.md has the figures and the one replay test that does not yet hold under it)."""
     return os.environ.get(FAST_COMPILE_ENV, "0") not in ("", "0")
+
+
+DETERMINISTIC_ENV = "CROSSHAND_DETERMINISTIC"
+
+
+def deterministic() -> bool:
+    """$CROSSHAND_DETERMINISTIC set to anything but '' or '0': Taichi on the CPU runs its kernels on
+    one thread, so a run repeats bit for bit (slower on a machine of several cores)."""
+    return os.environ.get(DETERMINISTIC_ENV, "0") not in ("", "0")
+
+
+@contextmanager
+def kernel_build(fast: bool) -> Iterator[None]:
+    """Within the block, kernels built for the first time skip Taichi's advanced optimisation
+    (fast=True); fast=False leaves the process's setting as it is ($CROSSHAND_TI_FAST_COMPILE). The
+    flag is read when a kernel is built, and Taichi's offline cache keys include it, so steps of one
+    process can build differently. Initialises Taichi on the CPU if nothing did yet."""
+    if not fast:
+        yield
+        return
+    if not initialized():
+        init("cpu")
+    from taichi.lang import impl
+
+    cfg = impl.current_cfg()
+    before = bool(cfg.advanced_optimization)
+    cfg.advanced_optimization = False
+    try:
+        yield
+    finally:
+        cfg.advanced_optimization = before
 
 
 def initialized() -> bool:

@@ -69,6 +69,6 @@ diagnose:
 min_free_disk_mb: 500
 # steps whose Taichi kernels build without the advanced optimisation passes: ~0.3x the build time,
 # ~1.45x the run time; data and planning are compile-bound, the diagnosis is run-bound
-# (crosshand/pipeline/compile_mode.py; bench/compile.py --demo)
+# (crosshand.sim.backend.kernel_build; bench/compile.py --demo)
 fast_compile: [1_data, 3_plan]
 progress: true

@@ -111,8 +111,11 @@ class DemoConfig:
     plan: PlanStepConfig = field(default_factory=PlanStepConfig)
     diagnose: DiagnoseStepConfig = field(default_factory=DiagnoseStepConfig)
     min_free_disk_mb: float = 500.0             # refused before any work below this
-    # steps whose Taichi kernels build without the advanced optimisation passes (compile_mode.py):
-    # the compile-bound ones; the diagnosis steps its model for minutes and keeps the optimised build
+    # steps whose Taichi kernels build without the advanced optimisation passes (sim.backend.kernel_build):
+    # the compile-bound ones. On a cold cache (bench/compile.py --demo, 2-core CPU) step 1 spent 117 of
+    # its 162 CPU s building kernels and step 3 45 of 54 s; a fast build takes ~0.3x the time and steps
+    # ~1.45x slower, so the diagnosis (50 of 415 s were builds: it steps one model for minutes) keeps
+    # the optimised build. Taichi's offline cache keys include the flag.
     fast_compile: list[str] = field(default_factory=lambda: ["1_data", "3_plan"])
     progress: bool = True
 

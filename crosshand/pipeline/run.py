@@ -16,9 +16,9 @@ from typing import Callable
 
 from crosshand.core.errors import ConfigError, CrosshandError
 from crosshand.pipeline import data, diagnose, plan, train
-from crosshand.pipeline.compile_mode import kernel_build
 from crosshand.pipeline.config import DemoConfig
 from crosshand.pipeline.steps import Context, Step, run_step
+from crosshand.sim.backend import kernel_build
 
 STEPS = [
     Step("1_data", "1. Data: simulated robot hands, measured human hand with a hidden effect", data.run,
