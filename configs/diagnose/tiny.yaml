@@ -13,6 +13,6 @@ solver:
 particle_spacing: 0.005
 surface_offset: 0.0045   # the benchmark rig renders particles as balls of 4.5 mm (a closed surface)
 hand_friction: 0.5
-capacity: 400
+capacity: 480           # particles per scene: the tilt 10x dataset fills 405 (400 stopped the benchmark)
 scenes: 48
 settle_time: 0.3        # [s] the filled first frame settles onto the table before the replay (the benchmark's worlds too)
