@@ -178,7 +178,7 @@ class ParticleWorldModel(nn.Module):
     # ---- graph building ------------------------------------------------------------------------
     def build_graph(self, b: ParticleBatch) -> Graph:
         cfg = self.cfg
-        No, Nh, B = b.obj_pos.shape[0], b.hand_pos.shape[0], b.num_graphs
+        No, B = b.obj_pos.shape[0], b.num_graphs
         dev, dt = b.obj_pos.device, b.obj_pos.dtype
         hand_next = b.hand_pos + b.hand_disp
         with torch.no_grad():
