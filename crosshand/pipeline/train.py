@@ -111,10 +111,12 @@ def compare_models(rows: dict[str, dict[str, Any]], horizon: int) -> str:
         return "no measured-domain evaluation to compare (no held-out measured episode)"
     (a, ca), (b, cb) = co, hu
     ca, cb = (0.0 if c is None or math.isnan(c) else c for c in (ca, cb))
+    if abs(a - b) <= ca + cb:  # a lower mean inside both intervals is no win: say so first
+        return (f"co-trained and measured-only do not differ on held-out measured data: {horizon}-step rollout "
+                f"Chamfer {a * 1e3:.2f} vs {b * 1e3:.2f} mm (the 95% intervals overlap: not significant at this scale)")
     word = "beats" if a < b else "does not beat"
-    sig = "the 95% intervals do not overlap" if abs(a - b) > ca + cb else "the 95% intervals overlap: not significant at this scale"
     return (f"co-trained {word} measured-only on held-out measured data: {horizon}-step rollout Chamfer "
-            f"{a * 1e3:.2f} vs {b * 1e3:.2f} mm ({sig})")
+            f"{a * 1e3:.2f} vs {b * 1e3:.2f} mm (the 95% intervals do not overlap)")
 
 
 def horizon_room(signal: dict[str, float] | None, horizon: int, rows: dict[str, dict[str, Any]],

@@ -101,7 +101,8 @@ def test_training_verdict_says_when_co_training_does_not_win():
     win = train.compare_models({"cotrain": _row(0.004, 0.0005), "human_only": _row(0.006, 0.0005)}, 4)
     assert win.startswith("co-trained beats") and "do not overlap" in win
     close = train.compare_models({"cotrain": _row(0.004, 0.002), "human_only": _row(0.005, 0.002)}, 4)
-    assert close.startswith("co-trained beats") and "not significant" in close
+    # a lower mean inside both intervals is not called a win
+    assert close.startswith("co-trained and measured-only do not differ") and "not significant" in close
     lose = train.compare_models({"cotrain": _row(0.006, 0.0), "human_only": _row(0.004, math.nan)}, 4)
     assert lose.startswith("co-trained does not beat")
     assert "no measured-domain evaluation" in train.compare_models({"cotrain": {}, "human_only": {}}, 4)
