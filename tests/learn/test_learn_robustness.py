@@ -17,6 +17,7 @@ from crosshand.learn.data.synthetic import PushingSpec, pushing_episodes
 from crosshand.learn.model import ParticleWorldModel, WorldModelConfig
 from crosshand.learn.train.config import TrainConfig
 from crosshand.learn.train.trainer import TrainingDiverged, train
+from support.folder_bytes import folder_bytes
 
 SPEC = PushingSpec(frames=8, box_n=(3, 3, 2))
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -32,15 +33,11 @@ def _cfg(run_dir, epochs=2, steps=2, sources=1, **kw) -> TrainConfig:
     return cfg
 
 
-def _snapshot(run):
-    return {p.relative_to(run): p.read_bytes() for p in sorted(run.rglob("*")) if p.is_file()}
-
-
 def test_rerun_with_other_data_or_config_is_refused_and_changes_nothing(tmp_path):
     run = tmp_path / "run"
     first = pushing_episodes(6, seed=0, embodiment="ball", spec=SPEC)
     train(_cfg(run), episodes_by_source=[first])
-    before = _snapshot(run)
+    before = folder_bytes(run)
     other = pushing_episodes(6, seed=9, embodiment="ball", spec=SPEC)
     with pytest.raises(ConfigError, match="trained on other episodes"):
         train(_cfg(run, epochs=3), episodes_by_source=[other])
@@ -48,7 +45,7 @@ def test_rerun_with_other_data_or_config_is_refused_and_changes_nothing(tmp_path
         cfg = _cfg(run, epochs=3)
         cfg.optim.lr = 0.1
         train(cfg, episodes_by_source=[first])
-    assert _snapshot(run) == before
+    assert folder_bytes(run) == before
     more = train(_cfg(run, epochs=3), episodes_by_source=[first])  # the same run with more epochs: a resume
     assert more.resumed_from_epoch == 1 and more.epochs_run == 3
 
@@ -57,12 +54,12 @@ def test_resume_false_keeps_the_old_run_until_the_new_one_starts(tmp_path):
     run = tmp_path / "run"
     eps = pushing_episodes(6, seed=0, embodiment="ball", spec=SPEC)
     train(_cfg(run), episodes_by_source=[eps])
-    before = _snapshot(run)
+    before = folder_bytes(run)
     cfg = _cfg(run, resume=False)
     cfg.data.sources[0].path = str(tmp_path / "nothing_here")
     with pytest.raises(ConfigError, match="matches no episode files"):
         train(cfg)
-    assert _snapshot(run) == before
+    assert folder_bytes(run) == before
     stale = temp_path_for(run / "checkpoints" / "last.pt")
     stale.write_bytes(b"")  # a writer killed mid-write (this pid is alive: change it to a dead one)
     dead = stale.with_name(stale.name.replace(f".{__import__('os').getpid()}.", ".999999999."))

@@ -15,6 +15,7 @@ from crosshand.sim.generate import GenerateConfig
 from crosshand.sim.generate.envs import load_factory
 from crosshand.sim.generate.run_folder import ENV_CONFIGS_FILE, refuse_changed_envs
 from crosshand.sim.generate.runner import run
+from support.folder_bytes import folder_bytes
 
 FACTORY = f"{Path(__file__).resolve()}:make_env"
 STANDIN = f"{Path(__file__).resolve().parent / 'test_generate_standin.py'}:make_standin_env"  # no taichi, no SAPIEN
@@ -67,10 +68,10 @@ def test_a_changed_env_default_refuses_the_resume_and_changes_nothing(tmp_path, 
     again = run(_config(out, episodes=2))  # the same env: resumes (the tuple round trip is no difference)
     assert again.written == 1 and again.already_complete == 1
     monkeypatch.setitem(_module_globals(), "SETTLE_DEFAULT", 2e-5)
-    files = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    files = folder_bytes(out)
     with pytest.raises(ConfigError, match=r"another plasticine env for ability: settle_drift differ"):
         run(_config(out, episodes=3))
-    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == files
+    assert folder_bytes(out) == files
 
 
 def test_a_folder_without_the_record_resumes_and_gets_one(tmp_path):

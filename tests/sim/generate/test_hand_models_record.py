@@ -13,6 +13,7 @@ from crosshand.robots.fingerprint import hand_digest
 from crosshand.sim.generate import GenerateConfig
 from crosshand.sim.generate.run_folder import HAND_MODELS_FILE, refuse_changed_hands
 from crosshand.sim.generate.runner import run
+from support.folder_bytes import folder_bytes
 
 STANDIN = f"{Path(__file__).resolve().parent / 'test_generate_standin.py'}:make_standin_env"
 
@@ -31,10 +32,10 @@ def test_resume_with_a_changed_hand_model_is_refused_and_changes_nothing(tmp_pat
     record = out / HAND_MODELS_FILE
     assert yaml.safe_load(record.read_text()) == {"ability": hand_digest("ability")}
     record.write_text(yaml.safe_dump({"ability": "0" * 64}))  # the folder was written by another ability model
-    files = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    files = folder_bytes(out)
     with pytest.raises(ConfigError, match=r"other hand models of ability"):
         run(_config(out, episodes=2))
-    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == files
+    assert folder_bytes(out) == files
 
 
 def test_a_folder_without_the_record_resumes_and_gets_one(tmp_path):
