@@ -87,6 +87,14 @@ class HandMotion:
                           self.steps_per_primitive, hp)
 
 
+def wrist_matrix(wrist: np.ndarray) -> np.ndarray:
+    """A wrist pose as [4, 4] (given as [4, 4], or [7] xyz + quaternion wxyz)."""
+    from crosshand.core.frames import pose_to_matrix
+
+    W = np.asarray(wrist, np.float64)
+    return pose_to_matrix(W[:3], W[3:]) if W.shape == (7,) else W
+
+
 @dataclass
 class ActionSpaceConfig:
     primitives: list[str] = field(default_factory=list)  # empty: the task's primitives the hand has
@@ -164,16 +172,12 @@ class ActionSpace:
     def motion(self, choice: np.ndarray, u: np.ndarray, q_now: np.ndarray, wrist_now: np.ndarray) -> HandMotion:
         """S plans -> HandMotion from the current joints q_now [dof] and wrist pose wrist_now
         ([4, 4] or [7] xyz + wxyz), where each primitive starts from the wrist the last one left."""
-        from crosshand.core.frames import pose_to_matrix
-
         choice = np.asarray(choice, np.int64)
         S, H = choice.shape
         if H != self.horizon:
             raise ValueError(f"plans have {H} steps, the action space's horizon is {self.horizon}")
         params = self.to_params(choice, u)
-        W_now = np.asarray(wrist_now, np.float64)
-        if W_now.shape == (7,):
-            W_now = pose_to_matrix(W_now[:3], W_now[3:])
+        W_now = wrist_matrix(wrist_now)
         T, R = self.config.steps, self.config.return_steps
         n = T + R
         q = np.zeros((S, 1 + H * n, self.hand.dof))
@@ -202,11 +206,7 @@ class ActionSpace:
     def still(self, q_now: np.ndarray, wrist_now: np.ndarray) -> HandMotion:
         """The plan of doing nothing (S = 1): the hand held at q_now / wrist_now for as many control
         steps as a plan has, so a prediction of it is the dynamics' own reference for "no action"."""
-        from crosshand.core.frames import pose_to_matrix
-
-        W_now = np.asarray(wrist_now, np.float64)
-        if W_now.shape == (7,):
-            W_now = pose_to_matrix(W_now[:3], W_now[3:])
+        W_now = wrist_matrix(wrist_now)
         N1 = 1 + self.n_steps
         q = np.broadcast_to(np.asarray(q_now, np.float64), (1, N1, self.hand.dof)).copy()
         W = np.broadcast_to(W_now, (1, N1, 4, 4)).copy()
