@@ -177,15 +177,6 @@ def _loss(net, model: ParticleWorldModel, b, cfg: TrainConfig, device: torch.dev
                              cfg.loss.first_step_weight, one_step_only, cfg.loss.clean_one_step_weight)
 
 
-def _train_sample(run: _Run, row, progress: float = 0.0):
-    """One training window at `progress` (optimiser steps done / steps of the run): the input noise
-    scaled by the annealing schedule (mixture.noise_scale), the clean state kept when the loss has
-    a clean one-step term."""
-    cfg = run.cfg
-    return run.mixture.train_sample(row, noise_scale(progress, cfg.data.noise_anneal_end),
-                                    keep_clean=cfg.loss.clean_one_step_weight > 0)
-
-
 class _ScheduledSamples:
     """Sample j of an epoch's rows belongs to optimiser step first_step + j // batch_size: its
     noise follows that step's place in the run. Holds the mixture and the schedule only (not the
@@ -197,6 +188,9 @@ class _ScheduledSamples:
         self.keep_clean = run.cfg.loss.clean_one_step_weight > 0
 
     def __call__(self, j: int):
+        """Window j at its step's progress (optimiser steps done / steps of the run): the input noise
+        scaled by the annealing schedule (mixture.noise_scale), the clean state kept when the loss
+        has a clean one-step term."""
         progress = (self.first + j // self.bs) / self.total
         return self.mixture.train_sample(self.rows[j], noise_scale(progress, self.anneal_end), keep_clean=self.keep_clean)
 
@@ -328,8 +322,10 @@ def _announce(run: _Run) -> None:
     dev = run.ctx.device
     rows = run.mixture.sampler.epoch(run.start_epoch, run.ctx.rank, run.ctx.world_size)[:cfg.optim.batch_size]
 
+    first = _ScheduledSamples(run, rows, 0, 1, len(rows))  # one batch at the run's first step (progress 0)
+
     def load():
-        return collate([_train_sample(run, r) for r in rows]).to(dev)
+        return collate([first(j) for j in range(len(rows))]).to(dev)
 
     b = load()
 
