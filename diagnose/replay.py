@@ -17,7 +17,7 @@ import numpy as np
 
 from crosshand.core.errors import ConfigError
 from crosshand.diagnose import hand_proxy
-from crosshand.diagnose.fill import fill_cloud  # noqa: F401  (re-exported: the replay's initial state)
+from crosshand.diagnose.fill import fill_cloud
 from crosshand.diagnose.measured import Measurement
 from crosshand.diagnose.model import DiagnosisModel
 

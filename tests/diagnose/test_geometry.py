@@ -6,7 +6,8 @@ from crosshand.core.errors import ConfigError, SchemaError
 from crosshand.core.frames import quat_to_matrix
 from crosshand.diagnose import hand_proxy as hp
 from crosshand.diagnose import residuals as rs
-from crosshand.diagnose.replay import apply_measurement, fill_cloud
+from crosshand.diagnose.fill import fill_cloud
+from crosshand.diagnose.replay import apply_measurement
 from support.box_surface import lattice_and_visible_faces
 
 

@@ -8,7 +8,8 @@ import pytest
 
 from crosshand.core.errors import ConfigError
 from crosshand.diagnose.measured import Measurement
-from crosshand.diagnose.replay import correction_key, corrected_points, fill_cloud, view_rays
+from crosshand.diagnose.fill import fill_cloud
+from crosshand.diagnose.replay import correction_key, corrected_points, view_rays
 from support.box_surface import lattice_and_visible_faces
 
 
