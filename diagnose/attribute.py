@@ -245,8 +245,7 @@ def _bound_verdicts(ev: Evaluator, fits: Sequence[FitResult], cands: Sequence[li
             for i, j in enumerate(idx):
                 if at[i]:
                     g, L = prof[j]
-                    b = lo[j] if f.theta[j] - lo[j] < hi[j] - f.theta[j] else hi[j]
-                    row[i] = {**bound_verdict(g, L, float(b), float(lo[j]), float(hi[j]), n_eff),
+                    row[i] = {**bound_verdict(g, L, float(f.theta[j]), float(lo[j]), float(hi[j]), n_eff),
                               "grid": g.tolist(), "losses": L.tolist()}
         out.append(row)
     return out

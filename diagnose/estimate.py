@@ -118,9 +118,10 @@ def _interp(grid: np.ndarray, losses: np.ndarray, v: float) -> float:
     return float(np.interp(v, np.asarray(grid, float)[order], np.asarray(losses, float)[order]))
 
 
-def bound_verdict(grid: np.ndarray, losses: np.ndarray, bound: float, lo: float, hi: float, n_eff: float,
+def bound_verdict(grid: np.ndarray, losses: np.ndarray, value: float, lo: float, hi: float, n_eff: float,
                   share: float = 0.125, level: float = 0.95) -> dict[str, Any]:
-    """What a fit at `bound` (lo or hi) means, from the profile loss over the parameter's range.
+    """What a fit at `value`, at a bound of [lo, hi] (the nearer one: the bound below), means,
+    from the profile loss over the parameter's range.
 
     * "past bound": the loss still falls significantly over the last `share` of the range before
       the bound, n_eff ln(L(bound - w) / L(bound)) > chi2_{level,1} (w = share x (hi - lo)): the data
@@ -138,7 +139,8 @@ def bound_verdict(grid: np.ndarray, losses: np.ndarray, bound: float, lo: float,
     from scipy.stats import chi2
 
     g, L = np.asarray(grid, float), np.asarray(losses, float)
-    upper = abs(bound - hi) <= abs(bound - lo)
+    upper = hi - value <= value - lo
+    bound = hi if upper else lo
     inside = bound - share * (hi - lo) if upper else bound + share * (hi - lo)
     l_bound, l_inside = _interp(g, L, bound), _interp(g, L, inside)
     l_min = float(min(L.min(), l_bound))
@@ -206,7 +208,6 @@ def over_all_episodes(ev: Evaluator, parts: Parts, start: np.ndarray, episodes: 
             if at_bound_of(fit.theta[j], lo[j], hi[j], margin):
                 # at a bound: a plateau makes the interval one-sided (the value is a lower or upper
                 # bound); a loss still falling there is reported as such (the bound decided it)
-                prof[str(j)]["bound"] = bound_verdict(g, L, float(lo[j] if fit.theta[j] - lo[j] < hi[j] - fit.theta[j]
-                                                                  else hi[j]), lo[j], hi[j], n_eff)
+                prof[str(j)]["bound"] = bound_verdict(g, L, float(fit.theta[j]), lo[j], hi[j], n_eff)
             lo_i[j], hi_i[j] = min(lo_i[j], a), max(hi_i[j], b)
     return Estimate(parts, fit.theta.copy(), (lo_i, hi_i), se, loo, episodes, float(np.mean(r ** 2)), prof)
