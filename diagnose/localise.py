@@ -16,7 +16,7 @@ the hand speed at lags -L..L frames (a peak off zero suggests a latency).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 
@@ -131,6 +131,12 @@ def localise(comparison: Any, floor_z: float = 0.0, cfg: LocaliseConfig | None =
             "top": top}
 
 
+def pooled_excess(cells: Iterable[dict[str, Any]]) -> float:
+    """The RMS excess of table cells taken together: sqrt(sum n e^2 / sum n) (n points of excess e each)."""
+    cells = list(cells)
+    return float(np.sqrt(sum(v["n"] * v["excess"] ** 2 for v in cells) / sum(v["n"] for v in cells)))
+
+
 def resting_by_region(table: dict[str, Any], min_points: int = 30) -> dict[str, float]:
     """Per region, the excess the replay leaves there before the hand acts (its approach cell):
     sensor noise, the filled initial state and the settling, which differ between regions (near
@@ -139,8 +145,7 @@ def resting_by_region(table: dict[str, Any], min_points: int = 30) -> dict[str, 
     pooled approach excess of all regions; none at all: 1 (the noise floor)."""
     cells = {r: table.get(f"{r}|approach") for r in REGIONS[:3]}
     seen = [v for v in cells.values() if v and v["excess"] is not None and v["n"]]
-    pooled = (float(np.sqrt(sum(v["n"] * v["excess"] ** 2 for v in seen) / sum(v["n"] for v in seen)))
-              if seen else 1.0)
+    pooled = pooled_excess(seen) if seen else 1.0
     return {r: (float(v["excess"]) if v and v["excess"] is not None and v["n"] >= min_points else pooled)
             for r, v in cells.items()}
 
@@ -167,8 +172,7 @@ def top_cell(table: dict[str, Any], min_points: int = 30) -> dict[str, Any] | No
         n = sum(v["n"] for v in cells.values())
         if n < min_points:
             continue
-        pooled = float(np.sqrt(sum(v["n"] * v["excess"] ** 2 for v in cells.values()) / n))
-        score = pooled / max(rest[region], 1e-12)
+        score = pooled_excess(cells.values()) / max(rest[region], 1e-12)
         if best is None or score > best[2]:
             best = (region, cells, score)
     if best is None:
