@@ -102,7 +102,6 @@ times = {}
 def log(msg):
     print(msg, flush=True)
 demo_run.run_demo(cfg, force=bool(only), log=log, steps=steps)
-import resource
 for st in steps:
     p = demo_run.Path(out) / st.key / "step.json"
     if p.is_file():
