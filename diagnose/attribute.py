@@ -353,7 +353,7 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
             d = stats.decide(name, gain, se, dof, dbic, f.theta, cov, eff_idx, list(range(base.k)), c.off, lo, hi,
                              flagged_excess(loc_cur, flagged), flagged_excess(loc_c, flagged), cfg.gates,
                              lr_off=stats.off_likelihood_ratio(f.loss, fit_cur.loss, neff["n_eff"]),
-                             bound_verdicts=bv)
+                             bound_verdicts=bv, names=[p.name for p in f.parts.params])
             d.figures["flagged_cells"] = flagged
             d.figures["line_search"] = line
             d.figures.update({"calibration_loss": f.loss, "calibration_loss_before": fit_cur.loss,

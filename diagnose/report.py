@@ -127,6 +127,23 @@ def region_rows(before: dict[str, Any], after: dict[str, Any] | None) -> list[di
     return rows
 
 
+def identifiability_cell(entry: dict[str, Any]) -> str | None:
+    """The identifiability gate's three arms in a few words (None where the candidate was not
+    fitted): each arm's statistic, and which arm failed."""
+    arms = entry.get("identifiability")
+    if not arms:
+        return None
+    o, b, c = arms["off_value"], arms["bound"], arms["collinearity"]
+    lr = o.get("likelihood_ratio")
+    words = [f"off excluded: {'yes' if o['excluded'] else 'NO'} (LR at off "
+             f"{'-' if lr is None else f'{lr:.3g}'} vs {o['likelihood_ratio_threshold']:.3g})",
+             f"stuck at a bound: {'YES' if b['stuck'] else 'no'}"
+             + "".join(f" ({r['parameter']}: {r['verdict']})" for r in b["at_bound"]),
+             f"max |corr| with the base {c['max_abs_correlation']:.3f} vs {c['threshold']:g}"
+             + (f" ({', '.join(c['pair'])})" if c.get("pair") else "") + (": COLLINEAR" if c["collinear"] else "")]
+    return "; ".join(words)
+
+
 def render(path: str | Path, title: str, before: Any, loc_before: dict[str, Any], attribution: Any | None = None,
            after: Any | None = None, loc_after: dict[str, Any] | None = None, meta: dict[str, Any] | None = None) -> Path:
     """Write the report to `path` (atomically); returns the path."""
@@ -159,9 +176,10 @@ def render(path: str | Path, title: str, before: Any, loc_before: dict[str, Any]
         parts.append(_table(rows, ["effect", "parameters", "interval", "held-out gain", "base refit"]) if rows
                      else "<p>None accepted.</p>")
         parts.append("<h2>Accept / reject log</h2>")
-        parts.append(_table(attribution.log, ["round", "candidate", "accepted", "reason", "held_out_gain", "gain_se",
-                                              "delta_bic", "theta", "interval", "max_base_correlation",
-                                              "region_before", "region_after", "linear_prediction"]))
+        parts.append(_table([{**e, "identifiability": identifiability_cell(e)} for e in attribution.log],
+                            ["round", "candidate", "accepted", "reason", "held_out_gain", "gain_se",
+                             "delta_bic", "theta", "interval", "identifiability", "max_base_correlation",
+                             "region_before", "region_after", "linear_prediction"]))
         parts.append(f"<p>Effective sample size: {html.escape(json.dumps(attribution.n_eff))}; cost: "
                      f"{html.escape(json.dumps(attribution.cost))}; numerical checks: "
                      f"{html.escape(json.dumps(attribution.numerical))}</p>")

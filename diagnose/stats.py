@@ -203,7 +203,8 @@ def at_bound(theta: np.ndarray, off: np.ndarray, lo: np.ndarray, hi: np.ndarray,
 def decide(name: str, gain: float, se: float, dof: int, dbic: float, theta: np.ndarray, cov: np.ndarray, eff_index: Sequence[int],
            base_index: Sequence[int], off: np.ndarray, lo: np.ndarray, hi: np.ndarray, region_before: float | None,
            region_after: float | None, cfg: GateConfig, lr_off: float | None = None,
-           bound_verdicts: Sequence[dict[str, Any] | None] | None = None) -> Decision:
+           bound_verdicts: Sequence[dict[str, Any] | None] | None = None,
+           names: Sequence[str] | None = None) -> Decision:
     """The gates of one candidate. "Interval excludes off" holds when the linearised (Wald) interval
     theta +- z se excludes the off value, or when `lr_off` = n_eff ln(L_off / L_fit) (the
     likelihood ratio of the model without the effect, its base refitted, against the fit: a profile
@@ -215,7 +216,11 @@ def decide(name: str, gain: float, se: float, dof: int, dbic: float, theta: np.n
     (estimate.bound_verdict of its profile) says "plateau": the loss is flat up to the bound, so the
     data determine a one-sided interval (the value is a lower or upper bound) and the bound only
     ends the range. Where the loss still falls at the bound ("past bound": the bound, not the data,
-    decides the value) or the profile's minimum lies inside (the fit is not at it), it fails."""
+    decides the value) or the profile's minimum lies inside (the fit is not at it), it fails.
+
+    `names`: the parameter names of theta (for the record of which base parameter an effect
+    parameter is collinear with); figures["identifiability"] holds each of the three arms with its
+    statistics and the reason names the arms that failed (identifiability_arms)."""
     from scipy.stats import chi2
 
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
@@ -234,11 +239,15 @@ def decide(name: str, gain: float, se: float, dof: int, dbic: float, theta: np.n
     for i in np.flatnonzero(at & plateau):
         # on a plateau the curvature interval says nothing; the profile's one-sided interval is the answer
         lo_i[i], hi_i[i] = verdicts[i]["interval"]
-    corr = 0.0
+    corr, pair = 0.0, None
     for i in ei:
         for j in base_index:
-            if sd[i] > 0 and sd[j] > 0:
-                corr = max(corr, abs(cov[i, j] / (sd[i] * sd[j])))
+            if sd[i] > 0 and sd[j] > 0 and abs(cov[i, j] / (sd[i] * sd[j])) > corr:
+                corr, pair = abs(cov[i, j] / (sd[i] * sd[j])), (i, j)
+    label = (lambda i: str(names[i])) if names is not None else (lambda i: f"theta[{i}]")
+    arms = identifiability_arms(excludes_off, wald, off, lr_off, lr_threshold, at, plateau, verdicts,
+                                [label(i) for i in ei], corr, None if pair is None else (label(pair[0]), label(pair[1])),
+                                cfg.collinearity)
     threshold = gain_threshold(se, dof, cfg)
     gates = {"held_out_gain": bool(gain >= threshold),
              "information_criterion": bool(dbic < 0.0),
@@ -254,5 +263,49 @@ def decide(name: str, gain: float, se: float, dof: int, dbic: float, theta: np.n
                "bound_verdicts": [v if a else None for v, a in zip(verdicts, at)],
                "one_sided": [v.get("one_sided") if (a and p) else None for v, a, p in zip(verdicts, at, plateau)],
                "region_before": region_before,
-               "region_after": region_after}
-    return Decision(name, not failed, gates, figures, "accepted" if not failed else "failed: " + ", ".join(failed))
+               "region_after": region_after, "identifiability": arms}
+    reasons = [k if k != "identifiable" else f"identifiable ({'; '.join(arms['failed'])})" for k in failed]
+    return Decision(name, not failed, gates, figures, "accepted" if not failed else "failed: " + ", ".join(reasons))
+
+
+def identifiability_arms(excludes_off: bool, wald: list, off: np.ndarray, lr_off: float | None, lr_threshold: float,
+                         at: np.ndarray, plateau: np.ndarray, verdicts: Sequence[dict[str, Any] | None],
+                         effect_names: Sequence[str], corr: float, pair: tuple[str, str] | None,
+                         collinearity: float) -> dict[str, Any]:
+    """The three arms of the identifiability gate, each with the statistics that decided it, and
+    `failed`: one sentence per arm that failed (what the decision log and the report print):
+    * off value: the Wald interval [lo, hi] holds the off value and the likelihood ratio at off
+      is under chi2 (both are given);
+    * bound: a parameter fitted at a bound of its range whose profile is not a plateau (its
+      bound_verdict: "past bound" or "interior minimum", with the likelihood ratios behind it);
+    * collinearity: the largest |correlation| of an effect parameter with a base parameter, the
+      pair, and the threshold it reached."""
+    off = np.asarray(off, float)
+    failed = []
+    if not excludes_off:
+        iv = ", ".join(f"{n} [{a:.4g}, {b:.4g}] holds {o:.4g}" for n, a, b, o in zip(effect_names, wald[0], wald[1], off))
+        lr = "not computed" if lr_off is None else f"{lr_off:.3g} < {lr_threshold:.3g}"
+        failed.append(f"interval holds the off value: Wald {iv}; likelihood ratio at off {lr}")
+    bound_rows = []
+    for n, a, p, v in zip(effect_names, at, plateau, verdicts):
+        if not a:
+            continue
+        row = {"parameter": n, "verdict": None if v is None else v.get("verdict"), "stuck": bool(not p)}
+        if v is not None:
+            row.update({k: v.get(k) for k in ("bound", "slope_likelihood_ratio", "bound_likelihood_ratio", "threshold")})
+        bound_rows.append(row)
+        if not p:
+            why = ("no profile" if v is None else
+                   f"{v.get('verdict')}: likelihood ratio over the last stretch {v.get('slope_likelihood_ratio', float('nan')):.3g}, "
+                   f"at the bound vs the minimum {v.get('bound_likelihood_ratio', float('nan')):.3g}, threshold "
+                   f"{v.get('threshold', float('nan')):.3g}")
+            failed.append(f"stuck at a bound: {n} = {v.get('bound') if v else 'its bound'} ({why})")
+    collinear = bool(corr >= collinearity)
+    if collinear:
+        failed.append(f"collinear with a base parameter: |corr({pair[0]}, {pair[1]})| = {corr:.3f} >= {collinearity:g}")
+    return {"off_value": {"excluded": bool(excludes_off), "wald_interval": wald, "off": off.tolist(),
+                          "likelihood_ratio": lr_off, "likelihood_ratio_threshold": lr_threshold},
+            "bound": {"stuck": bool(np.any(at & ~plateau)), "at_bound": bound_rows},
+            "collinearity": {"collinear": collinear, "max_abs_correlation": float(corr), "threshold": collinearity,
+                             "pair": list(pair) if pair else None},
+            "failed": failed}

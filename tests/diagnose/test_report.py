@@ -77,3 +77,24 @@ def test_report_renders_in_headless_chromium(tmp_path):
     # page with only text (plots failed) would not have
     colourful = np.abs(img.astype(int) - img.mean(axis=2, keepdims=True)).max(axis=2) > 40
     assert colourful.mean() > 0.02, colourful.mean()
+
+
+def test_the_log_says_which_identifiability_arm_failed(tmp_path):
+    """A candidate rejected as not identifiable: the report's log names the arm (here the trade-off
+    with the yield stress) with its statistic, from the decision's own record."""
+    from crosshand.diagnose import stats
+
+    c = np.array([[1e-4, 0, 0], [0, 1e-4, -0.97e-4], [0, -0.97e-4, 1e-4]])
+    d = stats.decide("hardening", 0.3, 0.05, 4, -10.0, np.array([0.0, 0.0, 0.5]), c, [2], [0, 1], np.array([0.0]),
+                     np.array([-1, -1, 0.0]), np.array([1, 1, 3.0]), 3.0, 1.5, stats.GateConfig(),
+                     names=["plasticine.E", "plasticine.yield_stress", "hardening.modulus"])
+
+    class Rejected(_Attribution):
+        log = [{"round": 1, "candidate": "hardening", "accepted": False, "reason": d.reason, "gates": d.gates,
+                **d.figures}]
+
+    before = _comparison(1.0)
+    text = render(tmp_path / "r.html", "t", before, localise(before), Rejected()).read_text()
+    assert "collinear with a base parameter: |corr(hardening.modulus, plasticine.yield_stress)| = 0.970" in text
+    assert "max |corr| with the base 0.970 vs 0.95 (hardening.modulus, plasticine.yield_stress): COLLINEAR" in text
+    assert "off excluded: yes" in text and "stuck at a bound: no" in text

@@ -218,3 +218,63 @@ def test_a_stronger_unidentifiable_candidate_holds_a_weaker_one_back():
     assert stronger_unidentifiable([dec("offset", 0.7), strong]) == []                     # the passing one is stronger
     assert stronger_unidentifiable([weak, dec("f", 0.63, ["identifiable", "held_out_gain"])]) == []  # fails more
     assert stronger_unidentifiable([strong]) == []                                          # nothing accepted anyway
+
+
+def _identifiability_args(**kw):
+    cfg = stats.GateConfig()
+    args = dict(theta=np.array([0.0, 0.0, 0.5]), cov=np.diag([1e-4, 1e-4, 1e-4]), eff_index=[2], base_index=[0, 1],
+                off=np.array([0.0]), lo=np.array([-1, -1, 0.0]), hi=np.array([1, 1, 3.0]), region_before=3.0,
+                region_after=1.5, cfg=cfg, names=["E", "yield", "mu"])
+    args.update(kw)
+    return args
+
+
+def test_the_identifiability_log_names_the_arm_that_failed_with_its_statistics():
+    """Each arm fails alone, and the decision's record says which one, with the numbers behind it
+    (a log that only said "identifiable" could not tell a wide interval from a bound or a trade-off)."""
+    ok = stats.decide("x", 0.3, 0.05, 4, -10.0, **_identifiability_args())
+    arms = ok.figures["identifiability"]
+    assert ok.accepted and arms["failed"] == []
+    # sd 0.01 each, no covariance: the Wald interval 0.5 +- 2 x 0.01, no correlation
+    assert arms["off_value"]["wald_interval"] == [[pytest.approx(0.48)], [pytest.approx(0.52)]]
+    assert arms["collinearity"]["max_abs_correlation"] == 0.0 and not arms["bound"]["stuck"]
+
+    wide = stats.decide("x", 0.3, 0.05, 4, -10.0, **_identifiability_args(cov=np.diag([1e-4, 1e-4, 1.0])), lr_off=2.0)
+    a = wide.figures["identifiability"]
+    assert not wide.gates["identifiable"] and len(a["failed"]) == 1
+    assert a["failed"][0].startswith("interval holds the off value")
+    assert "mu [-1.5, 2.5] holds 0" in a["failed"][0] and "2 < 3.84" in a["failed"][0]   # 0.5 +- 2 x 1
+    assert wide.reason == f"failed: identifiable ({a['failed'][0]})"
+    assert not a["off_value"]["excluded"] and a["off_value"]["likelihood_ratio"] == 2.0
+
+    # at the upper bound with a profile still falling there: stuck (the verdict's statistics logged)
+    verdict = {"verdict": "past bound", "bound": 3.0, "slope_likelihood_ratio": 12.0, "bound_likelihood_ratio": 0.0,
+               "threshold": 3.84, "interval": [2.9, 3.0], "one_sided": None}
+    stuck = stats.decide("x", 0.3, 0.05, 4, -10.0, **_identifiability_args(theta=np.array([0.0, 0.0, 3.0])),
+                         bound_verdicts=[verdict])
+    a = stuck.figures["identifiability"]
+    assert not stuck.gates["identifiable"] and len(a["failed"]) == 1
+    assert a["failed"][0].startswith("stuck at a bound: mu = 3.0 (past bound") and "12" in a["failed"][0]
+    assert a["bound"]["at_bound"] == [{"parameter": "mu", "verdict": "past bound", "stuck": True, "bound": 3.0,
+                                       "slope_likelihood_ratio": 12.0, "bound_likelihood_ratio": 0.0, "threshold": 3.84}]
+    # the same fit on a plateau is at its bound but not stuck, and nothing is reported failed
+    flat = stats.decide("x", 0.3, 0.05, 4, -10.0, **_identifiability_args(theta=np.array([0.0, 0.0, 3.0])),
+                        bound_verdicts=[{**verdict, "verdict": "plateau", "one_sided": "lower bound"}])
+    assert flat.gates["identifiable"] and flat.figures["identifiability"]["failed"] == []
+    assert flat.figures["identifiability"]["bound"]["at_bound"][0]["stuck"] is False
+
+    # correlation 0.97 of mu with the yield stress (index 1), none with E: the pair and |r| are logged
+    c = np.array([[1e-4, 0, 0], [0, 1e-4, -0.97e-4], [0, -0.97e-4, 1e-4]])
+    col = stats.decide("x", 0.3, 0.05, 4, -10.0, **_identifiability_args(cov=c))
+    a = col.figures["identifiability"]
+    assert not col.gates["identifiable"] and len(a["failed"]) == 1
+    assert a["collinearity"]["pair"] == ["mu", "yield"] and a["collinearity"]["max_abs_correlation"] == pytest.approx(0.97)
+    assert a["failed"][0] == "collinear with a base parameter: |corr(mu, yield)| = 0.970 >= 0.95"
+
+    # two arms at once: both named, in the gate's order
+    both = stats.decide("x", 0.3, 0.05, 4, -10.0, **_identifiability_args(cov=np.array(
+        [[1e-4, 0, 0], [0, 1e-4, -0.97], [0, -0.97, 1e4]])))
+    assert [f.split(":")[0] for f in both.figures["identifiability"]["failed"]] == [
+        "interval holds the off value", "collinear with a base parameter"]
+    # other gates keep their plain names in the reason
+    assert stats.decide("x", 0.01, 0.0, 4, -10.0, **_identifiability_args()).reason == "failed: held_out_gain"
