@@ -9,7 +9,11 @@ that the held-out gain's standard error has 4 degrees of freedom, not 2: its t-q
     small  every library effect at 1x, 3x and 10x (one seed), 3 null, 1 two-effect, 2 out-of-library
     full   small with 3 seeds, 9 null, 3 two-effect, 6 out-of-library
 The diagnosis sees only the data folder; labels (`<out>/labels`) are read after it answered.
-Prints one `name=value` line per figure of DIAGNOSE.md's table, with the benchmark's size.
+Prints one `name=value` line per figure of DIAGNOSE.md's table, with the benchmark's size, and
+writes `<out>/results.json` (a row per dataset), `<out>/figures.json` and `<out>/datasets.md` (the
+per-dataset table). A dataset whose generation, diagnosis or scoring raises does not end the run:
+its row holds the error (and traceback), it counts as a miss in every figure its label puts it in,
+and `datasets_failed` names it. Resumable: a finished dataset is kept, a failed one is tried again.
 """
 from __future__ import annotations
 
@@ -86,9 +90,11 @@ def reference_key(spec: G.DatasetSpec) -> str:
     return "+".join(spec.families) + f"/{spec.n_frames}"
 
 
-def _strengths(model, spec_list: list[G.DatasetSpec], rig: G.RigConfig, cache: Path) -> dict:
+def _strengths(model, spec_list: list[G.DatasetSpec], rig: G.RigConfig, cache: Path) -> tuple[dict, dict]:
     """Strength per (effect, level, reference_key), calibrated once per key on reference worlds of
-    that key's action families at the nominal base (a fixed seed, not the dataset's own worlds).
+    that key's action families at the nominal base (a fixed seed, not the dataset's own worlds),
+    and the calibration error per (effect, level, reference_key) where one raised (the datasets
+    that need that strength fail with it; the cache keeps only strengths).
 
     Why the dataset's own families: how far an effect moves particles depends on the action (a
     floor friction of 0.026 moved them 2.7 mm in reference worlds of press, pinch, push-slide and
@@ -96,6 +102,7 @@ def _strengths(model, spec_list: list[G.DatasetSpec], rig: G.RigConfig, cache: P
     push-slide datasets on the four-family worlds made their "3x" friction 0.023 and damping 4.2 /s,
     with which even the true model lowers the held-out loss by 3.4% and 2.3% (below the gate's 5%)."""
     known = json.loads(cache.read_text()) if cache.is_file() else {}
+    failures: dict[tuple[str, float, str], str] = {}
     need: dict[str, dict[str, set]] = {}
     refs: dict[str, G.DatasetSpec] = {}
     for sp in spec_list:
@@ -108,13 +115,18 @@ def _strengths(model, spec_list: list[G.DatasetSpec], rig: G.RigConfig, cache: P
     m = model.solver.materials[model.material_name]
     base = {f"{model.material_name}.E": float(m.E), f"{model.material_name}.yield_stress": float(m.yield_stress)}
     for key, effects in need.items():
-        rng = np.random.default_rng(0)
-        worlds = G.episode_worlds(G.DatasetSpec("reference", 0, families=list(refs[key].families),
-                                                n_frames=refs[key].n_frames), rng)
+        worlds = None
         for name, levels in effects.items():
             missing = [lv for lv in sorted(levels) if f"{name}@{lv}@{key}" not in known]
             if missing:
-                got = G.calibrate(model, name, worlds, FRAME_DT, rig.sigma, missing, base)
+                try:
+                    if worlds is None:
+                        worlds = G.episode_worlds(G.DatasetSpec("reference", 0, families=list(refs[key].families),
+                                                                n_frames=refs[key].n_frames), np.random.default_rng(0))
+                    got = G.calibrate(model, name, worlds, FRAME_DT, rig.sigma, missing, base)
+                except Exception as e:  # noqa: BLE001  (the datasets that need it fail, the others run)
+                    failures.update({(name, float(lv), key): f"{type(e).__name__}: {e}" for lv in missing})
+                    continue
                 known.update({f"{name}@{lv}@{key}": v for lv, v in got.items()})
                 from crosshand.diagnose.session import write_json
 
@@ -124,7 +136,7 @@ def _strengths(model, spec_list: list[G.DatasetSpec], rig: G.RigConfig, cache: P
         parts = k.split("@")
         if len(parts) == 3:       # caches of the four-family reference (name@level) are not used
             out[(parts[0], float(parts[1]), parts[2])] = v
-    return out
+    return out, failures
 
 
 def spec_strengths(strengths: dict, spec: G.DatasetSpec) -> dict[tuple[str, float], float]:
@@ -154,39 +166,59 @@ def _diagnose(model, files: list[Path], cfg=None) -> tuple[Any, Any, float]:
     t0 = time.time()
     ms = [read_measurement(f) for f in files]
     rp = Replay(model, ms)
-    floor = nf.pooled([nf.estimate(m) for m in ms])
-    att = attribute(rp, floor, cfg)
+    try:
+        floor = nf.pooled([nf.estimate(m) for m in ms])
+        att = attribute(rp, floor, cfg)
+    except BaseException:
+        rp.close()          # the solver's buffers go with a failed dataset, not with the run
+        raise
     return att, rp, time.time() - t0
 
 
 def score(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """DIAGNOSE.md's figures over the datasets' rows. A failed row (its "error" set) counts as a miss
+    in every figure its label puts it in: its level's attribution, the null, out-of-library or
+    two-effect figure, and, for a single hidden effect, the error fall, the ratio to the true model,
+    the parameter recovery and the localisation (those count a finished dataset only where its
+    effect was accepted, or moves particles: a failed one has no answer, so it is not let off)."""
     def frac(xs: list[bool]) -> str:
         return f"{np.mean(xs):.2f} ({sum(xs)}/{len(xs)})" if xs else "n/a (0 datasets)"
 
+    def ok(r: dict[str, Any]) -> bool:
+        return not r.get("error")
+
     single = [r for r in results if len(r["label"]["hidden"]) == 1 and not r["label"]["outside"]]
     by_level = {lv: [r for r in single if r["label"]["hidden"][0][1] == lv] for lv in (1.0, 3.0, 10.0)}
-    top1 = {lv: [r["top1"] == r["label"]["hidden"][0][0] for r in rs] for lv, rs in by_level.items()}
-    lowest = [r["top1_accepted"] in (None, r["label"]["hidden"][0][0]) for r in by_level[1.0]]
-    nulls = [not r["accepted"] for r in results if not r["label"]["hidden"] and not r["label"]["outside"]]
-    outside = [(not r["accepted"]) and "unexplained" in r["answer"] for r in results if r["label"]["outside"]]
-    falls = [r["error_fall"] for r in single if r["correct_accepted"] and r["error_fall"] is not None]
-    ratio = [r["true_ratio"] for r in single if r["correct_accepted"] and r["true_ratio"] is not None]
-    rec3 = [r["recovery"] <= 0.10 for r in by_level[3.0] if r["recovery"] is not None]
-    rec10 = [r["recovery"] <= 0.05 for r in by_level[10.0] if r["recovery"] is not None]
-    loc = [r["localised"] for r in single if r["localised"] is not None]
-    two = [set(x[0] for x in r["label"]["hidden"]) <= set(r["accepted"]) for r in results if len(r["label"]["hidden"]) == 2]
+    top1 = {lv: [ok(r) and r["top1"] == r["label"]["hidden"][0][0] for r in rs] for lv, rs in by_level.items()}
+    lowest = [ok(r) and r["top1_accepted"] in (None, r["label"]["hidden"][0][0]) for r in by_level[1.0]]
+    nulls = [ok(r) and not r["accepted"] for r in results if not r["label"]["hidden"] and not r["label"]["outside"]]
+    outside = [ok(r) and (not r["accepted"]) and "unexplained" in r["answer"] for r in results if r["label"]["outside"]]
+    entered = [r for r in single if not ok(r) or (r["correct_accepted"] and r["error_fall"] is not None)]
+    falls = [r["error_fall"] for r in entered if ok(r)]
+    fall_pass = [ok(r) and r["error_fall"] >= 0.5 for r in entered]
+    with_ratio = [r for r in single if not ok(r) or (r["correct_accepted"] and r["true_ratio"] is not None)]
+    ratio = [r["true_ratio"] for r in with_ratio if ok(r)]
+    rec3 = [ok(r) and r["recovery"] <= 0.10 for r in by_level[3.0] if not ok(r) or r["recovery"] is not None]
+    rec10 = [ok(r) and r["recovery"] <= 0.05 for r in by_level[10.0] if not ok(r) or r["recovery"] is not None]
+    moves = [r for r in single if r["label"]["hidden"][0][0] not in MEASUREMENT_EFFECTS]
+    loc = [ok(r) and bool(r["localised"]) for r in moves if not ok(r) or r["localised"] is not None]
+    two = [ok(r) and set(x[0] for x in r["label"]["hidden"]) <= set(r["accepted"])
+           for r in results if len(r["label"]["hidden"]) == 2]
+    failed = [r for r in results if not ok(r)]
     return {
         "attribution_top1_10x": frac(top1[10.0]), "attribution_top1_3x": frac(top1[3.0]),
         "attribution_1x_correct_or_no_answer": frac(lowest),
         "null_no_effect_accepted": frac(nulls), "outside_library_unexplained": frac(outside),
         "two_effect_both_accepted": frac(two),
         "error_fall_after_adding_median": f"{np.median(falls):.2f} (n={len(falls)})" if falls else "n/a (none accepted)",
-        "error_fall_at_least_50pct": frac([f >= 0.5 for f in falls]),
+        "error_fall_at_least_50pct": frac(fall_pass),
         "error_vs_true_model_ratio_median": f"{np.median(ratio):.3f} (n={len(ratio)})" if ratio else "n/a",
-        "error_within_1.25x_true": frac([x <= 1.25 for x in ratio]),
+        "error_within_1.25x_true": frac([ok(r) and r["true_ratio"] <= 1.25 for r in with_ratio]),
         "parameter_within_10pct_3x": frac(rec3), "parameter_within_5pct_10x": frac(rec10),
         "localisation_top_region_overlaps": frac(loc),
         "world_model_error_fall": "not measured inside the benchmark (regenerate + init_from fine-tune + threeway, measured once on its floor-friction dataset: docs/diagnose.md)",
+        "datasets_failed": (f"{len(failed)} ({'; '.join(r['label']['name'] + ': ' + r['error'] for r in failed)})"
+                            if failed else "0"),
     }
 
 
@@ -221,9 +253,11 @@ def _score_one(rp, att, label: dict, sigma: float, model) -> dict[str, Any]:
         out["recovery"] = float(np.linalg.norm(fitted - truth) / max(np.linalg.norm(truth - off), 1e-12))
     if len(hidden) == 1:
         out["localised"] = _localised(rp, att, label, sigma)
-    out["log"] = [{k: x.get(k) for k in ("round", "candidate", "accepted", "reason", "held_out_gain", "gain_se",
-                                         "gain_dof", "gain_threshold", "delta_bic", "theta", "interval", "region_before", "region_after")}
-                  for x in att.log]
+    # every decision's statistics as the attribution logged them (the gates, the Wald and likelihood-
+    # ratio arms of identifiability, the base correlation, the bound verdicts): a rejection's reason
+    # must be readable from the stored run
+    out["log"] = [dict(x) for x in att.log]
+    out["flagged"] = att.localisation_before.get("top")
     out["split"] = att.split
     out["all_episodes"] = att.all_episodes
     return out
@@ -270,9 +304,59 @@ def _localised(rp, att, label: dict, sigma: float) -> bool | None:
     return bool(counts.get(top["region"], 0) >= 0.2 * total)
 
 
+def _run_dataset(model, sp: G.DatasetSpec, strengths: dict, data: Path, labels: Path, rig: G.RigConfig,
+                 size: str, strength_failures: dict | None = None) -> dict[str, Any]:
+    """Generate one sealed dataset (unless its label exists), diagnose it blind, then score it."""
+    from crosshand.core.errors import ConfigError
+    from crosshand.diagnose import noise_floor as nf
+
+    truth_file = labels / f"{sp.name}.truth.json"
+    if not truth_file.is_file():
+        key = reference_key(sp)
+        needed = list(sp.hidden) + ([(sp.outside, sp.outside_level)] if sp.outside else [])
+        for name, lv in needed:
+            why = (strength_failures or {}).get((name, float(lv), key))
+            if why:
+                raise ConfigError(f"{sp.name}: the strength of {name} at {lv:g}x could not be calibrated: {why}")
+        G.write_dataset(model, sp, spec_strengths(strengths, sp), data / sp.name, labels, rig, FRAME_DT,
+                        G.BenchPrior())
+    files = sorted((data / sp.name).glob("*.h5"))
+    att, rp, cost = _diagnose(model, files, attribute_config(size))
+    try:
+        label = json.loads(truth_file.read_text())     # read only now, after the answer
+        sigma = nf.pooled([nf.estimate(m) for m in rp.measurements]).sigma
+        r = _score_one(rp, att, label, sigma, model)
+    finally:
+        rp.close()
+    r["cost_s"] = cost
+    r["cost_scene_frames"] = att.cost["scene_frames"]
+    r["error"] = None
+    return r
+
+
+def failed_result(sp: G.DatasetSpec, labels: Path, err: BaseException) -> dict[str, Any]:
+    """The row of a dataset whose generation, diagnosis or scoring raised: its error, and the label
+    (the sealed one where it was written, else what the spec says is hidden), so that scoring can
+    count it as a miss in every figure its label puts it in."""
+    import traceback
+
+    truth_file = labels / f"{sp.name}.truth.json"
+    if truth_file.is_file():
+        label = json.loads(truth_file.read_text())
+    else:
+        label = {"name": sp.name, "hidden": [[n, lv] for n, lv in sp.hidden], "outside": sp.outside,
+                 "values": {}, "time_offset": 0.0}
+    message = f"{type(err).__name__}: {err}"
+    return {"label": label, "error": message, "traceback": "".join(traceback.format_exception(err)),
+            "answer": f"failed: {message}", "accepted": [], "top1": None, "top1_accepted": None,
+            "correct_accepted": False, "error_fall": None, "true_ratio": None, "recovery": None,
+            "localised": None, "cost_s": None}
+
+
 def run_benchmark(size: str, out: Path, model_path: str | None = None) -> Iterator[str]:
     from crosshand.core.progress import progress_bar
     from crosshand.diagnose.model import load_model
+    from crosshand.core.atomic import write_bytes_atomic
     from crosshand.diagnose.session import write_json
 
     model = load_model(model_path or Path(__file__).resolve().parents[2] / "configs" / "diagnose" / "tiny.yaml")
@@ -281,31 +365,21 @@ def run_benchmark(size: str, out: Path, model_path: str | None = None) -> Iterat
     data, labels = out / "data", out / "labels"
     G.check_sealed(data, labels)
     t_start = time.time()
-    strengths = _strengths(model, spec_list, rig, labels / "strengths.json")
+    strengths, strength_failures = _strengths(model, spec_list, rig, labels / "strengths.json")
     results = []
     done_path = out / "results.json"
     done = json.loads(done_path.read_text()) if done_path.is_file() else {}
     with progress_bar() as bar:
         task = bar.add_task("diagnose bench", total=len(spec_list))
         for sp in spec_list:
-            if sp.name in done:          # resumable: a finished dataset is not rerun
-                results.append(done[sp.name])
+            if sp.name in done and not done[sp.name].get("error"):
+                results.append(done[sp.name])   # resumable: a finished dataset is not rerun
                 bar.advance(task)
                 continue
-            truth_file = labels / f"{sp.name}.truth.json"
-            if not truth_file.is_file():
-                G.write_dataset(model, sp, spec_strengths(strengths, sp), data / sp.name, labels, rig, FRAME_DT,
-                                G.BenchPrior())
-            files = sorted((data / sp.name).glob("*.h5"))
-            att, rp, cost = _diagnose(model, files, attribute_config(size))
-            label = json.loads(truth_file.read_text())     # read only now, after the answer
-            from crosshand.diagnose import noise_floor as nf
-
-            sigma = nf.pooled([nf.estimate(m) for m in rp.measurements]).sigma
-            r = _score_one(rp, att, label, sigma, model)
-            r["cost_s"] = cost
-            r["cost_scene_frames"] = att.cost["scene_frames"]
-            rp.close()
+            try:                                # a failed one is tried again on resume
+                r = _run_dataset(model, sp, strengths, data, labels, rig, size, strength_failures)
+            except Exception as e:  # noqa: BLE001  (any dataset's failure is its row, not the run's end)
+                r = failed_result(sp, labels, e)
             results.append(r)
             done[sp.name] = r
             write_json(done_path, done)
@@ -318,5 +392,47 @@ def run_benchmark(size: str, out: Path, model_path: str | None = None) -> Iterat
                                  f"grid {list(model.solver.grid.res)} at dx {model.solver.grid.dx} m, "
                                  f"particle spacing {model.particle_spacing} m; wall {time.time() - t_start:.0f} s")
     write_json(out / "figures.json", figures)
+    write_bytes_atomic(out / "datasets.md", dataset_table(results).encode())
     for k, v in figures.items():
         yield f"{k}={v}"
+
+
+def _fmt(values: Any) -> str:
+    return ", ".join(f"{float(v):.4g}" for v in np.ravel(np.asarray(values, float)))
+
+
+def dataset_row(r: dict[str, Any]) -> str:
+    """One markdown row: the dataset and what is hidden, the answer (or the error) with its scored
+    figures, and the round-1 held-out gains that decided it."""
+    lab = r["label"]
+    hidden = "; ".join(f"{n} [{_fmt(v)}]" for n, v in (lab.get("values") or {}).items())
+    if not hidden:
+        hidden = ", ".join(f"{n} {lv:g}x" for n, lv in lab["hidden"]) or (
+            f"{lab['outside']} (outside)" if lab.get("outside") else "nothing hidden")
+    if r.get("error"):
+        return f"| {lab['name']} ({hidden}) | FAILED: {r['error']} (a miss in every figure it enters) | |"
+    ans = r["answer"]
+    a = r.get("all_episodes")
+    if r["accepted"] and a:
+        k = len(a["theta"]) - len(a.get("base") or {})
+        ans += f"; all episodes {_fmt(a['theta'][-k:])} [{_fmt(a['interval'][0][-k:])} .. {_fmt(a['interval'][1][-k:])}]"
+    if r["recovery"] is not None:
+        ans += f" ({100 * r['recovery']:.1f}% off)"
+    h = r.get("held_out_losses")
+    if h:
+        ans += (f"; held-out loss {h['base_refit']:.2f} -> {h['with_effect']:.2f} (true model {h['true_model']:.2f}): "
+                f"error fall {r['error_fall']:.2f}, {r['true_ratio']:.3f} of the true model")
+    if r["localised"] is not None:
+        f = r.get("flagged") or {}
+        ans += f"; localisation: {'yes' if r['localised'] else 'no'}" + (
+            f" ({f['region']}, {f['phase']})" if f.get("region") else "")
+    gains = sorted((x for x in r["log"] if x.get("held_out_gain") is not None and x.get("round") == 1),
+                   key=lambda x: -x["held_out_gain"])
+    decided = "; ".join(f"{x['candidate']} {x['held_out_gain']:.3f} (gate {x['gain_threshold']:.3f}, {x['reason']})"
+                        for x in gains)
+    return f"| {lab['name']} ({hidden}) | {ans} | round 1 held-out gains: {decided} |"
+
+
+def dataset_table(results: list[dict[str, Any]]) -> str:
+    rows = "\n".join(dataset_row(r) for r in results)
+    return f"| dataset (hidden) | answer | what decided it |\n|---|---|---|\n{rows}\n"

@@ -21,10 +21,20 @@ def _run(size, out):
 
 
 @pytest.mark.slow
-def test_small_benchmark_attributes_gates_and_falls(ti_backend, tmp_path):
+def test_small_benchmark_attributes_gates_and_falls(ti_backend, tmp_path, monkeypatch):
+    from crosshand.diagnose.benchmark import generate as G
+    from crosshand.diagnose.benchmark import run as R
+
+    # a dataset that cannot be generated goes first: the run records it and goes on with the others
+    test_specs = R.specs("test")
+    broken = G.DatasetSpec("null_s9", 9, families=["press", "no_such_family"], n_frames=10)
+    monkeypatch.setattr(R, "specs", lambda size: [broken] + test_specs)
     figures = _run("test", tmp_path)
     res = _results(tmp_path)
+    assert res["null_s9"]["error"].startswith("ValueError: unknown action family 'no_such_family'")
+    assert figures["datasets_failed"].startswith("1 (null_s9: ValueError")
     tilt, null = res["gravity_tilt_10x_s0"], res["null_s0"]
+    assert tilt["error"] is None and null["error"] is None
     # the labels stay out of the data folder, and the diagnosis ran before reading them
     assert not list((tmp_path / "data").rglob("*.json"))
     assert tilt["accepted"][:1] == ["gravity_tilt"], tilt["answer"]
@@ -32,8 +42,9 @@ def test_small_benchmark_attributes_gates_and_falls(ti_backend, tmp_path):
     assert null["accepted"] == [], null["answer"]
     # adding the accepted effect closes at least half of the gap to the true model
     assert tilt["error_fall"] is not None and tilt["error_fall"] >= 0.5, tilt["error_fall"]
-    assert float(figures["null_no_effect_accepted"].split()[0]) == 1.0
-    assert "benchmark_size" in figures and figures["benchmark_size"].startswith("test: 2 datasets")
+    # the failed null is a miss, the finished one a pass
+    assert figures["null_no_effect_accepted"] == "0.50 (1/2)"
+    assert "benchmark_size" in figures and figures["benchmark_size"].startswith("test: 3 datasets")
 
 
 @pytest.mark.slow
@@ -67,3 +78,81 @@ def test_each_dataset_takes_the_strengths_of_its_own_action_families():
     names = [s.name for s in specs("tiny_levels")]
     for e in ("floor_friction", "damping", "hardening", "gravity_tilt"):
         assert names.index(f"{e}_3x_s0") == names.index(f"{e}_10x_s0") + (3 if e == "floor_friction" else 1)
+
+
+def _null_row(name):
+    # a finished null dataset's row, as _score_one writes it (the diagnosis itself is not under test here)
+    return {"label": {"name": name, "hidden": [], "outside": None, "values": {}}, "answer": "no confident answer",
+            "accepted": [], "top1": None, "top1_accepted": None, "correct_accepted": False, "error_fall": None,
+            "true_ratio": None, "recovery": None, "localised": None, "cost_s": 1.0, "log": [], "error": None}
+
+
+def test_a_failing_dataset_is_recorded_as_a_miss_and_the_run_goes_on(tmp_path, monkeypatch):
+    from crosshand.diagnose.benchmark import generate as G
+    from crosshand.diagnose.benchmark import run as R
+
+    fam = ["press", "no_such_family"]
+    # one whose hidden effect's strength cannot be calibrated (its reference worlds cannot be made),
+    # one whose own episodes cannot be generated, and a dataset after them
+    no_strength = G.DatasetSpec("damping_10x_s0", 1, hidden=[("damping", 10.0)], families=fam, n_frames=12)
+    no_episodes = G.DatasetSpec("null_s1", 2, families=fam, n_frames=12)
+    after = G.DatasetSpec("null_s0", 3, families=["press", "push_slide"], n_frames=12)
+    monkeypatch.setattr(R, "specs", lambda size: [no_strength, no_episodes, after])
+    real, calls = R._run_dataset, []
+
+    def run_dataset(model, sp, *args, **kwargs):
+        calls.append(sp.name)
+        return _null_row(sp.name) if sp.name == "null_s0" else real(model, sp, *args, **kwargs)
+
+    monkeypatch.setattr(R, "_run_dataset", run_dataset)
+    figures = _run("tiny", tmp_path)
+    assert calls == ["damping_10x_s0", "null_s1", "null_s0"]
+    res = _results(tmp_path)
+    assert res["damping_10x_s0"]["error"].startswith(
+        "ConfigError: damping_10x_s0: the strength of damping at 10x could not be calibrated: ValueError: unknown "
+        "action family 'no_such_family'")
+    assert res["null_s1"]["error"].startswith("ValueError: unknown action family 'no_such_family'")
+    assert "Traceback" in res["null_s1"]["traceback"]
+    assert res["null_s0"]["error"] is None
+    # nothing half-sealed: no label of a dataset that was not written
+    assert not (tmp_path / "labels" / "null_s1.truth.json").exists()
+    # the failed 10x dataset is a miss in every figure a single hidden effect enters
+    for k in ("attribution_top1_10x", "error_fall_at_least_50pct", "error_within_1.25x_true",
+              "parameter_within_5pct_10x", "localisation_top_region_overlaps"):
+        assert figures[k] == "0.00 (0/1)", (k, figures[k])
+    assert figures["null_no_effect_accepted"] == "0.50 (1/2)"
+    assert figures["datasets_failed"].startswith("2 (damping_10x_s0: ConfigError")
+    table = (tmp_path / "datasets.md").read_text()
+    assert "| damping_10x_s0 (damping 10x) | FAILED: ConfigError: damping_10x_s0: the strength" in table
+    assert "| null_s1 (nothing hidden) | FAILED: ValueError: unknown action family" in table
+    # resumed: the finished dataset is kept, the failed ones are tried again
+    calls.clear()
+    _run("tiny", tmp_path)
+    assert calls == ["damping_10x_s0", "null_s1"]
+    assert _results(tmp_path)["null_s0"]["cost_s"] == 1.0
+
+
+def test_scoring_lets_no_failed_dataset_pass():
+    # a failed row has no answer: "nothing accepted" and "no confident answer" must not read as a
+    # pass of the null, the 1x or the out-of-library figures (its message even says "unexplained")
+    from crosshand.diagnose.benchmark.run import score
+
+    def failed(name, hidden, outside=None):
+        return {"label": {"name": name, "hidden": hidden, "outside": outside, "values": {}}, "error": "X: unexplained",
+                "answer": "failed: X: unexplained", "accepted": [], "top1": None, "top1_accepted": None,
+                "correct_accepted": False, "error_fall": None, "true_ratio": None, "recovery": None,
+                "localised": None, "cost_s": None}
+
+    rows = [failed("a", [["damping", 1.0]]), failed("b", []), failed("c", [], "swelling"),
+            failed("d", [["damping", 3.0], ["floor_friction", 3.0]]), failed("e", [["time_offset", 3.0]]),
+            _null_row("f")]
+    fig = score(rows)
+    assert fig["attribution_1x_correct_or_no_answer"] == "0.00 (0/1)"
+    assert fig["null_no_effect_accepted"] == "0.50 (1/2)"
+    assert fig["outside_library_unexplained"] == "0.00 (0/1)"
+    assert fig["two_effect_both_accepted"] == "0.00 (0/1)"
+    assert fig["attribution_top1_3x"] == "0.00 (0/1)"
+    assert fig["parameter_within_10pct_3x"] == "0.00 (0/1)"
+    # a measurement effect moves no particle: localisation counts only the 1x damping dataset
+    assert fig["localisation_top_region_overlaps"] == "0.00 (0/1)"
+    assert fig["datasets_failed"].startswith("5 (a: X: unexplained; b: X")
