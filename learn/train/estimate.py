@@ -3,11 +3,15 @@
 A run is four kinds of work, each measured on the run's own data before the first epoch and
 multiplied by how often the run does it:
 
-    total = (step + load) x train steps + validation batch x validation batches + final evaluation
+    total = (step + load) x unrolled steps + (one-step step + load) x one-step steps
+            + validation batch x validation batches + epoch x epochs + final evaluation
 
 * step: forward + backward of a real training batch (the first of the run's order) without an
   optimiser step, so the weights, the optimiser and the data order stay exactly as an untimed
-  run's; the first pass warms up (allocator, kernels), the next ones are timed;
+  run's; the first pass warms up (allocator, kernels), the next ones are timed. A curriculum run
+  (loss.unroll_after) trains its first part on the one-step loss alone: one forward + backward
+  instead of K, timed the same way on the same batch and counted for exactly the steps the loop
+  runs one-step (objective.one_step_phase_steps), the unrolled step for the others;
 * load: building that batch from its windows (sampling, augmentation, noise, collation), which
   the training loop does for every step;
 * validation batch: one batch of the validation pass as `validate` runs it (forward, the losses of
@@ -78,12 +82,23 @@ class PassTimes:
     val_batch_s: float      # one validation batch
     eval_s: float = 0.0     # the whole final evaluation and the loss plot (0: none)
     epoch_s: float = 0.0    # the checkpoint writes after each epoch
+    one_step_s: float | None = None  # forward + backward of the one-step loss alone (the curriculum's first
+                                     # part); None: the run has no such steps
 
 
-def estimate_seconds(t: PassTimes, train_steps: int, val_batches: int, epochs: int = 0) -> float:
-    """Total seconds of train_steps optimiser steps, val_batches validation batches (both summed over
-    the epochs), the writes after each of `epochs` epochs and the final evaluation."""
-    return (t.step_s + t.load_s) * train_steps + t.val_batch_s * val_batches + t.epoch_s * epochs + t.eval_s
+def estimate_seconds(t: PassTimes, train_steps: int, val_batches: int, epochs: int = 0,
+                     one_step_steps: int = 0) -> float:
+    """Total seconds of train_steps optimiser steps (one_step_steps of them on the one-step loss alone,
+    at t.one_step_s), val_batches validation batches (both summed over the epochs), the writes after
+    each of `epochs` epochs and the final evaluation."""
+    if one_step_steps and t.one_step_s is None:
+        raise ValueError("one_step_steps > 0 needs PassTimes.one_step_s (the one-step step was not timed)")
+    if not 0 <= one_step_steps <= train_steps:
+        raise ValueError(f"one_step_steps must be in [0, train_steps={train_steps}], got {one_step_steps}")
+    steps_s = (t.step_s + t.load_s) * (train_steps - one_step_steps)
+    if one_step_steps:
+        steps_s += (t.one_step_s + t.load_s) * one_step_steps
+    return steps_s + t.val_batch_s * val_batches + t.epoch_s * epochs + t.eval_s
 
 
 def scale_by_frames(measured_s: float, measured_frames: int, all_frames: int) -> float:
@@ -101,11 +116,15 @@ def format_duration(s: float) -> str:
 
 
 def estimate_line(t: PassTimes, train_steps: int, val_batches: int, device: torch.device,
-                  epochs: int = 0) -> tuple[str, float]:
+                  epochs: int = 0, one_step_steps: int = 0) -> tuple[str, float]:
     """(message, total seconds) of a run (estimate_seconds), with the share of each kind of work."""
-    total = estimate_seconds(t, train_steps, val_batches, epochs)
-    msg = (f"estimated training time {format_duration(total)} on {device}: {train_steps} steps at "
-           f"{t.step_s + t.load_s:.3g} s ({t.load_s:.2g} s of it loading), {val_batches} validation batches at "
+    total = estimate_seconds(t, train_steps, val_batches, epochs, one_step_steps)
+    steps = (f"{train_steps} steps at {t.step_s + t.load_s:.3g} s ({t.load_s:.2g} s of it loading)"
+             if not one_step_steps else
+             f"{train_steps - one_step_steps} unrolled steps at {t.step_s + t.load_s:.3g} s and {one_step_steps} "
+             f"one-step steps (curriculum) at {t.one_step_s + t.load_s:.3g} s ({t.load_s:.2g} s of each loading)")
+    msg = (f"estimated training time {format_duration(total)} on {device}: {steps}, {val_batches} validation "
+           f"batches at "
            f"{t.val_batch_s:.3g} s, checkpoints {t.epoch_s:.2g} s per epoch"
            + (f", final evaluation {format_duration(t.eval_s)}" if t.eval_s else ""))
     if total > HOUR_S:

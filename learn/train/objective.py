@@ -26,6 +26,8 @@ Two further terms of the objective (loss config):
 """
 from __future__ import annotations
 
+import bisect
+
 import torch
 
 from crosshand.learn.losses import chamfer, pad_by_batch, sinkhorn_emd
@@ -72,6 +74,21 @@ def scene_losses(pred_norm: torch.Tensor, b: ParticleBatch, scale: torch.Tensor,
             lc = sinkhorn_emd(Xn, Yn, mx[nc], my[nc], squared=True, eps=sinkhorn_eps or None)
         loss = loss.index_put((torch.nonzero(nc, as_tuple=True)[0],), lc)
     return loss, {"mse_m2": mse_m2, "chamfer_m": cd_m}
+
+
+def in_one_step_phase(step: int, total_steps: int, unroll_after: float) -> bool:
+    """Whether optimiser step `step` (0-based, of total_steps in the run) is in the curriculum's
+    one-step part: its progress step / total_steps is below loss.unroll_after."""
+    return step / total_steps < unroll_after
+
+
+def one_step_phase_steps(first_step: int, total_steps: int, unroll_after: float) -> int:
+    """How many of the steps first_step .. total_steps - 1 are in the one-step part (in_one_step_phase,
+    the same float comparison the training loop makes). The phase is a prefix of the run (progress
+    grows with the step), so its end is found by bisection."""
+    end = bisect.bisect_left(range(total_steps), True,
+                             key=lambda k: not in_one_step_phase(k, total_steps, unroll_after))
+    return max(0, end - max(0, first_step))
 
 
 def unrolled_loss(net, b: ParticleBatch, scale: torch.Tensor, no_corr: str = "sinkhorn",

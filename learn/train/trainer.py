@@ -48,7 +48,7 @@ from crosshand.learn.train.distributed import (DistContext, all_reduce_sum, broa
                                                effective_hyperparameters, min_max, unused_parameters)
 from crosshand.learn.train.estimate import (PassTimes, device_note, estimate_line, say, scale_by_frames,
                                             time_call, time_step)
-from crosshand.learn.train.objective import unrolled_loss
+from crosshand.learn.train.objective import in_one_step_phase, one_step_phase_steps, unrolled_loss
 from crosshand.learn.train.plots import plot_loss_curves, read_metrics
 from crosshand.learn.train.run_dir import RunPaths, check_same_run
 from crosshand.learn.train.validation import selection_key, validate
@@ -148,7 +148,8 @@ def _train_epoch(run: _Run, epoch: int, bar) -> tuple[float, float, int]:
     samples = _ScheduledSamples(run, rows[:need], first_step, total_steps, bs)
     for k, b in enumerate(_loader(samples, range(need), bs, cfg.data.num_workers)):
         b = b.to(ctx.device, non_blocking=True)
-        one_step_only = (first_step + k) / total_steps < cfg.loss.unroll_after  # the curriculum's first part
+        # the curriculum's first part trains the one-step loss alone
+        one_step_only = in_one_step_phase(first_step + k, total_steps, cfg.loss.unroll_after)
         loss = _loss(run.net, model, b, cfg, ctx.device, one_step_only)
         if not torch.isfinite(loss):
             raise TrainingDiverged(f"epoch {epoch} step {k}: the training loss is {loss.item()} on finite data: "
@@ -221,6 +222,8 @@ def _record(run: _Run, epoch: int, metrics: dict, improved: bool, stop: bool) ->
         f.write(json.dumps(row) + "\n")
     if improved:
         save_checkpoint(run.paths.best, run.model, cfg_dict, run.dataset_info, parallel=run.parallel)
+    if run.cfg.keep_epoch_checkpoints:
+        save_checkpoint(run.paths.epoch(epoch), run.model, cfg_dict, run.dataset_info, parallel=run.parallel)
     state = {"epoch": epoch, "optimizer": run.opt.state_dict(), "scheduler": run.sched.state_dict(),
              "best_val_loss": run.best, "bad_epochs": run.bad_epochs, "stopped": stop, "parallel": run.parallel,
              "selection": run.selection, "warm_start": run.warm_start}
@@ -329,13 +332,18 @@ def _announce(run: _Run) -> None:
 
     b = load()
 
-    def step(batch):  # the unwrapped model: a DDP backward on rank 0 alone would wait for the others
+    def step(batch, one_step_only=False):  # the unwrapped model: a DDP backward on rank 0 alone would wait
         run.model.train()
-        _loss(run.model, run.model, batch, cfg, dev).backward()
+        _loss(run.model, run.model, batch, cfg, dev, one_step_only).backward()
         run.opt.zero_grad(set_to_none=True)  # timed only: the weights and optimiser state are untouched
 
     _import_what_the_end_needs(cfg)
     step_s = time_step(step, b)
+    # the curriculum's one-step part (loss.unroll_after) runs one forward + backward instead of K:
+    # its steps are timed and counted apart, or a curriculum run is estimated as if unrolled throughout
+    total_steps = cfg.optim.epochs * run.steps
+    one_steps = one_step_phase_steps(run.start_epoch * run.steps, total_steps, cfg.loss.unroll_after)
+    one_step_s = time_step(lambda batch: step(batch, True), b) if one_steps and cfg.loss.unroll > 1 else None
     load_s = time_call(load, warmup=False, device=dev)
     val_rows = run.val_rows
     val_batch_s = 0.0
@@ -344,9 +352,10 @@ def _announce(run: _Run) -> None:
                                                  cfg.optim.batch_size, _amp_context(dev, cfg.amp), _loader),
                                 repeats=1, warmup=False, device=dev)
     times = PassTimes(step_s=step_s, load_s=load_s, val_batch_s=val_batch_s, eval_s=_final_eval_seconds(run),
-                      epoch_s=_checkpoint_seconds(run))
+                      epoch_s=_checkpoint_seconds(run), one_step_s=one_step_s)
     val_batches = -(-len(val_rows) // cfg.optim.batch_size)
-    msg, _ = estimate_line(times, epochs_left * run.steps, epochs_left * val_batches, dev, epochs_left)
+    msg, _ = estimate_line(times, epochs_left * run.steps, epochs_left * val_batches, dev, epochs_left,
+                           one_step_steps=one_steps if one_step_s is not None else 0)
     say(msg)
 
 
@@ -368,8 +377,8 @@ def _import_what_the_end_needs(cfg: TrainConfig) -> None:
 
 
 def _checkpoint_seconds(run: _Run) -> float:
-    """The writes after each epoch: last.pt with the optimiser state and best.pt (timed into a
-    temporary folder)."""
+    """The writes after each epoch: last.pt with the optimiser state, best.pt and, with
+    keep_epoch_checkpoints, the epoch's own checkpoint (timed into a temporary folder)."""
     import tempfile
 
     cfg_dict = config_to_dict(run.cfg)
@@ -378,6 +387,8 @@ def _checkpoint_seconds(run: _Run) -> float:
             save_checkpoint(Path(tmp) / "last.pt", run.model, cfg_dict, run.dataset_info,
                             training_state={"optimizer": run.opt.state_dict()}, parallel=run.parallel)
             save_checkpoint(Path(tmp) / "best.pt", run.model, cfg_dict, run.dataset_info, parallel=run.parallel)
+            if run.cfg.keep_epoch_checkpoints:
+                save_checkpoint(Path(tmp) / "epoch.pt", run.model, cfg_dict, run.dataset_info, parallel=run.parallel)
 
         return time_call(write, repeats=1, warmup=False)
 
