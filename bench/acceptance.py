@@ -102,7 +102,8 @@ def train_one(task: str, label: str, train_hands: list[str], a, work: Path, seed
     run = work / task / f"{label.replace(' ', '_').replace(',', '')}__{'+'.join(train_hands)}{tail}"
     overrides = [f"data.sources=[{sources}]", f"run_dir={run}", f"device={a.device}", f"optim.batch_size={a.batch}",
                  f"optim.epochs={a.epochs}", f"optim.steps_per_epoch={max(1, a.steps // a.epochs)}",
-                 "early_stopping_patience=0", "final_eval=false", "progress=false", f"seed={seed}", *extra]
+                 "early_stopping_patience=0", "final_eval=false", "progress=false", f"seed={seed}",
+                 f"keep_epoch_checkpoints={str(bool(getattr(a, 'curve', False))).lower()}", *extra]
     cfg = load_config(TrainConfig, str(REPO_ROOT / preset.format(task=task)), overrides)
     t0 = time.perf_counter()
     res = train(cfg, episodes_by_source=[load_episodes(a, h, task) for h in train_hands])
@@ -132,7 +133,75 @@ def evaluate_models(task: str, held_out: str, trained: dict, a) -> dict:
             baseline_rows[name] = _episode_values(ev["episodes"], b)
     out["predictors"].update(baselines)
     out["per_episode"].update(baseline_rows)
+    if getattr(a, "curve", False):
+        out["curve"] = evaluate_curves(episodes, trained, a, first, device)
     return out
+
+
+def evaluate_curves(episodes: list, trained: dict, a, first: int, device) -> dict[str, list[dict]]:
+    """label -> per kept epoch checkpoint (epoch order): {"epoch", "steps" (optimiser steps done),
+    "model": the column stats on the held-out episodes, scored on the same frames as the final rows}."""
+    from crosshand.learn.checkpoint import load_world_model
+    from crosshand.learn.evaluate import evaluate_episodes
+    from crosshand.learn.train.run_dir import RunPaths
+
+    steps_per_epoch = max(1, a.steps // a.epochs)
+    curves = {}
+    for label, (res, _, _) in trained.items():
+        points = []
+        for epoch, path in RunPaths(Path(res.run_dir)).epoch_checkpoints():
+            ev = evaluate_episodes(load_world_model(path, device), episodes, horizons=(5, 10), device=device,
+                                   emd=True, first_frame=first)
+            points.append({"epoch": epoch, "steps": (epoch + 1) * steps_per_epoch,
+                           "model": {k: ev["all"]["model"][k] for k, _ in COLUMNS}})
+        print(f"  learning curve of {label}: {len(points)} checkpoints", flush=True)
+        curves[label] = points
+    return curves
+
+
+def curve_mean(curves: dict[str, list[dict]], rows: dict[int, str]) -> list[dict]:
+    """The seed mean of a model's learning curves at the steps every seed has: [{"steps", column: mean}]."""
+    per_seed = [{p["steps"]: p["model"] for p in curves[rows[s]]} for s in sorted(rows) if rows[s] in curves]
+    if len(per_seed) < 2:
+        return []
+    common = sorted(set.intersection(*(set(c) for c in per_seed)))
+    return [{"steps": st, **{k: float(np.mean([c[st][k]["mean"] for c in per_seed])) for k, _ in COLUMNS}}
+            for st in common]
+
+
+def curve_lines(r: dict) -> list[str]:
+    """Markdown: per model with a learning curve, every column after each epoch against the best baseline
+    of the column (bold: below every baseline), and the seed mean where a model has several seeds."""
+    ev = r["eval"]
+    curves, preds = ev.get("curve") or {}, ev["predictors"]
+    if not curves:
+        return []
+    baselines = [b for b in BASELINE_LABELS.values() if b in preds]
+    best = {k: min(baselines, key=lambda b: preds[b][k]["mean"]) for k, _ in COLUMNS}
+    head = ["| optimiser steps | " + " | ".join(c for _, c in COLUMNS) + " |", "|---" * (len(COLUMNS) + 1) + "|"]
+    foot = "| best baseline | " + " | ".join(f"{preds[best[k]][k]['mean']:.2e} ({best[k]})" for k, _ in COLUMNS) + " |"
+
+    def cell(k, v):
+        if v is None or not np.isfinite(v):
+            return "n/a"
+        return f"**{v:.2e}**" if v < preds[best[k]][k]["mean"] else f"{v:.2e}"
+
+    lines = []
+    for label, points in curves.items():
+        if not points:
+            continue
+        lines += [f"Learning curve of {label} (each epoch's weights on the held-out episodes; bold: below every "
+                  "baseline):", "", *head]
+        lines += [f"| {p['steps']} | " + " | ".join(cell(k, p["model"][k]["mean"]) for k, _ in COLUMNS) + " |"
+                  for p in points]
+        lines += [foot, ""]
+    for g, rows in seed_groups(curves).items():
+        mean = curve_mean(curves, rows)
+        if mean:
+            lines += [f"Learning curve of {g}, mean over seeds {', '.join(str(s) for s in sorted(rows))}:", "", *head]
+            lines += [f"| {p['steps']} | " + " | ".join(cell(k, p[k]) for k, _ in COLUMNS) + " |" for p in mean]
+            lines += [foot, ""]
+    return lines
 
 
 def _episode_values(rows: list[dict], predictor: str) -> dict[str, list]:
@@ -232,6 +301,7 @@ def markdown(results: dict, a, argv: list[str]) -> str:
             if label != "ours" and "ours" in preds:  # an ablation against the preset it changes
                 lines += paired_lines(r, label, ["ours"], "the preset (ours)")
         lines += seed_lines(r)
+        lines += curve_lines(r)
         if "ours" in preds and "ours, no history" in preds:
             hist = wins(preds, "ours", ["ours, no history"])
             lines += [f"History (velocity) input: ours with history beats ours without on {len(hist)} of "
@@ -273,6 +343,7 @@ def merge_results(runs: list[dict], names: list[str]) -> dict:
             models.update({k: v for k, v in new["predictors"].items() if k not in baselines})
             ev["predictors"] = {**models, **{k: v for k, v in ev["predictors"].items() if k in baselines}}
             ev.setdefault("per_episode", {}).update(new.get("per_episode", {}))
+            ev.setdefault("curve", {}).update(new.get("curve", {}))
             have["train_s"].update(run["train_s"])
     return out
 
@@ -290,6 +361,7 @@ def _label_seed(r: dict) -> dict:
         ev = run["eval"]
         ev["predictors"] = {name(k): v for k, v in ev["predictors"].items()}
         ev["per_episode"] = {name(k): v for k, v in ev.get("per_episode", {}).items()}
+        ev["curve"] = {name(k): v for k, v in ev.get("curve", {}).items()}
         run["train_s"] = {name(k): v for k, v in run["train_s"].items()}
     return r
 
@@ -412,6 +484,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--first-frame", type=int, default=0,
                    help="score windows and rollouts from this frame on (at least the largest model history), "
                         "so that runs of models with other history lengths can be merged")
+    p.add_argument("--curve", action="store_true",
+                   help="keep every epoch's weights and score each on the held-out episodes: the learning "
+                        "curve of every column (one evaluation per epoch and model)")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     p.add_argument("--work", default="runs/acceptance/work", help="run folders of the trainings")
     p.add_argument("--out", default="docs/results.md")

@@ -68,6 +68,8 @@ class TrainConfig:
                                    # (learn/train/warm_start.py); "" trains from scratch
     progress: bool = True          # rich progress bar
     final_eval: bool = True        # evaluate the best checkpoint on the validation episodes at the end
+    keep_epoch_checkpoints: bool = False  # also keep every epoch's weights as checkpoints/epoch_NNN.pt (model
+                                          # only): a learning curve of any metric can be scored afterwards
 
     def validate(self) -> None:
         self.data.validate()

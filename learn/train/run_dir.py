@@ -6,6 +6,7 @@ Layout:
     loss_curves.png
     checkpoints/last.pt      every epoch, with the training state (resume point)
     checkpoints/best.pt      best validation error so far on the selection metric (model only)
+    checkpoints/epoch_NNN.pt each epoch's weights (model only), with keep_epoch_checkpoints
     eval.json, eval.md       final evaluation of best.pt on the validation episodes
     summary.json             written last: the run finished
 
@@ -27,7 +28,8 @@ from crosshand.core.errors import ConfigError
 # dotted keys (or prefixes, ending in '.') a resumed run may change
 # (optim.batch_size is per process: a resume under another number of processes changes it; what must
 # stay is the effective batch, checked against the checkpoint)
-RESUMABLE_KEYS = ("optim.epochs", "early_stopping_patience", "resume", "progress", "final_eval", "device",
+RESUMABLE_KEYS = ("optim.epochs", "early_stopping_patience", "resume", "progress", "final_eval",
+                  "keep_epoch_checkpoints", "device",
                   "cpu_threads", "data.num_workers", "eval.", "optim.batch_size")
 
 
@@ -55,6 +57,16 @@ class RunPaths:
     def best(self) -> Path:
         return self.checkpoints / "best.pt"
 
+    def epoch(self, epoch: int) -> Path:
+        """The weights after epoch `epoch` (0-based), kept with keep_epoch_checkpoints."""
+        return self.checkpoints / f"epoch_{epoch:03d}.pt"
+
+    def epoch_checkpoints(self) -> list[tuple[int, Path]]:
+        """(epoch, path) of every kept epoch checkpoint, in epoch order."""
+        found = [(int(p.stem.split("_")[1]), p) for p in self.checkpoints.glob("epoch_*.pt")
+                 if p.stem.split("_")[1].isdigit()]
+        return sorted(found)
+
     @property
     def summary(self) -> Path:
         return self.root / "summary.json"
@@ -68,6 +80,8 @@ class RunPaths:
         for p in (self.metrics, self.last, self.best, self.summary, self.plot, self.root / "eval.json",
                   self.root / "eval.md"):
             p.unlink(missing_ok=True)
+        for _, p in self.epoch_checkpoints():
+            p.unlink()
 
 
 def flatten(d: Any, prefix: str = "") -> dict[str, Any]:

@@ -115,3 +115,38 @@ def test_runs_of_other_seeds_merge_into_seed_rows_with_their_spread():
                              _seed_run({"DPI-Net config": 2.0, "nothing moves": 5.0}, 0)], ["x", "y"])
     assert set(plain["runs"]["push/b"]["eval"]["predictors"]) == {"ours", "DPI-Net config", "nothing moves"}
     assert a.seed_lines(plain["runs"]["push/b"]) == []
+
+
+def _curve(values: list[float], steps=(300, 600)) -> list[dict]:
+    """A learning curve whose every column has value v at its step."""
+    a = load_bench_script("acceptance")
+    stat = {"ci95": 0.1, "n": 4, "nonfinite": 0, "applicable": 4}
+    return [{"epoch": i, "steps": s, "model": {k: dict(stat, mean=v) for k, _ in a.COLUMNS}}
+            for i, (s, v) in enumerate(zip(steps, values))]
+
+
+def test_learning_curves_merge_by_seed_with_their_seed_mean_and_the_baseline_rule():
+    """Curves of "ours" at seeds 0 and 1 (6 then 3; 2 then 1) against a baseline at 4: merged they are
+    named by seed, their seed mean is 4 then 2 at the steps both have, and a step is bold only
+    where it is strictly below the best baseline (4.0 ties, not bold; 2.0 bold)."""
+    a = load_bench_script("acceptance")
+    runs = []
+    for seed, values in ((0, [6.0, 3.0]), (1, [2.0, 1.0])):
+        r = _seed_run({"ours": values[-1], "nothing moves": 4.0}, seed)
+        r["runs"]["push/b"]["eval"]["curve"] = {"ours": _curve(values)}
+        runs.append(r)
+    m = a.merge_results(runs, ["s0", "s1"])
+    curves = m["runs"]["push/b"]["eval"]["curve"]
+    assert set(curves) == {"ours [seed 0]", "ours [seed 1]"}
+    mean = a.curve_mean(curves, a.seed_groups(curves)["ours"])
+    assert [p["steps"] for p in mean] == [300, 600]
+    assert mean[0]["one_step_mse"] == 4.0 and mean[1]["rollout10_emd"] == 2.0
+    text = "\n".join(a.curve_lines(m["runs"]["push/b"]))
+    assert "Learning curve of ours [seed 0]" in text and "Learning curve of ours, mean over seeds 0, 1" in text
+    assert "| 300 | 6.00e+00 |" in text and "| 600 | **3.00e+00** |" in text
+    assert "| 300 | 4.00e+00 |" in text and "| 600 | **2.00e+00** |" in text  # the seed mean: a tie is no win
+    assert "| best baseline | 4.00e+00 (nothing moves) |" in text
+    # steps one seed lacks are left out of the mean; a run without curves has no curve lines
+    curves["ours [seed 1]"] = _curve([2.0], steps=(300,))
+    assert [p["steps"] for p in a.curve_mean(curves, a.seed_groups(curves)["ours"])] == [300]
+    assert a.curve_lines(_seed_run({"ours": 1.0, "nothing moves": 4.0}, 0)["runs"]["push/b"]) == []

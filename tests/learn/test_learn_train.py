@@ -198,3 +198,32 @@ def test_evaluate_cli_writes_tables(tmp_path, capsys):
     rc = cli.main(["evaluate", "--checkpoint", str(res.best_checkpoint), "--data", str(tmp_path / "data"),
                    "--out", str(tmp_path / "afile")])
     assert rc == 1 and "is a file" in capsys.readouterr().err and (tmp_path / "afile").read_text() == "x"
+
+
+def test_kept_epoch_checkpoints_are_each_epochs_weights(tmp_path):
+    """keep_epoch_checkpoints: one model-only checkpoint per epoch, the last one the weights of
+    last.pt (bitwise: the same tensors written twice); off, none is written; it may change on a
+    resume (an output option), and RunPaths.clear removes the kept ones with the run."""
+    from crosshand.learn.train.run_dir import RunPaths
+
+    eps = pushing_episodes(12, seed=1, embodiment="ball", spec=SPEC)
+    res = train(_cfg(tmp_path / "a", epochs=3, steps=2, final_eval=False, keep_epoch_checkpoints=True),
+                episodes_by_source=[eps])
+    paths = RunPaths(tmp_path / "a")
+    kept = paths.epoch_checkpoints()
+    assert [e for e, _ in kept] == [0, 1, 2] and kept[0][1].name == "epoch_000.pt"
+    last = read_checkpoint(res.last_checkpoint)["state_dict"]
+    final = read_checkpoint(kept[-1][1])["state_dict"]
+    first = read_checkpoint(kept[0][1])["state_dict"]
+    assert all(torch.equal(last[k], final[k]) for k in last)
+    assert any(not torch.equal(last[k], first[k]) for k in last if last[k].is_floating_point())
+    assert read_checkpoint(kept[0][1]).get("training_state") is None  # model only: no resume point
+    load_world_model(kept[1][1])  # an evaluable model
+    # off: nothing kept; switched on for a resume: the epochs run after it are kept
+    train(_cfg(tmp_path / "b", epochs=2, steps=2, final_eval=False), episodes_by_source=[eps])
+    assert RunPaths(tmp_path / "b").epoch_checkpoints() == []
+    train(_cfg(tmp_path / "b", epochs=3, steps=2, final_eval=False, keep_epoch_checkpoints=True),
+          episodes_by_source=[eps])
+    assert [e for e, _ in RunPaths(tmp_path / "b").epoch_checkpoints()] == [2]
+    paths.clear()
+    assert paths.epoch_checkpoints() == [] and not paths.last.exists()
