@@ -50,8 +50,10 @@ class AttributeConfig:
     numerical: bool = True          # test the numerical pseudo-effects (substeps, grid)
     numerical_grid: bool = False    # ... the grid one too (a second compiled engine, 16x a replay's work)
     candidates: list[str] | None = None  # restrict the library to these (None: every missing effect)
-    unexplained_excess: float = 2.0  # top cell excess over the resting excess above which a residual counts as structured
-    unexplained_contrast: float = 1.5  # ... and this many times the median cell
+    unexplained_coherent: float = 0.25  # coherent part's mean square [floor^2] after the hand acts, over its value
+                                        # at rest, above which a residual counts as structured (structured())
+    unexplained_z: float = 4.0      # ... and its sign-flip z at least this (diagnose.structure)
+    unexplained_contrast: float = 1.5  # flagged cells: this many times the median cell's excess
     gates: stats.GateConfig = field(default_factory=stats.GateConfig)
 
 
@@ -522,21 +524,29 @@ def resting_excess(loc: dict[str, Any]) -> float:
 
 
 def structured(loc: dict[str, Any], cfg: AttributeConfig) -> bool:
-    """A residual is structured when its top cell stands out both from the other cells (contrast x
-    their median) and from the error the replay leaves before the hand touches (unexplained_excess
-    x the resting excess): the noise floor from static frames does not hold settling, the fill's
-    error or a sensor that is not white, so a floor-relative threshold alone would call a strong
-    missing effect noise, or noise an effect."""
-    top = loc.get("top")
-    if not top:
+    """A residual is structured when, after the hand acts, the part of it that neighbouring points
+    share (diagnose.structure: the residual's coherent mean square, the noise dropped out) is
+    significant against independent noise (sign-flip z >= unexplained_z) and rises over its value
+    before the hand acts by at least unexplained_coherent floor^2 (0.25: a coherent part of half
+    the noise floor's RMS, a quarter of the loss of a model at the floor, five times what the
+    held-out gate's 5% asks of an effect).
+
+    Why not the old rule (the top cell's excess >= 1.5 x the median cell's and >= 2 x the resting
+    excess): an effect that moves the whole object alike raises every cell (the benchmark's
+    out-of-library swelling, base refitted: the flagged cell 2.79 floors against a median of 2.08,
+    a contrast of 1.34), and white noise of a floor estimated too low passes any excess test. On
+    the benchmark's datasets: swelling's coherent part 2.64 floor^2 after the hand acts (0.05 at
+    rest, z 55), the null dataset's 0.029 (0.015 at rest; z 6.4: significant, a fill's trace, but
+    a tenth of the threshold).
+
+    The rise over rest, not the level: a sensor whose noise is not white, or the fill of the first
+    frame, leaves a coherent part before the hand acts as after."""
+    st = loc.get("structure")
+    if not loc.get("top") or not st:
         return False
-    cells = [v["excess"] for k, v in loc["table"].items() if v["excess"] is not None and v["n"] >= 30
-             and not k.endswith("|approach")]
-    med = float(np.median(cells)) if cells else 0.0
-    # an effect that acts at rest (a tilt, an adhesion) raises the resting error too: then the
-    # floor-relative test alone decides
-    return bool(top["excess"] >= cfg.unexplained_contrast * med
-                and top["excess"] >= cfg.unexplained_excess * min(resting_excess(loc), 1.0))
+    acting, rest = st["acting"], st["rest"]
+    rise = acting["coherent_ms"] - max(rest["coherent_ms"], 0.0)
+    return bool(acting["z"] >= cfg.unexplained_z and rise >= cfg.unexplained_coherent)
 
 
 def _one_sided_note(entry: dict[str, Any], c: lib.Candidate) -> str:
@@ -573,9 +583,12 @@ def _answer(accepted: list, loc: dict[str, Any], cfg: AttributeConfig, numerical
     top = loc.get("top")
     if top and not accepted and structured(loc, cfg):
         ref = resting_excess(loc)
+        st = loc["structure"]
         parts.append(f"unexplained residual, {top['region']}, during {top['phase']}, {top['direction']} "
                      f"(excess {top['excess']:.1f}x the noise floor, {top['excess'] / ref:.1f}x the model's error "
-                     f"before the hand touches; no library effect passes the gates)")
+                     f"before the hand touches; a coherent part of {np.sqrt(max(st['acting']['coherent_ms'], 0)):.2f} "
+                     f"floors RMS after the hand acts, {np.sqrt(max(st['rest']['coherent_ms'], 0)):.2f} before; "
+                     f"no library effect passes the gates)")
     if not parts:
         parts.append("no confident answer: no effect passes the gates and the residual is not structured")
     return "; ".join(parts)

@@ -12,6 +12,10 @@ Temporal signatures: the growth exponent p of the excess error over the free rol
 sqrt(rms^2 - floor^2) ~ a (t - t0)^p after the last static frame (p ~ 2 suggests a force such as
 gravity, p ~ 1 a velocity effect such as damping), and the correlation of the per-frame error with
 the hand speed at lags -L..L frames (a peak off zero suggests a latency).
+
+Structure (diagnose.structure): the coherent part of the residual (the mean square that
+neighbouring points share, noise dropped out) and its sign-flip z, pooled over the frames before
+the hand acts ("rest") and after ("acting"), in noise floors squared.
 """
 from __future__ import annotations
 
@@ -19,6 +23,9 @@ from dataclasses import dataclass
 from typing import Any, Iterable, Sequence
 
 import numpy as np
+
+from crosshand.diagnose.structure import Coherence, frame_coherence
+from crosshand.diagnose.structure import pooled as pooled_coherence
 
 REGIONS = ("near hand", "near floor", "free surface", "interior")
 PHASES = ("approach", "load", "hold", "release", "relax")
@@ -81,6 +88,7 @@ def localise(comparison: Any, floor_z: float = 0.0, cfg: LocaliseConfig | None =
     by_dist: list[tuple[np.ndarray, np.ndarray]] = []
     horizon = []
     growth, lags = [], []
+    coherence: dict[str, list[Coherence]] = {"rest": [], "acting": []}
     for e in comparison.episodes:
         cen = np.stack([f.points.mean(axis=0) for f in e.frames])
         ph = phases(e.hand_particles, e.hand_gap, cen, cfg)
@@ -95,6 +103,9 @@ def localise(comparison: Any, floor_z: float = 0.0, cfg: LocaliseConfig | None =
                     cells.setdefault((r, p), []).append(h[sel])
                     signed.setdefault((r, p), []).append(f.residual[sel])
             by_dist.append((f.hand_distance, h))
+            # the coherent part, in noise floors: before the hand acts (what the replay leaves at
+            # rest) and after
+            coherence["rest" if ph[t] == "approach" else "acting"].append(frame_coherence(f.points, h / s))
         horizon.append(e.rms / s)
         growth.append(growth_exponent(e.rms, s, first_moving(ph)))
         lags.append(lagged_correlation(e.rms, e.hand_speed, cfg.max_lag))
@@ -128,7 +139,7 @@ def localise(comparison: Any, floor_z: float = 0.0, cfg: LocaliseConfig | None =
             "growth_exponent": float(np.nanmedian(growth)) if np.isfinite(growth).any() else None,
             "lag_correlation": {int(k): float(v) for k, v in zip(range(-cfg.max_lag, cfg.max_lag + 1), lag_mean)},
             "peak_lag_frames": int(np.nanargmax(np.abs(lag_mean)) - cfg.max_lag) if np.isfinite(lag_mean).any() else 0,
-            "top": top}
+            "top": top, "structure": {k: pooled_coherence(v).to_json() for k, v in coherence.items()}}
 
 
 def pooled_excess(cells: Iterable[dict[str, Any]]) -> float:
