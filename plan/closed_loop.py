@@ -52,6 +52,10 @@ class PlanRunConfig:
     hold_reference: str = "still"      # still: the dynamics' own prediction of holding the hand still
                                        # (a model's bias is in both sides); observed: the observed object's cost
     hold_margin: float = 0.0           # m of cost a plan must be predicted to gain over the reference
+    hold_margin_adaptive: bool = False  # raise the margin to the mean error of the gains predicted for the
+                                        # steps executed so far in this run (how far the dynamics have
+                                        # proven wrong about what an action gains); one extra prediction
+                                        # per replan (two when execute < action.horizon)
     out: str = "runs/plan"
     gif: bool = True
 
@@ -62,6 +66,8 @@ class PlanRunConfig:
             raise ConfigError(f"hold_reference {self.hold_reference!r}: choose one of {', '.join(HOLD_REFERENCES)}")
         if not np.isfinite(self.hold_margin) or self.hold_margin < 0:
             raise ConfigError(f"hold_margin must be a finite cost >= 0, got {self.hold_margin}")
+        if self.hold_margin_adaptive and not self.hold_if_worse:
+            raise ConfigError("hold_margin_adaptive needs hold_if_worse: true (it sets the margin of the hold rule)")
         if self.cost not in COSTS:
             raise ConfigError(f"cost {self.cost!r}: choose one of {', '.join(COSTS)}")
         if self.replans < 1 or not 1 <= self.execute <= self.action.horizon or self.sim_batch < 1:
@@ -75,6 +81,21 @@ def should_hold(plan_cost: float, reference_cost: float, margin: float = 0.0) ->
     """Execute nothing unless the best plan is predicted to beat the reference by more than margin
     (a NaN on either side holds: nothing is known to help)."""
     return not plan_cost < reference_cost - margin
+
+
+def gain_error(reference_predicted: float, after_predicted: float, before_observed: float,
+               after_observed: float) -> float:
+    """How wrong the dynamics were about what an executed action gains: the predicted gain (the
+    reference's predicted cost less the executed motion's) against the realised one (the observed
+    cost before less after; holding still is taken to leave the object as observed, true of an
+    object at rest). A bias shared by both predictions cancels, as in the hold rule itself."""
+    return abs((reference_predicted - after_predicted) - (before_observed - after_observed))
+
+
+def adaptive_margin(base: float, gain_errors: list[float]) -> float:
+    """The hold margin of the next replan: at least `base`, at least the mean gain error so far."""
+    finite = [e for e in gain_errors if np.isfinite(e)]
+    return max(base, float(np.mean(finite))) if finite else base
 
 
 def score(obj: np.ndarray, target: Any) -> dict[str, float]:
@@ -119,8 +140,6 @@ def run(cfg: PlanRunConfig, progress: bool = True, dynamics: Any = None,
     env: an env built by `build_env(cfg)` to run in (reset to cfg.seed here; the caller closes it),
     so a series of runs on one hand pays for building it once (bench/table1.py); None: built and
     closed here. Likewise `dynamics` (e.g. one SimulatorDynamics per hand)."""
-    import torch
-
     from crosshand.core.config import save_config
     from crosshand.core.progress import progress_bar
     from crosshand.plan.dynamics import PlanState
@@ -142,6 +161,7 @@ def run(cfg: PlanRunConfig, progress: bool = True, dynamics: Any = None,
     objs = [np.asarray(obs.object_particles[0], np.float64)]
     recent = [objs[0]]  # observed object frames, oldest first: the history of models that use it
     steps = [{"step": 0, **score(objs[0], target)}]
+    gain_errors: list[float] = []  # per executed replan (hold_margin_adaptive)
     bar = progress_bar() if progress else None
     if bar is not None:
         bar.start()
@@ -157,17 +177,22 @@ def run(cfg: PlanRunConfig, progress: bool = True, dynamics: Any = None,
                     bar.update(task, advance=1, description=f"replan {k + 1}/{cfg.replans} best {best * 1e3:.2f}e-3")
 
             plan = mpc.replan(state, executed=cfg.execute, on_iteration=tick)
-            now = float(mpc.cost(torch.as_tensor(state.object_particles[None], dtype=torch.float32), target)[0])
+            now = _cost_of(mpc, state.object_particles)
             still = mpc.predict_still(state) if cfg.hold_if_worse and cfg.hold_reference == "still" else None
-            held = cfg.hold_if_worse and should_hold(plan.task_cost, now if still is None else still, cfg.hold_margin)
+            margin = adaptive_margin(cfg.hold_margin, gain_errors) if cfg.hold_margin_adaptive else cfg.hold_margin
+            held = cfg.hold_if_worse and should_hold(plan.task_cost, now if still is None else still, margin)
             q, w = plan.actions(cfg.execute)
             for t in range(0 if held else len(q)):
                 obs = env.step(Action(q[t][None], w[t][None]))
                 recent = (recent + [np.asarray(obs.object_particles[0], np.float64)])[-HISTORY_FRAMES - 1:]
             objs.append(np.asarray(obs.object_particles[0], np.float64))
+            gain = None
+            if cfg.hold_margin_adaptive and not held:
+                gain = _executed_gain(cfg, mpc, state, plan, now, still, _cost_of(mpc, objs[-1]))
+                gain_errors.append(gain["error"])
             row = {"step": k + 1, **score(objs[-1], target), "predicted_cost": plan.task_cost, "predicted_cost_with_penalties": plan.cost,
                    "cost_before": now, "predicted_cost_still": still,
-                   "held": held,
+                   "held": held, "hold_margin": margin, "executed_gain": gain,
                    "plan": [{"name": n, "params": p} for n, p in plan.primitives],
                    "executed": cfg.execute, "replan_s": plan.seconds, "evaluations": plan.evaluations}
             steps.append(row)
@@ -187,6 +212,29 @@ def run(cfg: PlanRunConfig, progress: bool = True, dynamics: Any = None,
     if own_env:
         env.close()
     return metrics
+
+
+def _cost_of(mpc: Any, obj: np.ndarray) -> float:
+    """The planning cost of an observed object (the units the hold rule compares)."""
+    import torch
+
+    return float(mpc.cost(torch.as_tensor(np.asarray(obj)[None], dtype=torch.float32), mpc.target)[0])
+
+
+def _executed_gain(cfg: PlanRunConfig, mpc: Any, state: Any, plan: Any, before: float, still: Optional[float],
+                   after: float) -> dict[str, float]:
+    """Predicted and realised gain of the executed part of a plan, and the error between them. The
+    plan's predicted cost is its whole horizon's: when only a prefix ran, that prefix (and, for the
+    still reference, holding still as long) is predicted once more from the same state."""
+    n = cfg.execute
+    whole = n == cfg.action.horizon
+    after_pred = plan.task_cost if whole else mpc.predict_cost(state, plan.motion.prefix(n))  # particles kept
+    if still is None:  # the observed reference
+        reference = before
+    else:
+        reference = still if whole else mpc.predict_still(state, n)
+    return {"predicted": reference - after_pred, "realised": before - after,
+            "error": gain_error(reference, after_pred, before, after)}
 
 
 def _write_json(path: Path, data: dict) -> None:

@@ -80,6 +80,16 @@ class HandMotion:
             out.append((name, {k: float(v) for k, v in zip(PRIMITIVE_PARAMS[name], self.params[s, h])}))
         return out
 
+    def prefix(self, n_primitives: int) -> "HandMotion":
+        """The first n plan steps of every sample (what a replan executes before the next one)."""
+        n = int(n_primitives)
+        if not 1 <= n <= self.choice.shape[1]:
+            raise ValueError(f"HandMotion.prefix: 1 <= n <= {self.choice.shape[1]} plan steps, got {n}")
+        T1 = n * self.steps_per_primitive + 1
+        hp = None if self.hand_particles is None else self.hand_particles[:, :T1]
+        return HandMotion(self.q[:, :T1], self.wrist[:, :T1], self.choice[:, :n], self.params[:, :n], self.names,
+                          self.steps_per_primitive, hp)
+
     def select(self, idx: Sequence[int] | np.ndarray) -> "HandMotion":
         idx = np.asarray(idx)
         hp = None if self.hand_particles is None else self.hand_particles[idx]

@@ -63,13 +63,22 @@ class MPC:
             c = c + p(motion).to(torch.float64).cpu()
         return c.numpy(), pred, motion
 
-    def predict_still(self, state: PlanState) -> float:
-        """The predicted cost (penalties aside) of holding the hand still for a plan's length: what
-        the dynamics expect without any action, the fair reference for "does the best plan help?"
-        (a model's bias toward or away from the target is in both predictions)."""
-        motion = self.space.particles(self.space.still(state.qpos, state.wrist))
-        pred = self.dynamics(state, motion)
+    def predict_cost(self, state: PlanState, motion: HandMotion) -> float:
+        """The predicted cost (penalties aside) of the first sample of `motion` (hand particles filled)."""
+        pred = self.dynamics(state, motion.select([0]))
         return float(self.cost(pred[:1], self.target).to(torch.float64).cpu()[0])
+
+    def still_motion(self, state: PlanState, n_primitives: Optional[int] = None) -> HandMotion:
+        """The hand held still for n plan steps (None: a whole plan), FK particles filled."""
+        motion = self.space.still(state.qpos, state.wrist)
+        motion = motion if n_primitives is None else motion.prefix(n_primitives)
+        return self.space.particles(motion)
+
+    def predict_still(self, state: PlanState, n_primitives: Optional[int] = None) -> float:
+        """The predicted cost (penalties aside) of holding the hand still for a plan's length (or n
+        plan steps): what the dynamics expect without any action, the fair reference for "does the
+        best plan help?" (a model's bias toward or away from the target is in both predictions)."""
+        return self.predict_cost(state, self.still_motion(state, n_primitives))
 
     def replan(self, state: PlanState, executed: int = 1,
                on_iteration: Optional[Callable[[int, float], None]] = None) -> Plan:

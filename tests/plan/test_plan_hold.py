@@ -72,3 +72,93 @@ def test_bad_hold_settings_are_config_errors():
         load_config(PlanRunConfig, "configs/plan/tiny.yaml", ["hold_reference=model"])
     with pytest.raises(ConfigError, match="hold_margin"):
         load_config(PlanRunConfig, "configs/plan/tiny.yaml", ["hold_margin=-0.001"])
+
+
+def test_gain_error_cancels_a_shared_bias_and_sees_a_wrong_gain():
+    from crosshand.plan.closed_loop import gain_error
+
+    # the dynamics predict 2 mm too high on both sides and the right gain of 1 mm: no error
+    assert gain_error(0.012, 0.011, 0.010, 0.009) == pytest.approx(0.0, abs=1e-15)
+    # a predicted gain of 1 mm where the action lost 2 mm: wrong by 3 mm
+    assert gain_error(0.010, 0.009, 0.010, 0.012) == pytest.approx(0.003, abs=1e-15)
+
+
+def test_adaptive_margin_is_the_mean_gain_error_above_the_floor():
+    from crosshand.plan.closed_loop import adaptive_margin
+
+    assert adaptive_margin(0.001, []) == 0.001                     # nothing executed yet: the floor
+    assert adaptive_margin(0.001, [0.002, 0.004]) == pytest.approx(0.003, abs=1e-15)
+    assert adaptive_margin(0.005, [0.002, 0.004]) == 0.005         # never below the configured margin
+    assert adaptive_margin(0.0, [float("nan"), 0.002]) == pytest.approx(0.002, abs=1e-15)
+
+
+def test_prefix_keeps_the_first_plan_steps_exactly():
+    hand = get_hand("ability")
+    space = ActionSpace(hand, "plasticine", ActionSpaceConfig(horizon=3, steps=4, return_steps=1))
+    rng = np.random.default_rng(1)
+    choice, u = space.uniform(5, rng)
+    full = space.particles(space.motion(choice, u, hand.rest_q, np.array([0, 0, 0.1, 1.0, 0, 0, 0])))
+    part = full.prefix(2)
+    assert part.n_steps == 2 * full.steps_per_primitive and part.choice.shape == (5, 2)
+    np.testing.assert_array_equal(part.q, full.q[:, :11])
+    # a slice of the same tensor: the prefix's displacement field is the full one's first steps
+    assert torch.equal(part.displacements(), full.displacements()[:, :10])
+    for bad in (0, 4):
+        with pytest.raises(ValueError, match="prefix"):
+            full.prefix(bad)
+
+
+class _OverpromisingDynamics:
+    """Promises that any motion of the hand moves the box by the shift that took it from where it
+    started onto the target (a fixed vector: the model learnt one push), and that holding still
+    leaves it where it is: a model that promises far more than a push delivers."""
+
+    def __init__(self, target, start: np.ndarray):
+        self.shift = torch.zeros(3)
+        self.shift[:2] = torch.as_tensor(target.centroid_xy() - np.asarray(start)[:, :2].mean(0), dtype=torch.float32)
+
+    def __call__(self, state: PlanState, motion) -> torch.Tensor:
+        obj = torch.as_tensor(state.object_particles, dtype=torch.float32)
+        moved = motion.displacements().abs().flatten(1).amax(1) > 0                 # [S]
+        pred = obj.expand(motion.samples, -1, -1).clone()
+        pred[moved] += self.shift
+        return pred
+
+
+@pytest.mark.parametrize("adaptive", [False, True])
+def test_an_overpromising_model_is_trusted_once_with_the_adaptive_margin(ti_backend, tmp_path, adaptive):
+    """Its first push falls short of the promise, so the gain error is the promise less what the
+    push delivered; the next promise is the distance left less the distance the box already moved
+    (the fixed shift now overshoots by that much): below the error whenever the push moved the box,
+    so the adaptive margin holds. Without it the model pushes on every replan."""
+    from crosshand.plan.closed_loop import build_env, run
+    from crosshand.plan.targets import make_target
+
+    cfg = load_config(PlanRunConfig, "configs/plan/push_tiny.yaml",
+                      [f"out={tmp_path}", "planner.samples=4", "planner.iterations=1", "replans=2", "gif=false",
+                       f"hold_margin_adaptive={str(adaptive).lower()}"])
+    env = build_env(cfg)
+    try:
+        start = np.asarray(env.reset(cfg.seed).object_particles[0], np.float64)
+        liar = _OverpromisingDynamics(make_target(cfg.target, env.box_points), start)
+        m = run(cfg, progress=False, dynamics=liar, env=env)
+    finally:
+        env.close()
+    first, second = m["steps"][1], m["steps"][2]
+    assert not first["held"]
+    if not adaptive:
+        assert not second["held"] and first["executed_gain"] is None and second["hold_margin"] == 0.0
+        return
+    g = first["executed_gain"]
+    # horizon = execute: the predicted gain is the still prediction's cost less the plan's
+    assert g["predicted"] == pytest.approx(first["predicted_cost_still"] - first["predicted_cost"], abs=1e-12)
+    assert g["realised"] == pytest.approx(first["cost_before"] - second["cost_before"], abs=1e-7)  # float32 costs
+    assert g["error"] == pytest.approx(abs(g["predicted"] - g["realised"]), abs=1e-12)
+    assert second["hold_margin"] == pytest.approx(g["error"], abs=1e-12)
+    assert abs(g["realised"]) > 1e-3, "the first push should change the box's distance to the target (else the promise does not shrink)"
+    assert second["held"]
+
+
+def test_adaptive_margin_needs_the_hold_rule():
+    with pytest.raises(ConfigError, match="hold_margin_adaptive"):
+        load_config(PlanRunConfig, "configs/plan/tiny.yaml", ["hold_margin_adaptive=true", "hold_if_worse=false"])
