@@ -1,6 +1,7 @@
 """The deploy command's typed config (`configs/real/<preset>.yaml` + dotted overrides)."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -67,8 +68,19 @@ class PlannerConfig:
     execute: int = 1              # primitives of each plan executed before replanning
     action_space: ActionSpaceConfig = field(default_factory=lambda: ActionSpaceConfig(horizon=1, steps=4))
     search: CEMConfig = field(default_factory=lambda: CEMConfig(samples=8, iterations=2))
+    hold_if_worse: bool = True    # send nothing when the best plan is not predicted to beat the reference by
+                                  # hold_margin: a robot that moves only to make things worse should stay
+    hold_reference: str = "still"  # still: the dynamics' own prediction of holding the hand still for the
+                                   # plan's length (a model's bias is on both sides); observed: the perceived object
+    hold_margin: float = 0.0      # m of cost a plan must be predicted to gain
 
     def validate(self, backend: str) -> None:
+        from crosshand.plan.closed_loop import HOLD_REFERENCES
+
+        if self.hold_reference not in HOLD_REFERENCES:
+            raise ConfigError(f"planner.hold_reference {self.hold_reference!r}: choose one of {', '.join(HOLD_REFERENCES)}")
+        if not math.isfinite(self.hold_margin) or self.hold_margin < 0:
+            raise ConfigError(f"planner.hold_margin must be a finite cost >= 0, got {self.hold_margin}")
         if self.dynamics not in DYNAMICS:
             raise ConfigError(f"planner.dynamics {self.dynamics!r}: choose one of {', '.join(DYNAMICS)}")
         if self.dynamics == "simulator" and backend != "sim":

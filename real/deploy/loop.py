@@ -135,6 +135,23 @@ def _planner(cfg: DeployConfig, devices: Devices, target: np.ndarray):
     return MPC(dynamics, cost, sampler, space, target, penalties=penalties)
 
 
+def _hold(cfg: DeployConfig, mpc: Any, state: Any, plan: Any, observed: np.ndarray) -> tuple[Optional[float], bool]:
+    """The planner's hold rule (crosshand.plan.closed_loop.should_hold): (the reference cost, whether to
+    send nothing). The reference: the same dynamics' prediction of holding still for the plan's
+    length, or the perceived object's cost."""
+    if not cfg.planner.hold_if_worse:
+        return None, False
+    from crosshand.plan.closed_loop import should_hold
+
+    if cfg.planner.hold_reference == "still":
+        reference = mpc.predict_still(state)
+    else:
+        import torch
+
+        reference = float(mpc.cost(torch.as_tensor(np.asarray(observed)[None], dtype=torch.float32), mpc.target)[0])
+    return reference, should_hold(plan.task_cost, reference, cfg.planner.hold_margin)
+
+
 def _render(path: Path, perceived: np.ndarray, target: np.ndarray, title: str) -> None:
     import matplotlib
 
@@ -206,6 +223,7 @@ def run_deploy(cfg: DeployConfig, out: Path, log: Callable[[str], None] = print,
     capture = Capture(rig=rig, embodiment=hand.uid, task=cfg.task,
                       params={"deploy": {"backend": cfg.backend, "dynamics": cfg.planner.dynamics}})
     objects: list[np.ndarray] = []
+    estimates: list = []  # the latest ObjectEstimate (perception's memory)
     chamfers: list[float] = []
     truths: list[np.ndarray] = []
     replans: list[dict] = []
@@ -219,8 +237,10 @@ def run_deploy(cfg: DeployConfig, out: Path, log: Callable[[str], None] = print,
         t0 = time.perf_counter()
         s = safe.read_state()
         depths = [c.read_depth() for c in devices.cameras]
+        # the previous estimate: what the hand hides from every camera now is carried from it
         est = perceive_object(depths, cams, cfg.perception, rig.workspace_lo, rig.workspace_hi,
-                              hand_mesh=hand_mesh.posed(s.qpos, s.wrist_pose))
+                              hand_mesh=hand_mesh.posed(s.qpos, s.wrist_pose), previous=estimates[-1] if estimates else None)
+        estimates[-1:] = [est]
         safe.heartbeat("perception")
         if capture.frames and pending_action is not None:
             capture.frames[-1].action_qpos = pending_action.qpos
@@ -255,14 +275,21 @@ def run_deploy(cfg: DeployConfig, out: Path, log: Callable[[str], None] = print,
                     state = PlanState(object_particles=objects[-1], qpos=last.qpos if last else s.qpos,
                                       wrist=last.wrist if last else s.wrist_pose)
                 plan = mpc.replan(state, executed=cfg.planner.execute)
+                reference, held = _hold(cfg, mpc, state, plan, objects[-1])
                 timing["plan_s"] += time.perf_counter() - t0
                 qs, ws = plan.actions(cfg.planner.execute)
                 replan_frames.append(len(objects) - 1)
                 replans.append({"frame": len(objects) - 1, "primitives": plan.primitives[:cfg.planner.execute],
-                                "predicted_cost": plan.cost, "seconds": plan.seconds, "evaluations": plan.evaluations})
+                                "predicted_cost": plan.cost, "predicted_task_cost": plan.task_cost,
+                                "reference_cost": reference, "held": held,
+                                "seconds": plan.seconds, "evaluations": plan.evaluations})
                 log(f"replan {k + 1}/{cfg.steps}: {plan.primitives[0][0]} "
                     f"{ {n: round(v, 4) for n, v in plan.primitives[0][1].items()} } predicted cost "
-                    f"{plan.cost * 1e3:.2f} mm ({plan.seconds:.1f} s)")
+                    f"{plan.cost * 1e3:.2f} mm ({plan.seconds:.1f} s)"
+                    + (f"; held: not predicted to beat {cfg.planner.hold_reference} ({reference * 1e3:.2f} mm)"
+                       if held else ""))
+                if held:  # the robot stays; the next replan starts from the same perceived object
+                    continue
                 t1 = time.perf_counter()
                 # while the robot moves, commands and perception must keep coming (the watchdog);
                 # while it plans, it holds still and neither is watched
@@ -296,6 +323,7 @@ def run_deploy(cfg: DeployConfig, out: Path, log: Callable[[str], None] = print,
         "chamfer_m": chamfers, "initial_chamfer_m": chamfers[0] if chamfers else None,
         "final_chamfer_m": chamfers[-1] if chamfers else None, "replans": replans,
         "clamped_commands": int(sum(1 for n in safe.clamp_log if n)), "commands": len(safe.sent),
+        "held_replans": sum(1 for r in replans if r["held"]),
         "clamp_notes": sorted({note.split(" ")[0] + " " + note.split(" ")[1] for n in safe.clamp_log for note in n}),
         "dry_run": cfg.safety.dry_run, "seconds": {**timing, "total_s": time.perf_counter() - t_start},
     }

@@ -6,9 +6,11 @@
 Recipe: back-project every camera's depth into the world and fuse (cloud.fuse_depth) -> crop to
 the rig's workspace box (a robot hand's pixels cleared first, by its FK mesh) -> find the table by
 RANSAC and drop it and everything under it -> drop the returns near given hand points ->
-statistical outlier removal -> normals by PCA, oriented to the camera that saw each point -> the
-bottom face closed on the table inside the object's footprint -> Poisson surface (grid, or
-open3d's octree) -> dense surface samples above the table -> farthest point sampling to `count`.
+statistical outlier removal -> (given the previous frame's estimate) its points that no camera
+sees now carried over (memory.py) -> connected clusters -> normals by PCA, oriented to the camera
+that saw each point -> the bottom face closed on the table inside the object's footprint -> Poisson
+surface (grid, or open3d's octree) -> dense surface samples above the table -> farthest point
+sampling to `count`.
 """
 from __future__ import annotations
 
@@ -49,6 +51,10 @@ class ObjectPerceptionConfig:
     trim: float = 0.004                   # m: surface samples farther than this from the cloud are dropped
     min_points: int = 50                  # fewer object points than this after cleaning: an error
     seed: int = 0                         # RANSAC, sampling and the FPS start
+    memory: bool = True                   # given the previous frame's estimate, carry its points that no
+                                          # camera sees now (hidden behind the hand; memory.py)
+    memory_tolerance: float = 0.006       # m: a return within this of a remembered point's depth, or
+                                          # deeper, is evidence about it (two readings' noise; memory.py)
 
     def validate(self, where: str = "perception.object") -> None:
         if self.count < 1:
@@ -60,7 +66,7 @@ class ObjectPerceptionConfig:
         if self.method not in S.METHODS:
             raise ConfigError(f"{where}.method {self.method!r}: choose one of {', '.join(S.METHODS)}")
         for name in ("plane_threshold", "grid_spacing", "trim", "outlier_std", "cluster_radius", "hand_margin",
-                     "hand_tolerance"):
+                     "hand_tolerance", "memory_tolerance"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{where}.{name} must be > 0, got {getattr(self, name)}")
         if self.outlier_k < 2 or self.normal_k < 3 or self.plane_iterations < 1:
@@ -74,7 +80,9 @@ class ObjectPerceptionConfig:
 @dataclass
 class ObjectEstimate:
     points: np.ndarray                    # [count, 3] float32 world, m
-    cloud: np.ndarray                     # [n, 3] the cleaned measured object points (before reconstruction)
+    cloud: np.ndarray                     # [n, 3] the cleaned measured object points (before reconstruction),
+                                          # remembered ones included
+    cloud_camera: np.ndarray              # [n] int: the camera that measured each cloud point
     surface: np.ndarray                   # [m, 3] the dense surface samples FPS chose from
     table: C.Plane                        # the table plane found
     counts: dict[str, int] = field(default_factory=dict)  # points left after each stage
@@ -82,12 +90,14 @@ class ObjectEstimate:
 
 def perceive_object(depths: Sequence[np.ndarray], cameras: Sequence, cfg: ObjectPerceptionConfig,
                     workspace_lo: Sequence[float], workspace_hi: Sequence[float],
-                    hand_points: Optional[np.ndarray] = None, hand_mesh=None) -> ObjectEstimate:
+                    hand_points: Optional[np.ndarray] = None, hand_mesh=None,
+                    previous: Optional["ObjectEstimate"] = None) -> ObjectEstimate:
     """Depth images (one per camera, [H, W] m) -> ObjectEstimate. See the module doc.
     hand_mesh (vertices [V, 3] world, faces [F, 3]), a robot hand posed by FK: its pixels are
     cleared per camera (cloud.mask_hand_pixels). hand_points [M, 3] (e.g. an estimated human hand
     mesh's vertices and surface samples, spaced well under hand_margin): returns within hand_margin
-    of them are removed."""
+    of them are removed. previous: the estimate of the frame before (with cfg.memory: what no camera
+    sees now is carried from its cloud; memory.py)."""
     cfg.validate()
     rng = np.random.default_rng(cfg.seed)
     fused = C.fuse_depth(depths, cameras, workspace_lo, workspace_hi, hand_mesh, cfg.hand_tolerance)
@@ -104,6 +114,14 @@ def perceive_object(depths: Sequence[np.ndarray], cameras: Sequence, cfg: Object
     inl = C.statistical_outliers(pts, cfg.outlier_k, cfg.outlier_std)
     pts, cam = pts[inl], cam[inl]
     counts["inliers"] = len(pts)
+    if previous is not None and cfg.memory and len(previous.cloud):
+        from crosshand.real.perception.memory import carried
+
+        keep = carried(previous.cloud, depths, cameras, cfg.memory_tolerance, hand_mesh)
+        keep &= plane.signed_distance(previous.cloud) > cfg.plane_threshold  # above this frame's table
+        pts = np.concatenate([pts, previous.cloud[keep]])
+        cam = np.concatenate([cam, previous.cloud_camera[keep]])
+        counts["carried"] = int(keep.sum())
     main = C.main_clusters(pts, cfg.cluster_radius, cfg.cluster_min_fraction, cfg.cluster_min_points)
     pts, cam = pts[main], cam[main]
     counts["clustered"] = len(pts)
@@ -144,7 +162,7 @@ def perceive_object(depths: Sequence[np.ndarray], cameras: Sequence, cfg: Object
         surf = inner
     counts["surface"] = len(surf)
     idx = S.farthest_points(surf, cfg.count, start=int(rng.integers(len(surf))) if len(surf) else 0)
-    return ObjectEstimate(surf[idx].astype(np.float32), pts, surf, plane, counts)
+    return ObjectEstimate(surf[idx].astype(np.float32), pts, cam, surf, plane, counts)
 
 
 def _nn_distance(points: np.ndarray) -> np.ndarray:

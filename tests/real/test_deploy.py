@@ -65,9 +65,8 @@ def test_deploy_on_the_simulator_lowers_the_chamfer_to_an_easy_target(world, tmp
     # target by more than perception's scale (0.56-0.59 mm of ~8.9 measured on the tiny dough)
     assert truth[-1] < truth[0] - 2e-4, truth
     # perceived: lower than at the start by more than the scatter while the plan executes. Not
-    # asserted at the last frame alone: there the lifting palm is still beside the dough and the
-    # perceived cloud reads up to ~0.4 mm off the truth's change (measured: +0.09 mm perceived
-    # against -0.56 mm true), so one frame's reading says more about perception than the loop
+    # asserted at the last frame alone: there the lifting palm is still beside the dough, hiding
+    # part of it from cameras (perception's memory carries that part, but not how it moved)
     assert cd[2:].min() < cd[0] - max(scatter, 2e-4), cd
     assert summary["commands"] == 4 and summary["frames"] == 5
     # the run as a measured episode: schema-valid, one frame per control step, what was perceived
@@ -139,6 +138,30 @@ def test_dry_run_sends_nothing_to_the_simulated_robot(world, tmp_path):
     assert sum(line.startswith("dry run: would send") for line in lines) == 2
 
 
+def test_a_plan_not_predicted_to_help_is_not_sent(world, tmp_path):
+    """The planner's hold rule on the robot: with a margin no press can gain (1 m of Chamfer) the
+    replan is held against the simulator's own prediction of holding still, and nothing moves."""
+    cfg = _cfg("planner.hold_margin=1.0", "planner.search.samples=2", "renders=false",
+               "planner.action_space.steps=2", "planner.action_space.return_steps=0")
+    devices = _devices(cfg, world)
+    summary = run_deploy(cfg, tmp_path, log=lambda s: None, devices=devices)
+    assert summary["ended"] == "completed" and summary["held_replans"] == 1
+    assert devices.robot.commands_sent == 0 and summary["commands"] == 0 and summary["frames"] == 1
+    r = summary["replans"][0]
+    # holding still leaves the settled dough where it is: the oracle's prediction of it is close to
+    # the target's Chamfer of what the cameras saw (perception's offset from the particles: < 3 mm)
+    assert r["held"] and abs(r["reference_cost"] - summary["initial_chamfer_m"]) < 3e-3
+
+
+def test_bad_hold_settings_are_config_errors():
+    from crosshand.core.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="hold_reference"):
+        _cfg("planner.hold_reference=sometimes")
+    with pytest.raises(ConfigError, match="hold_margin"):
+        _cfg("planner.hold_margin=-0.001")
+
+
 def test_hardware_preset_is_valid_and_simulator_dynamics_are_refused_on_hardware():
     from crosshand.core.errors import ConfigError
 
@@ -182,8 +205,10 @@ def test_world_model_dynamics_plan_from_the_perceived_particles(world, tmp_path)
     model = ParticleWorldModel(WorldModelConfig(radius_object=0.012, radius_hand=0.015, max_neighbors=8,
                                                 n_clusters=2, hidden=16, pre_steps=1, cluster_steps=1, post_steps=1))
     ckpt = save_checkpoint(tmp_path / "tiny.pt", model)
+    # hold rule off: an untrained model predicts no press to help, and this test is about what it sends
     cfg = _cfg("planner.dynamics=checkpoint", f"planner.checkpoint={ckpt}", "planner.search.samples=4",
-               "renders=false", "planner.action_space.steps=2", "planner.action_space.return_steps=0")
+               "renders=false", "planner.action_space.steps=2", "planner.action_space.return_steps=0",
+               "planner.hold_if_worse=false")
     summary = run_deploy(cfg, tmp_path / "run", log=lambda s: None, devices=_devices(cfg, world))
     assert summary["ended"] == "completed" and summary["commands"] == 2
     assert summary["replans"][0]["evaluations"] == 4
