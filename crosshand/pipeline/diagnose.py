@@ -35,8 +35,26 @@ def hidden_truth(labels: Path) -> dict[str, float]:
     return {k: float(np.mean(v)) for k, v in draws.items()}
 
 
+def one_sided_bounds(accepted: list[dict[str, Any]]) -> dict[str, tuple[str, float]]:
+    """Parameter -> (">=" or "<=", its end) for each accepted parameter whose answer is one-sided
+    (the loss flat up to the end of its range: the value is a lower or an upper bound, and the point
+    fit only says where the range ended)."""
+    out: dict[str, tuple[str, float]] = {}
+    for a in accepted:
+        names, iv = list((a.get("parameters") or {}).keys()), a.get("interval") or []
+        for i, side in enumerate(a.get("one_sided") or []):
+            if side and i < len(names) and len(iv) == 2:
+                if side == "lower bound":
+                    out[names[i]] = (">=", float(np.ravel(iv[0])[i]))
+                elif side == "upper bound":
+                    out[names[i]] = ("<=", float(np.ravel(iv[1])[i]))
+    return out
+
+
 def score(accepted: list[dict[str, Any]], truth: dict[str, float]) -> tuple[bool | None, str]:
-    """Was the hidden effect named: an accepted candidate fits the hidden parameter itself."""
+    """Was the hidden effect named: an accepted candidate fits the hidden parameter itself. Its value
+    counts as recovered when a point answer lies within VALUE_TOLERANCE of the hidden mean, and a
+    one-sided answer (mu >= a) when the hidden mean lies inside it."""
     if not truth:
         return None, "no sealed labels found"
     named = {}
@@ -45,11 +63,25 @@ def score(accepted: list[dict[str, Any]], truth: dict[str, float]) -> tuple[bool
             named[k] = v
     hits = [k for k in truth if k in named]
     if hits:
-        parts = [f"{k}: fitted {named[k]:.4g}, hidden {truth[k]:.4g} (mean over episodes)" for k in hits]
-        off = {k: abs(named[k] - truth[k]) / abs(truth[k]) for k in hits if truth[k] != 0}
-        far = {k: e for k, e in off.items() if e > VALUE_TOLERANCE}
-        value = ("its value recovered within " f"{VALUE_TOLERANCE:.0%}" if not far else
-                 "its value NOT recovered (" + ", ".join(f"{k} {e:.0%} off" for k, e in far.items()) + ")")
+        bounded = one_sided_bounds(accepted)
+        parts, far = [], []
+        for k in hits:
+            if k in bounded:
+                rel, end = bounded[k]
+                inside = truth[k] >= end if rel == ">=" else truth[k] <= end
+                parts.append(f"{k}: {k} {rel} {end:.4g} (one-sided; the point fit {named[k]:.4g} is where its "
+                             f"range ended), hidden {truth[k]:.4g} (mean over episodes)")
+                if not inside:
+                    far.append(f"{k} hidden {truth[k]:.4g} outside {rel} {end:.4g}")
+            else:
+                parts.append(f"{k}: fitted {named[k]:.4g}, hidden {truth[k]:.4g} (mean over episodes)")
+                e = abs(named[k] - truth[k]) / abs(truth[k]) if truth[k] != 0 else 0.0
+                if e > VALUE_TOLERANCE:
+                    far.append(f"{k} {e:.0%} off")
+        n_bounded = len(bounded.keys() & set(hits))
+        how = ([f"within {VALUE_TOLERANCE:.0%}"] if n_bounded < len(hits) else []) + (
+            ["inside its one-sided interval"] if n_bounded else [])
+        value = f"its value recovered {' / '.join(how)}" if not far else "its value NOT recovered (" + ", ".join(far) + ")"
         return True, f"the hidden effect was named, {value}; " + "; ".join(parts)
     hidden = ", ".join(f"{k} = {v:.4g}" for k, v in truth.items())
     got = ", ".join(a["candidate"] for a in accepted) or "nothing"
@@ -58,12 +90,15 @@ def score(accepted: list[dict[str, Any]], truth: dict[str, float]) -> tuple[bool
 
 def interval_misses(accepted: list[dict[str, Any]], truth: dict[str, float]) -> list[str]:
     """'<param> hidden h, interval [lo, hi]' for each accepted one-parameter candidate whose hidden
-    value (mean over episodes) falls outside the interval the fit reports ([[lo], [hi]])."""
+    value (mean over episodes) falls outside the interval the fit reports ([[lo], [hi]]; a one-sided
+    answer's interval is open on the side where its range ended)."""
     out = []
     for a in accepted:
         names, iv = list((a.get("parameters") or {}).keys()), a.get("interval") or []
         if len(names) == 1 and names[0] in truth and len(iv) == 2 and all(np.size(b) == 1 for b in iv):
             lo, hi, h = float(np.ravel(iv[0])[0]), float(np.ravel(iv[1])[0]), truth[names[0]]
+            side = (a.get("one_sided") or [None])[0]
+            lo, hi = (-np.inf, hi) if side == "upper bound" else (lo, np.inf) if side == "lower bound" else (lo, hi)
             if not lo <= h <= hi:
                 out.append(f"{names[0]} hidden {h:.4g}, interval [{lo:.4g}, {hi:.4g}]")
     return out

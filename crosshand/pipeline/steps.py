@@ -71,6 +71,16 @@ def fingerprint(cfg: Any, sections: tuple[str, ...]) -> dict[str, Any]:
     return {k: d.get(k) for k in sections}
 
 
+def step_knobs(step: Step, cfg: Any) -> dict[str, Any]:
+    """Everything a step's outputs depend on: its config sections and, for a step that builds Taichi
+    kernels, whether they build fast (DemoConfig.fast_compile: the unoptimised kernels round
+    differently, so the outputs differ at float level)."""
+    knobs = fingerprint(cfg, step.sections)
+    if step.taichi:
+        knobs["fast_compile"] = step.key in getattr(cfg, "fast_compile", ())
+    return knobs
+
+
 def read_record(folder: Path) -> dict[str, Any] | None:
     """The step's record if the step is complete (record present, every output present), else None."""
     p = folder / RECORD
@@ -97,14 +107,15 @@ def run_step(step: Step, ctx: Context, force: bool = False, log: Callable[[str],
     """Run one step (or skip it when complete and made with the same knobs); returns its record.
     force: start it again from an empty folder (the runner forces every step after one that ran)."""
     folder = ctx.folder(step.key)
-    knobs = fingerprint(ctx.cfg, step.sections)
+    knobs = step_knobs(step, ctx.cfg)
     plain = json.loads(json.dumps(knobs, default=_plain))
     rec = read_record(folder)
     started = folder / STARTED
     made_with = rec.get("config") if rec is not None else (
         json.loads(started.read_text()) if started.is_file() else plain)
     if made_with != plain:
-        log(f"[{step.key}] {step.title}: made with other {', '.join(step.sections) or 'settings'} knobs, redoing it")
+        changed = [k for k in plain if k not in (made_with or {}) or made_with[k] != plain[k]] or list(plain)
+        log(f"[{step.key}] {step.title}: made with other {', '.join(changed) or 'settings'} knobs, redoing it")
         force = True
     if force and folder.exists():
         shutil.rmtree(folder)

@@ -110,6 +110,37 @@ def test_changed_knobs_redo_their_step_and_the_later_ones_only(tmp_path):
     assert calls == {"first": 2, "second": 3}
 
 
+def test_a_changed_kernel_build_mode_redoes_that_taichi_step_only(tmp_path):
+    """fast_compile changes a Taichi step's outputs at float level (unoptimised kernels round
+    differently): toggling it for a step redoes that step and those reading it; toggling it for
+    another step, or for a step that builds no kernels, redoes nothing."""
+    calls: dict[str, int] = {}
+
+    def make(key):
+        def run(ctx):
+            calls[key] = calls.get(key, 0) + 1
+            f = ctx.folder(key) / "out.txt"
+            f.write_text(key)
+            return StepResult(outputs={"out": ctx.rel(f)})
+        return run
+
+    # keyed as the real data step (fast_compile names real steps); the second builds no kernels
+    steps = [Step("1_data", "Data", make("1_data"), ("sim",), taichi=True),
+             Step("2_train", "Train", make("2_train"), ("train",), ("1_data",))]
+    cfg = _cfg(tmp_path)
+    assert "1_data" in cfg.fast_compile
+    run_demo(cfg, steps=steps, log=lambda s: None)
+    assert calls == {"1_data": 1, "2_train": 1}
+    cfg.fast_compile = ["3_plan"]             # the data step now builds optimised kernels
+    lines: list[str] = []
+    run_demo(cfg, steps=steps, log=lines.append)
+    assert calls == {"1_data": 2, "2_train": 2}
+    assert any("made with other fast_compile knobs" in x for x in lines), lines
+    cfg.fast_compile = []                     # only another step's mode changed
+    run_demo(cfg, steps=steps, log=lambda s: None)
+    assert calls == {"1_data": 2, "2_train": 2}
+
+
 def test_disk_and_dependency_errors_are_one_line(tmp_path):
     with pytest.raises(MissingRequirement) as e:
         check_disk(tmp_path / "not" / "yet", need_mb=1e12)

@@ -136,6 +136,36 @@ def test_diagnosis_is_scored_against_the_sealed_labels_only_by_the_hidden_key(tm
     assert diagnose.score([], {})[0] is None
 
 
+def test_a_one_sided_answer_is_scored_by_its_interval_not_its_point():
+    """A fit at its range's end with a flat loss there answers "mu >= a": the point value is where the
+    range ended, so the check is whether the hidden mean lies in [a, inf) (or (-inf, b] for an upper
+    bound), not whether the range's end happens to lie within 25 % of it."""
+    def lower(a):
+        return [{"candidate": "floor_friction", "parameters": {"floor.friction": 1.2},
+                 "interval": [[a], [1.2024]], "one_sided": ["lower bound"]}]
+
+    # hidden 2.0: the point 1.2 is 40 % off, but 2.0 >= 0.884: recovered
+    ok, text = diagnose.score(lower(0.884), {"floor.friction": 2.0})
+    assert ok is True and "recovered inside its one-sided interval" in text and "floor.friction >= 0.884" in text
+    assert diagnose.interval_misses(lower(0.884), {"floor.friction": 2.0}) == []   # open above
+    # hidden 1.0: the point is 20 % off (the old check passed it), but 1.0 < 1.1: NOT recovered
+    ok, text = diagnose.score(lower(1.1), {"floor.friction": 1.0})
+    assert ok is True and "NOT recovered (floor.friction hidden 1 outside >= 1.1)" in text
+    assert len(diagnose.interval_misses(lower(1.1), {"floor.friction": 1.0})) == 1
+    # an upper bound at the range's low end: mu <= 0.05, hidden 0.03 (the point 0.01 is 67 % off)
+    upper = [{"candidate": "damping", "parameters": {"damping.rate": 0.01}, "interval": [[0.0], [0.05]],
+              "one_sided": ["upper bound"]}]
+    ok, text = diagnose.score(upper, {"damping.rate": 0.03})
+    assert ok is True and "recovered inside its one-sided interval" in text and "damping.rate <= 0.05" in text
+    ok, text = diagnose.score(upper, {"damping.rate": 0.08})
+    assert "NOT recovered" in text
+    # a two-sided answer beside it is still judged by its point
+    both = lower(0.884) + [{"candidate": "hardening", "parameters": {"plasticine.hardening": 1.0e5},
+                            "interval": [[0.9e5], [1.1e5]], "one_sided": [None]}]
+    ok, text = diagnose.score(both, {"floor.friction": 2.0, "plasticine.hardening": 2.0e5})
+    assert "NOT recovered (plasticine.hardening 50% off)" in text
+
+
 def test_diagnosis_verdict_does_not_credit_a_base_refit_to_an_effect():
     none = diagnose.verdict(2.3e-3, 2.2e-3, [], "x")
     assert none.startswith("no effect accepted") and "falls" not in none
