@@ -90,6 +90,8 @@ def test_a_library_without_the_effect_accepts_nothing(dataset):
     att = _attribute(model, files, ["floor_friction", "hardening"])
     assert att.accepted == [], att.answer
     assert "missing effect" not in att.answer
+    # for this library the tilt is an out-of-library effect: a structured residual is left, and said
+    assert att.answer.startswith("unexplained residual"), (att.answer, att.localisation_after["structure"])
 
 
 @pytest.mark.slow  # a second dataset and diagnosis: minutes more on two shared cores
@@ -104,7 +106,11 @@ def test_rig_errors_made_by_the_observer_are_found_and_recovered(ti_backend, tmp
     model = load_model(MODEL)
     model.scenes = 8
     size = 0.004    # 5x the rig's depth noise
-    spec = G.DatasetSpec(f"{effect}_fast", 47, hidden=[(effect, 5.0)], families=["press", "push_slide"] * 2,
+    # three episodes per kind, as the tilt's dataset: with two, one held-out episode per kind leaves
+    # the gain's s.e. one degree of freedom and the gate asks t_{0.975,1} = 12.7 s.e.; measured
+    # there, the offset's held-out gain of 0.305 (s.e. 0.056) failed its gate of 0.710, a fit
+    # within 0.4 mm of the truth's horizontal offset. With three: gain 0.537, gate 0.249 (2 dof)
+    spec = G.DatasetSpec(f"{effect}_fast", 47, hidden=[(effect, 5.0)], families=["press", "push_slide"] * 3,
                          n_frames=8)
     G.write_dataset(model, spec, {(effect, 5.0): size}, tmp_path / "data", tmp_path / "labels",
                     G.RigConfig(), 0.02, G.BenchPrior())
@@ -116,8 +122,30 @@ def test_rig_errors_made_by_the_observer_are_found_and_recovered(ti_backend, tmp
     if effect == "extrinsic_offset":
         # the height of the cloud is not separable from the height of the object (its bottom is
         # never seen: a cloud displaced down fills a lower dough, one layer less or not), so only
-        # the horizontal offset is held to the truth; measured: 0.7 mm off a 2.2 mm horizontal
-        # offset (two Gauss-Newton iterations), direction within 20 degrees
+        # the horizontal offset is held to the truth; measured: 0.93 mm off a 3.17 mm horizontal
+        # offset (all episodes, four Gauss-Newton iterations), direction within 10 degrees
         fitted, truth = fitted[:2], truth[:2]
         cos = fitted @ truth / (np.linalg.norm(fitted) * np.linalg.norm(truth))
         assert cos > 0.9 and np.linalg.norm(fitted - truth) < 0.5 * np.linalg.norm(truth), (fitted, truth)
+
+
+@pytest.mark.slow  # a second dataset and diagnosis: minutes more on two shared cores
+def test_a_null_dataset_gets_no_effect_and_is_not_called_unexplained(ti_backend, tmp_path):
+    """Nothing hidden: no effect accepted, and the residual (sensor noise, the fill's trace) is not
+    reported as an unexplained structured one either ("no confident answer"). Measured on the
+    benchmark's tiny null dataset: a coherent part of 0.029 floor^2 after the hand acts, against
+    the 0.25 that counts as structured."""
+    from crosshand.diagnose.benchmark import generate as G
+    from crosshand.diagnose.model import load_model
+
+    model = load_model(MODEL)
+    model.scenes = 8
+    spec = G.DatasetSpec("null_fast", 53, families=["press", "push_slide"] * 3, n_frames=8)
+    G.write_dataset(model, spec, {}, tmp_path / "data", tmp_path / "labels", G.RigConfig(), 0.02, G.BenchPrior())
+    att = _attribute(model, sorted((tmp_path / "data").glob("*.h5")), ["gravity_tilt", "floor_friction", "damping"])
+    assert att.accepted == [], att.answer
+    assert att.answer.startswith("no confident answer"), att.answer
+    from crosshand.diagnose.attribute import AttributeConfig
+
+    st = att.localisation_after["structure"]["acting"]
+    assert st["coherent_ms"] < 0.5 * AttributeConfig().unexplained_coherent, st
