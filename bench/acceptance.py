@@ -140,7 +140,8 @@ def evaluate_models(task: str, held_out: str, trained: dict, a) -> dict:
 
 def evaluate_curves(episodes: list, trained: dict, a, first: int, device) -> dict[str, list[dict]]:
     """label -> per kept epoch checkpoint (epoch order): {"epoch", "steps" (optimiser steps done),
-    "model": the column stats on the held-out episodes, scored on the same frames as the final rows}."""
+    "model": the column stats on the held-out episodes, scored on the same frames as the final rows,
+    "per_episode": column -> the episodes' values (for paired comparisons)}."""
     from crosshand.learn.checkpoint import load_world_model
     from crosshand.learn.evaluate import evaluate_episodes
     from crosshand.learn.train.run_dir import RunPaths
@@ -153,7 +154,8 @@ def evaluate_curves(episodes: list, trained: dict, a, first: int, device) -> dic
             ev = evaluate_episodes(load_world_model(path, device), episodes, horizons=(5, 10), device=device,
                                    emd=True, first_frame=first)
             points.append({"epoch": epoch, "steps": (epoch + 1) * steps_per_epoch,
-                           "model": {k: ev["all"]["model"][k] for k, _ in COLUMNS}})
+                           "model": {k: ev["all"]["model"][k] for k, _ in COLUMNS},
+                           "per_episode": _episode_values(ev["episodes"], "model")})
         print(f"  learning curve of {label}: {len(points)} checkpoints", flush=True)
         curves[label] = points
     return curves
@@ -195,6 +197,16 @@ def curve_lines(r: dict) -> list[str]:
         lines += [f"| {p['steps']} | " + " | ".join(cell(k, p["model"][k]["mean"]) for k, _ in COLUMNS) + " |"
                   for p in points]
         lines += [foot, ""]
+        last, per = points[-1], ev.get("per_episode", {})
+        if "per_episode" in last and all(best[k] in per for k, _ in COLUMNS):
+            cells = []
+            for key, name in COLUMNS:
+                d = paired_difference(last["per_episode"][key], per[best[key]][key])
+                tag = (" (significant)" if d["mean"] + d["ci95"] < 0 else
+                       " (significantly worse)" if d["mean"] - d["ci95"] > 0 else "")
+                cells.append(f"{name.split(' [')[0]} {d['mean']:+.2e} ± {d['ci95']:.0e}{tag}")
+            lines += [f"After {last['steps']} steps, paired per episode to the best baseline of each column: "
+                      + "; ".join(cells) + ".", ""]
     for g, rows in seed_groups(curves).items():
         mean = curve_mean(curves, rows)
         if mean:

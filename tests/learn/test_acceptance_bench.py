@@ -150,3 +150,18 @@ def test_learning_curves_merge_by_seed_with_their_seed_mean_and_the_baseline_rul
     curves["ours [seed 1]"] = _curve([2.0], steps=(300,))
     assert [p["steps"] for p in a.curve_mean(curves, a.seed_groups(curves)["ours"])] == [300]
     assert a.curve_lines(_seed_run({"ours": 1.0, "nothing moves": 4.0}, 0)["runs"]["push/b"]) == []
+
+
+def test_the_last_curve_point_is_paired_per_episode_to_the_best_baseline():
+    """Per-episode values of the last checkpoint 1 below the baseline's on every episode: the paired
+    difference is -1 with a zero interval (significant); 1 above it: significantly worse."""
+    a = load_bench_script("acceptance")
+    for offset, word in ((-1.0, "(significant)"), (1.0, "(significantly worse)")):
+        r = _seed_run({"ours": 1.0, "nothing moves": 4.0}, 0)
+        ev = r["runs"]["push/b"]["eval"]
+        ev["per_episode"] = {"nothing moves": {k: [4.0, 5.0, 9.0] for k, _ in a.COLUMNS}}
+        point = _curve([4.0 + offset])[0]
+        point["per_episode"] = {k: [4.0 + offset, 5.0 + offset, 9.0 + offset] for k, _ in a.COLUMNS}
+        ev["curve"] = {"ours": [point]}
+        text = "\n".join(a.curve_lines(r["runs"]["push/b"]))
+        assert f"After 300 steps, paired per episode to the best baseline of each column: one-step MSE {offset:+.2e} ± 0e+00 {word}" in text
