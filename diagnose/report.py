@@ -127,6 +127,22 @@ def region_rows(before: dict[str, Any], after: dict[str, Any] | None) -> list[di
     return rows
 
 
+def structure_paragraph(before: dict[str, Any], after: dict[str, Any] | None) -> str:
+    """The residual's coherent part (diagnose.structure) before and after the hand acts, in noise
+    floors squared, with its sign-flip z: what "structured" is judged on."""
+    rows = []
+    for name, loc in (("model", before), ("with the effect", after)):
+        st = (loc or {}).get("structure")
+        if not st:
+            continue
+        rows += [{"model": name, "frames": k, "coherent part [floor^2]": v["coherent_ms"], "white part [floor^2]":
+                  v["white_ms"], "sign-flip z": v["z"], "points": v["points"]} for k, v in st.items()]
+    if not rows:
+        return ""
+    return ("<h2>Structure of the residual (the part neighbouring points share)</h2>"
+            + _table(rows, ["model", "frames", "coherent part [floor^2]", "white part [floor^2]", "sign-flip z", "points"]))
+
+
 def identifiability_cell(entry: dict[str, Any]) -> str | None:
     """The identifiability gate's three arms in a few words (None where the candidate was not
     fitted): each arm's statistic, and which arm failed."""
@@ -169,6 +185,7 @@ def render(path: str | Path, title: str, before: Any, loc_before: dict[str, Any]
     parts += [f"<div class='plot'>{_div(f)}</div>" for f in figs]
     parts.append("<h2>Before / after per region and phase</h2>")
     parts.append(_table(region_rows(loc_before, loc_after), ["region", "phase", "points", "excess before", "excess after"]))
+    parts.append(structure_paragraph(loc_before, loc_after))
     if attribution is not None:
         parts.append("<h2>Fitted parameters (accepted effects), with 2-sigma intervals</h2>")
         rows = [{"effect": a["candidate"], "parameters": a["parameters"], "interval": a.get("interval"),

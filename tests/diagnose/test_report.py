@@ -56,7 +56,8 @@ def test_report_is_self_contained_with_every_section(tmp_path):
     assert not re.search(r"<script[^>]*\bsrc=", text)     # no script fetched when the file is opened
     assert "plotly.js v" in text                           # the library itself is inline
     for needle in ("missing effect(s): floor_friction", "Error vs horizon", "region x phase", "Per-point error",
-                   "Accept / reject log", "failed: held_out_gain", "floor.friction", "Before / after"):
+                   "Accept / reject log", "failed: held_out_gain", "floor.friction", "Before / after",
+                   "Structure of the residual", "sign-flip z"):
         assert needle in text, needle
     assert text.count("class='plot'") == 7   # horizon, 2 tables, contact, lags, 2 3D views
     assert text.count('class="plotly-graph-div"') == 7     # every figure is a plotly graph
