@@ -41,23 +41,55 @@ def valid_returns(depth: np.ndarray, cam) -> tuple[np.ndarray, np.ndarray]:
     return pix, flat[pix]
 
 
-def hand_pixels(cam, pix: np.ndarray, depth: np.ndarray, hand_mesh, tolerance: float) -> np.ndarray:
+def hand_pixels(cam, pix: np.ndarray, depth: np.ndarray, hand_mesh, tolerance: float,
+                dilation: float = 0.0) -> np.ndarray:
     """[M] bool: the returns (flat pixels `pix`, depths `depth`) that are the hand's: the hand's mesh
     (vertices [V, 3] world, faces [F, 3]; from FK of the measured joints) crosses the pixel's ray no
     farther than the measured depth + tolerance. Per pixel, so dough right beside or under the hand
-    is kept, unlike a 3D distance mask."""
+    is kept, unlike a 3D distance mask.
+
+    dilation (m): how far the real hand may lie beside its posed mesh (the joints read a frame
+    before or after the image, the hand-eye calibration, the mesh against the real links). The
+    mesh's depth image is widened by that much, projected at the hand's nearest depth
+    (r = ceil(fx dilation / z_min) pixels): a return is the hand's when it is no deeper than the
+    deepest mesh depth within r pixels + tolerance. Measured on a finger 3 mm over a dough with its
+    mesh moved 2 (4) mm sideways: 181 (547) of its returns were taken for dough without it."""
     from crosshand.sim.observe.mesh_rays import mesh_depth
 
     if len(pix) == 0:
         return np.zeros(0, dtype=bool)
-    return mesh_depth(cam, pix, hand_mesh[0], hand_mesh[1]) <= depth + tolerance
+    V, F = hand_mesh
+    if dilation <= 0:
+        return mesh_depth(cam, pix, V, F) <= depth + tolerance
+    uv, zv = cam.project(np.asarray(V, np.float64))
+    if not np.all(zv > cam.near):  # part of the hand at or behind the camera: no image box; per pixel only
+        return mesh_depth(cam, pix, V, F) <= depth + tolerance
+    from scipy.ndimage import maximum_filter
+
+    r = int(np.ceil(cam.K[0, 0] * dilation / float(zv.min())))
+    lo = np.floor(uv.min(0)).astype(int) - r - 1
+    hi = np.ceil(uv.max(0)).astype(int) + r + 1
+    lo, hi = np.maximum(lo, 0), np.minimum(hi, [cam.width - 1, cam.height - 1])
+    out = np.zeros(len(pix), dtype=bool)
+    if np.any(hi < lo):
+        return out  # the hand is outside the image
+    vv, uu = np.mgrid[lo[1]:hi[1] + 1, lo[0]:hi[0] + 1]
+    box = mesh_depth(cam, (vv * cam.width + uu).ravel(), V, F).reshape(vv.shape)
+    box[~np.isfinite(box)] = -np.inf  # a miss widens nothing
+    yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
+    widest = maximum_filter(box, footprint=(xx * xx + yy * yy) <= r * r, mode="constant", cval=-np.inf)
+    u, v = pix % cam.width, pix // cam.width
+    inside = (u >= lo[0]) & (u <= hi[0]) & (v >= lo[1]) & (v <= hi[1])
+    out[inside] = widest[v[inside] - lo[1], u[inside] - lo[0]] >= depth[inside] - tolerance
+    return out
 
 
 def fuse_depth(depths: Sequence[np.ndarray], cameras: Sequence, lo: Optional[Sequence[float]] = None,
-               hi: Optional[Sequence[float]] = None, hand_mesh=None, hand_tolerance: float = 0.005) -> FusedCloud:
+               hi: Optional[Sequence[float]] = None, hand_mesh=None, hand_tolerance: float = 0.005,
+               hand_dilation: float = 0.0) -> FusedCloud:
     """Every camera's depth image back-projected into the world frame, cropped to the box [lo, hi]
-    (if given), the hand's returns dropped (if its posed mesh is given; only the cropped pixels are
-    ray cast), and concatenated. `returns`: the valid returns before cropping, per camera."""
+    (if given), the hand's returns dropped (if its posed mesh is given: hand_pixels, with its
+    tolerance and dilation), and concatenated. `returns`: the valid returns before cropping, per camera."""
     if len(depths) != len(cameras):
         raise ConfigError(f"{len(depths)} depth images for {len(cameras)} cameras")
     pts, cams, returns = [], [], []
@@ -69,7 +101,7 @@ def fuse_depth(depths: Sequence[np.ndarray], cameras: Sequence, lo: Optional[Seq
             keep = crop_box(p, lo, hi)
             pix, z, p = pix[keep], z[keep], p[keep]
         if hand_mesh is not None:
-            keep = ~hand_pixels(cam, pix, z, hand_mesh, hand_tolerance)
+            keep = ~hand_pixels(cam, pix, z, hand_mesh, hand_tolerance, hand_dilation)
             p = p[keep]
         pts.append(p)
         cams.append(np.full(len(p), k, dtype=np.int64))

@@ -29,6 +29,8 @@ class ObjectPerceptionConfig:
     count: int = 300                      # No: particles of the world model
     hand_margin: float = 0.008            # m: points this close to the given hand points are the hand
     hand_tolerance: float = 0.005         # m: with a hand mesh, returns no deeper than its depth + this are the hand
+    hand_dilation: float = 0.003          # m: ... or than the mesh's depth this far beside them (the real hand
+                                          # off its posed mesh: joint-state latency, calibration; cloud.hand_pixels)
     plane_threshold: float = 0.003        # m: RANSAC inlier band of the table; points this close are table
     plane_iterations: int = 200
     outlier_k: int = 16                   # neighbours of the statistical outlier test
@@ -71,6 +73,8 @@ class ObjectPerceptionConfig:
                 raise ConfigError(f"{where}.{name} must be > 0, got {getattr(self, name)}")
         if self.outlier_k < 2 or self.normal_k < 3 or self.plane_iterations < 1:
             raise ConfigError(f"{where}: outlier_k >= 2, normal_k >= 3 and plane_iterations >= 1 are needed")
+        if self.hand_dilation < 0:
+            raise ConfigError(f"{where}.hand_dilation must be >= 0 m, got {self.hand_dilation}")
         if self.volume_inset < 0:
             raise ConfigError(f"{where}.volume_inset must be >= 0 m, got {self.volume_inset}")
         if not 0 <= self.open3d_density_quantile < 1:
@@ -100,7 +104,8 @@ def perceive_object(depths: Sequence[np.ndarray], cameras: Sequence, cfg: Object
     sees now is carried from its cloud; memory.py)."""
     cfg.validate()
     rng = np.random.default_rng(cfg.seed)
-    fused = C.fuse_depth(depths, cameras, workspace_lo, workspace_hi, hand_mesh, cfg.hand_tolerance)
+    fused = C.fuse_depth(depths, cameras, workspace_lo, workspace_hi, hand_mesh, cfg.hand_tolerance,
+                         cfg.hand_dilation)
     counts = {"fused": int(sum(fused.returns))}
     pts, cam = fused.points, fused.camera
     counts["cropped"] = len(pts)  # in the workspace (and not the hand's, with a hand mesh)

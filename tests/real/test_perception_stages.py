@@ -135,3 +135,37 @@ def test_hand_pixels_are_cleared_per_pixel_and_the_table_beside_it_kept():
     assert on_table.all()  # nothing of the sphere is left
     n_sphere = int(np.sum(np.abs(depth.ravel() - 0.5) > 1e-3))  # pixels that saw the sphere, not the table
     assert n_sphere > 20 and len(fused.points) == fused.returns[0] - n_sphere
+
+
+def test_a_hand_beside_its_posed_mesh_is_cleared_by_the_dilation_and_the_table_beyond_it_kept():
+    """The real hand 2 mm beside its posed mesh (joints read a frame off the image, a calibration
+    error): the same downward camera (f = 400 px) over the sphere 'hand' at z = 0.1 (0.4 m away:
+    2 cm radius = 20 px, 2 mm = 2 px). Per pixel alone a crescent of the sphere's returns is kept
+    as if it were the scene; widened by 3 mm (r = ceil(400 * 3 mm / 0.38 m) = 4 px at the sphere's
+    nearest point) none is, and the table is lost only inside the widened silhouette: at most the
+    pixels within r + 1 of the moved mesh's disc (radius 20 + 5 px from its centre)."""
+    import trimesh
+
+    from crosshand.real.drivers.sim_render import SimDepthConfig, render_depth
+    from crosshand.sim.observe.noise import DepthNoise
+
+    W, H, f = 160, 120, 400.0
+    cam = _cam(width=W, height=H, f=f, z=0.5)
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.02)
+    V, F = np.asarray(sphere.vertices) + [0.0, 0.0, 0.1], np.asarray(sphere.faces)
+    render = SimDepthConfig(noise=DepthNoise(sigma_a=0.0, sigma_b=0.0), depth_unit=0.0)
+    depth = render_depth(cam, None, render, np.random.default_rng(0), hand_mesh=(V, F))
+    posed = (V + [0.002, 0.0, 0.0], F)
+    per_pixel = C.fuse_depth([depth], [cam], hand_mesh=posed, hand_tolerance=0.002)
+    assert np.sum(np.abs(per_pixel.points[:, 2]) > 1e-6) > 10  # sphere returns taken for the scene
+    widened = C.fuse_depth([depth], [cam], hand_mesh=posed, hand_tolerance=0.002, hand_dilation=0.003)
+    assert np.all(np.abs(widened.points[:, 2]) < 1e-6)        # only table left
+    # the table kept: every table pixel farther than 25 px from the moved sphere's image centre
+    u, v = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
+    centre = np.array([W / 2, H / 2]) + [f * 0.002 / 0.4, 0.0]  # world +x is image +u for this camera
+    table = np.abs(depth - 0.5) < 1e-6
+    far = table & (np.hypot(u - centre[0], v - centre[1]) > 25)
+    assert len(widened.points) >= int(far.sum())
+    # no dilation without a reason: hand_dilation = 0 is the per-pixel rule exactly
+    again = C.fuse_depth([depth], [cam], hand_mesh=posed, hand_tolerance=0.002, hand_dilation=0.0)
+    np.testing.assert_array_equal(again.points, per_pixel.points)
