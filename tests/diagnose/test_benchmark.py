@@ -1,9 +1,10 @@
 """The whole loop on sealed hidden-effect data: attribution, the gate on a null dataset, the fall.
 
 The `test` size (two datasets: gravity tilt at 10x the sensor noise and a null, four episodes of
-ten frames, three candidates) takes minutes on two shared CPU cores, the `tiny` size (floor
-friction, damping, hardening, gravity tilt at 10x, a null and an out-of-library effect, nine
-candidates) about twenty: both are `slow` (make test-all), above the default suite's budget.
+ten frames, three candidates) took 10 min on two shared CPU cores (load 5-7), the `tiny` size
+(floor friction, damping, hardening, gravity tilt at 10x, a null and an out-of-library effect,
+twelve candidates) about an hour: both are `slow` (make test-all), above the default suite's
+budget and above pytest.ini's 900 s timeout, so each sets its own.
 """
 import json
 
@@ -21,6 +22,7 @@ def _run(size, out):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(3600)
 def test_small_benchmark_attributes_gates_and_falls(ti_backend, tmp_path, monkeypatch):
     from crosshand.diagnose.benchmark import generate as G
     from crosshand.diagnose.benchmark import run as R
@@ -48,6 +50,7 @@ def test_small_benchmark_attributes_gates_and_falls(ti_backend, tmp_path, monkey
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(4 * 3600)
 def test_tiny_benchmark(ti_backend, tmp_path):
     _run("tiny", tmp_path)
     res = _results(tmp_path)
