@@ -138,19 +138,27 @@ def test_dry_run_sends_nothing_to_the_simulated_robot(world, tmp_path):
     assert sum(line.startswith("dry run: would send") for line in lines) == 2
 
 
-def test_a_plan_not_predicted_to_help_is_not_sent(world, tmp_path):
+@pytest.mark.parametrize("reference", ["still", "observed"])
+def test_a_plan_not_predicted_to_help_is_not_sent(world, tmp_path, reference):
     """The planner's hold rule on the robot: with a margin no press can gain (1 m of Chamfer) the
-    replan is held against the simulator's own prediction of holding still, and nothing moves."""
-    cfg = _cfg("planner.hold_margin=1.0", "planner.search.samples=2", "renders=false",
-               "planner.action_space.steps=2", "planner.action_space.return_steps=0")
+    replan is held, against the simulator's own prediction of holding still or against the
+    perceived dough's cost, and nothing moves."""
+    cfg = _cfg("planner.hold_margin=1.0", f"planner.hold_reference={reference}", "planner.search.samples=2",
+               "renders=false", "planner.action_space.steps=2", "planner.action_space.return_steps=0")
     devices = _devices(cfg, world)
     summary = run_deploy(cfg, tmp_path, log=lambda s: None, devices=devices)
     assert summary["ended"] == "completed" and summary["held_replans"] == 1
     assert devices.robot.commands_sent == 0 and summary["commands"] == 0 and summary["frames"] == 1
     r = summary["replans"][0]
-    # holding still leaves the settled dough where it is: the oracle's prediction of it is close to
-    # the target's Chamfer of what the cameras saw (perception's offset from the particles: < 3 mm)
-    assert r["held"] and abs(r["reference_cost"] - summary["initial_chamfer_m"]) < 3e-3
+    assert r["held"]
+    if reference == "observed":
+        # the planning cost (torch float32 Chamfer) of the very cloud the summary scored in float64:
+        # coordinates ~0.03 m, distances ~5e-3 m: float32 rounding moves the mean by < 1e-8 m
+        assert r["reference_cost"] == pytest.approx(summary["initial_chamfer_m"], abs=1e-7)
+    else:
+        # holding still leaves the settled dough where it is: the oracle's prediction of it is close
+        # to the target's Chamfer of what the cameras saw (perception's offset from the particles < 3 mm)
+        assert abs(r["reference_cost"] - summary["initial_chamfer_m"]) < 3e-3
 
 
 def test_bad_hold_settings_are_config_errors():
