@@ -5,5 +5,6 @@
     cloud.py     depth -> fused world cloud -> crop, hand pixels, table RANSAC, outliers, clusters, normals
     surface.py   Poisson reconstruction (grid, or open3d as an optional extra), surface sampling, FPS
     object.py    the object pipeline: perceive_object(depths, cameras, config, workspace) -> particles
+    memory.py    across frames: the object points no camera sees now (behind the hand) carried over
     hand.py      hand meshes (MANO-like, or files) -> particles with correspondences over the sequence
 """
