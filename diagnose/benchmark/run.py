@@ -428,7 +428,13 @@ def dataset_row(r: dict[str, Any]) -> str:
             f" ({f['region']}, {f['phase']})" if f.get("region") else "")
     gains = sorted((x for x in r["log"] if x.get("held_out_gain") is not None and x.get("round") == 1),
                    key=lambda x: -x["held_out_gain"])
-    decided = "; ".join(f"{x['candidate']} {x['held_out_gain']:.3f} (gate {x['gain_threshold']:.3f}, {x['reason']})"
+    def verdict(x: dict[str, Any]) -> str:
+        # "accepted" in a decision's reason means it passed every gate; one round accepts one of those
+        if x["reason"] != "accepted":
+            return x["reason"]
+        return "accepted" if r["accepted"][:1] == [x["candidate"]] else "passed every gate, not chosen"
+
+    decided = "; ".join(f"{x['candidate']} {x['held_out_gain']:.3f} (gate {x['gain_threshold']:.3f}, {verdict(x)})"
                         for x in gains)
     return f"| {lab['name']} ({hidden}) | {ans} | round 1 held-out gains: {decided} |"
 

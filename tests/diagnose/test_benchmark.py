@@ -159,3 +159,17 @@ def test_scoring_lets_no_failed_dataset_pass():
     # a measurement effect moves no particle: localisation counts only the 1x damping dataset
     assert fig["localisation_top_region_overlaps"] == "0.00 (0/1)"
     assert fig["datasets_failed"].startswith("5 (a: X: unexplained; b: X")
+
+
+def test_the_table_row_tells_the_accepted_effect_from_others_that_passed_the_gates():
+    from crosshand.diagnose.benchmark.run import dataset_row
+
+    row = dict(_null_row("d"), accepted=["damping"], answer="missing effect(s): damping",
+               label={"name": "d", "hidden": [["damping", 10.0]], "outside": None, "values": {"damping": [180.0]}},
+               log=[{"round": 1, "candidate": c, "held_out_gain": g, "gain_threshold": 0.05, "reason": why}
+                    for c, g, why in (("floor_friction", 0.4, "accepted"), ("damping", 0.8, "accepted"),
+                                      ("hardening", 0.01, "failed: held_out_gain"))])
+    assert dataset_row(row).endswith("| round 1 held-out gains: damping 0.800 (gate 0.050, accepted); floor_friction "
+                                     "0.400 (gate 0.050, passed every gate, not chosen); hardening 0.010 (gate 0.050, "
+                                     "failed: held_out_gain) |")
+    assert dataset_row(row).startswith("| d (damping [180]) | missing effect(s): damping |")
