@@ -107,6 +107,36 @@ def require():
     return ti
 
 
+# Taichi's LLVM backends (CPU, CUDA) hold at most 512 field trees (SNodeTrees) per process and
+# crash without a message when one more is made. Every materialisation of newly declared fields
+# makes a tree (a solver model makes about 12), and nothing of ours frees them: the engine pool
+# keeps every model for reuse. FIELD_TREE_HEADROOM is what one model may need at most.
+FIELD_TREE_LIMIT = 512
+FIELD_TREE_HEADROOM = 32
+
+
+def field_trees() -> int:
+    """Field trees this process has made so far (Taichi's high-water mark; 0 before init)."""
+    if _STATE["arch"] is None:
+        return 0
+    from taichi.lang import impl
+
+    return int(impl.get_runtime().prog.get_snode_tree_size())
+
+
+def check_field_tree_budget(what: str) -> None:
+    """A clear error, before Taichi's crash, when too few field trees are left to build `what`."""
+    from crosshand.core.errors import SimulationError
+
+    n = field_trees()
+    if n > FIELD_TREE_LIMIT - FIELD_TREE_HEADROOM:
+        raise SimulationError(
+            f"{what}: this process has made {n} of Taichi's {FIELD_TREE_LIMIT} field trees (each distinct "
+            f"solver model takes about 12 and keeps them); building another could crash the process. "
+            f"Build fewer distinct models per process (same sizes and structure reuse a model), or run "
+            f"the work in several processes")
+
+
 def device_name() -> str:
     """Human-readable device for benchmark lines."""
     if _STATE["arch"] == "cuda":

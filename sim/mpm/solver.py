@@ -141,6 +141,9 @@ def _acquire_engine(config: SolverConfig, info: ModelInfo, n_particles: int, own
             engine.rebind(config, info)
             engine.owner = weakref.ref(owner)
             return engine, True
+    from crosshand.sim import backend
+
+    backend.check_field_tree_budget(f"a solver model of {info.batch} scene(s) x {n_particles} particles")
     engine = _Engine(config, info, n_particles, layout)
     engine.owner = weakref.ref(owner)
     _POOL.setdefault(key, []).append(engine)

@@ -1,0 +1,32 @@
+"""Taichi's limit of 512 field trees per process: a clear error before the crash."""
+import pytest
+
+from crosshand.core.errors import SimulationError
+from crosshand.sim.mpm.testing import lab_config
+
+
+def test_a_new_model_counts_field_trees_and_a_reused_one_does_not(ti_backend):
+    from crosshand.sim import backend
+    from crosshand.sim.mpm.solver import Solver
+
+    before = backend.field_trees()
+    s = Solver(lab_config(), batch=1, n_particles=7)  # a size no other test builds: a new model
+    after = backend.field_trees()
+    assert after > before
+    del s  # its engine is free now: the same model again reuses it and makes no tree
+    again = Solver(lab_config(), batch=1, n_particles=7)
+    assert again.reused_engine and backend.field_trees() == after
+
+
+def test_too_few_trees_left_is_a_clear_error_not_a_crash(ti_backend, monkeypatch):
+    from crosshand.sim import backend
+    from crosshand.sim.mpm.solver import Solver
+
+    keep = Solver(lab_config(), batch=1, n_particles=5)  # built while trees are left
+    # pretend the process already used all but the headroom: a NEW model is refused up front ...
+    monkeypatch.setattr(backend, "FIELD_TREE_LIMIT", backend.field_trees() + backend.FIELD_TREE_HEADROOM - 1)
+    with pytest.raises(SimulationError, match=r"field trees .*several processes"):
+        Solver(lab_config(), batch=1, n_particles=6)
+    # ... while a model whose engine is free is still reused (it makes no tree)
+    del keep
+    assert Solver(lab_config(), batch=1, n_particles=5).reused_engine
