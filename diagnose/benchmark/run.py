@@ -205,11 +205,15 @@ def score(results: list[dict[str, Any]]) -> dict[str, Any]:
     two = [ok(r) and set(x[0] for x in r["label"]["hidden"]) <= set(r["accepted"])
            for r in results if len(r["label"]["hidden"]) == 2]
     failed = [r for r in results if not ok(r)]
+    # a single hidden effect named first and a further, wrong one accepted after it is not a clean
+    # answer ("naming a wrong effect is not"): the attribution and fall figures count the first only
+    clean = [ok(r) and r["correct_accepted"] and len(r["accepted"]) == 1 for r in single if not ok(r) or r["correct_accepted"]]
     return {
         "attribution_top1_10x": frac(top1[10.0]), "attribution_top1_3x": frac(top1[3.0]),
         "attribution_1x_correct_or_no_answer": frac(lowest),
         "null_no_effect_accepted": frac(nulls), "outside_library_unexplained": frac(outside),
         "two_effect_both_accepted": frac(two),
+        "single_effect_nothing_else_accepted": frac(clean),
         "error_fall_after_adding_median": f"{np.median(falls):.2f} (n={len(falls)})" if falls else "n/a (none accepted)",
         "error_fall_at_least_50pct": frac(fall_pass),
         "error_vs_true_model_ratio_median": f"{np.median(ratio):.3f} (n={len(ratio)})" if ratio else "n/a",

@@ -173,3 +173,17 @@ def test_the_table_row_tells_the_accepted_effect_from_others_that_passed_the_gat
                                      "0.400 (gate 0.050, passed every gate, not chosen); hardening 0.010 (gate 0.050, "
                                      "failed: held_out_gain) |")
     assert dataset_row(row).startswith("| d (damping [180]) | missing effect(s): damping |")
+
+
+def test_a_wrong_effect_accepted_after_the_right_one_is_counted():
+    from crosshand.diagnose.benchmark.run import score
+
+    def found(name, accepted):
+        return dict(_null_row(name), label={"name": name, "hidden": [["hand_adhesion", 10.0]], "outside": None,
+                                            "values": {}}, accepted=accepted, top1="hand_adhesion",
+                    top1_accepted=accepted[0], correct_accepted=accepted[0] == "hand_adhesion")
+
+    fig = score([found("a", ["hand_adhesion", "hardening"]), found("b", ["hand_adhesion"]), found("c", ["damping"])])
+    # c named a wrong effect first: attribution's miss, not this figure's
+    assert fig["single_effect_nothing_else_accepted"] == "0.50 (1/2)"
+    assert fig["attribution_top1_10x"] == "1.00 (3/3)"
