@@ -1,10 +1,13 @@
 """The hidden-effect diagnosis benchmark (DIAGNOSE.md's figures), one `name=value` line each.
 
     .venv/bin/python bench/diagnose.py --size tiny  --out runs/diagnose_bench_tiny    # 6 datasets
+    .venv/bin/python bench/diagnose.py --size tiny_levels --out runs/diagnose_bench_tiny_levels   # 11
     .venv/bin/python bench/diagnose.py --size small --out runs/diagnose_bench_small   # 39 datasets
     .venv/bin/python bench/diagnose.py --size full  --arch cuda                        # 117 datasets
 
-The same as `crosshand diagnose bench`. Resumable: finished datasets are kept in <out>/results.json.
+The same as `crosshand diagnose bench`. Resumable: finished datasets are kept in <out>/results.json;
+a dataset that raised is recorded there with its error (a miss in every figure it enters, a FAILED
+row in <out>/datasets.md) and tried again on resume.
 """
 from __future__ import annotations
 
