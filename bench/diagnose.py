@@ -2,8 +2,8 @@
 
     .venv/bin/python bench/diagnose.py --size tiny  --out runs/diagnose_bench_tiny    # 6 datasets
     .venv/bin/python bench/diagnose.py --size tiny_levels --out runs/diagnose_bench_tiny_levels   # 11
-    .venv/bin/python bench/diagnose.py --size small --out runs/diagnose_bench_small   # 39 datasets
-    .venv/bin/python bench/diagnose.py --size full  --arch cuda                        # 117 datasets
+    .venv/bin/python bench/diagnose.py --size small --out runs/diagnose_bench_small   # 42 datasets
+    .venv/bin/python bench/diagnose.py --size full  --arch cuda                        # 126 datasets
 
 The same as `crosshand diagnose bench`. Resumable: finished datasets are kept in <out>/results.json;
 a dataset that raised is recorded there with its error (a miss in every figure it enters, a FAILED
