@@ -390,7 +390,8 @@ def run_benchmark(size: str, out: Path, model_path: str | None = None) -> Iterat
             bar.advance(task)
     figures = score(results)
     costs = [r["cost_s"] for r in results if r["cost_s"] is not None]
-    figures["cost_seconds_per_dataset_median"] = f"{np.median(costs):.1f} (CPU, {model.scenes} scenes per solve)"
+    figures["cost_seconds_per_dataset_median"] = (f"{np.median(costs):.1f} (CPU, {model.scenes} scenes per solve)"
+                                                  if costs else "n/a (no dataset finished)")
     figures["benchmark_size"] = (f"{size}: {len(results)} datasets x {len(spec_list[0].families)} episodes x "
                                  f"{spec_list[0].n_frames} frames, "
                                  f"grid {list(model.solver.grid.res)} at dx {model.solver.grid.dx} m, "

@@ -125,6 +125,7 @@ def test_a_failing_dataset_is_recorded_as_a_miss_and_the_run_goes_on(tmp_path, m
         assert figures[k] == "0.00 (0/1)", (k, figures[k])
     assert figures["null_no_effect_accepted"] == "0.50 (1/2)"
     assert figures["datasets_failed"].startswith("2 (damping_10x_s0: ConfigError")
+    assert figures["cost_seconds_per_dataset_median"].startswith("1.0 (CPU")   # the finished one's only
     table = (tmp_path / "datasets.md").read_text()
     assert "| damping_10x_s0 (damping 10x) | FAILED: ConfigError: damping_10x_s0: the strength" in table
     assert "| null_s1 (nothing hidden) | FAILED: ValueError: unknown action family" in table
