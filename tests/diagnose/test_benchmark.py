@@ -3,8 +3,8 @@
 The `test` size (two datasets: gravity tilt at 10x the sensor noise and a null, four episodes of
 ten frames, three candidates) took 10 min on two shared CPU cores (load 5-7), the `tiny` size
 (floor friction, damping, hardening, gravity tilt at 10x, a null and an out-of-library effect,
-twelve candidates) about an hour: both are `slow` (make test-all), above the default suite's
-budget and above pytest.ini's 900 s timeout, so each sets its own.
+twelve candidates) 27 min (23 min CPU, load 2-7): both are `slow` (make test-all), above the
+default suite's budget and near or above pytest.ini's 900 s timeout, so each sets its own.
 """
 import json
 
