@@ -110,7 +110,12 @@ def test_unrolled_loss_of_one_step_is_the_one_step_loss():
                   obj_hist=b.obj_hist.double(), obj_next=b.obj_next.double())
     m = _model()
     assert b.future_obj is None
-    assert float(unrolled_loss(m, b, m.obj_disp_scale)) == float(scene_losses(m(b), b, m.obj_disp_scale)[0].mean())
+    got = unrolled_loss(m, b, m.obj_disp_scale).detach()
+    want = scene_losses(m(b), b, m.obj_disp_scale)[0].mean().detach()
+    # the same float64 operations on the same inputs, possibly in another reduction order: a few
+    # ulps of a mean over O(100) terms (1e-12 relative is ~5000 ulps of float64, far below any
+    # difference a wrong loss would make)
+    assert abs(float(got) - float(want)) <= 1e-12 * abs(float(want))
 
 
 def test_input_noise_has_the_stated_std_and_a_consistent_history():
