@@ -62,10 +62,7 @@ class PlanRunConfig:
     def validate(self) -> None:
         self.action.validate()
         self.planner.validate()
-        if self.hold_reference not in HOLD_REFERENCES:
-            raise ConfigError(f"hold_reference {self.hold_reference!r}: choose one of {', '.join(HOLD_REFERENCES)}")
-        if not np.isfinite(self.hold_margin) or self.hold_margin < 0:
-            raise ConfigError(f"hold_margin must be a finite cost >= 0, got {self.hold_margin}")
+        check_hold_settings(self.hold_reference, self.hold_margin)
         if self.hold_margin_adaptive and not self.hold_if_worse:
             raise ConfigError("hold_margin_adaptive needs hold_if_worse: true (it sets the margin of the hold rule)")
         if self.cost not in COSTS:
@@ -75,6 +72,15 @@ class PlanRunConfig:
                               f"sim_batch >= 1 needed, got {self.replans}, {self.execute}, {self.sim_batch}")
         if self.dynamics != "simulator" and not Path(self.dynamics).is_file():
             raise ConfigError(f"dynamics {self.dynamics!r}: give `simulator` or an existing checkpoint file")
+
+
+def check_hold_settings(reference: str, margin: float, where: str = "") -> None:
+    """The hold rule's settings (here and in the deploy planner, `where` its key prefix): a known
+    reference and a finite margin >= 0."""
+    if reference not in HOLD_REFERENCES:
+        raise ConfigError(f"{where}hold_reference {reference!r}: choose one of {', '.join(HOLD_REFERENCES)}")
+    if not np.isfinite(margin) or margin < 0:
+        raise ConfigError(f"{where}hold_margin must be a finite cost >= 0, got {margin}")
 
 
 def should_hold(plan_cost: float, reference_cost: float, margin: float = 0.0) -> bool:
@@ -177,7 +183,7 @@ def run(cfg: PlanRunConfig, progress: bool = True, dynamics: Any = None,
                     bar.update(task, advance=1, description=f"replan {k + 1}/{cfg.replans} best {best * 1e3:.2f}e-3")
 
             plan = mpc.replan(state, executed=cfg.execute, on_iteration=tick)
-            now = _cost_of(mpc, state.object_particles)
+            now = observed_cost(mpc, state.object_particles)
             still = mpc.predict_still(state) if cfg.hold_if_worse and cfg.hold_reference == "still" else None
             margin = adaptive_margin(cfg.hold_margin, gain_errors) if cfg.hold_margin_adaptive else cfg.hold_margin
             held = cfg.hold_if_worse and should_hold(plan.task_cost, now if still is None else still, margin)
@@ -188,7 +194,7 @@ def run(cfg: PlanRunConfig, progress: bool = True, dynamics: Any = None,
             objs.append(np.asarray(obs.object_particles[0], np.float64))
             gain = None
             if cfg.hold_margin_adaptive and not held:
-                gain = _executed_gain(cfg, mpc, state, plan, now, still, _cost_of(mpc, objs[-1]))
+                gain = _executed_gain(cfg, mpc, state, plan, now, still, observed_cost(mpc, objs[-1]))
                 gain_errors.append(gain["error"])
             row = {"step": k + 1, **score(objs[-1], target), "predicted_cost": plan.task_cost, "predicted_cost_with_penalties": plan.cost,
                    "cost_before": now, "predicted_cost_still": still,
@@ -214,8 +220,8 @@ def run(cfg: PlanRunConfig, progress: bool = True, dynamics: Any = None,
     return metrics
 
 
-def _cost_of(mpc: Any, obj: np.ndarray) -> float:
-    """The planning cost of an observed object (the units the hold rule compares)."""
+def observed_cost(mpc: Any, obj: np.ndarray) -> float:
+    """The planning cost of an observed object [No, 3] (the units the hold rule compares)."""
     import torch
 
     return float(mpc.cost(torch.as_tensor(np.asarray(obj)[None], dtype=torch.float32), mpc.target)[0])

@@ -1,7 +1,6 @@
 """The deploy command's typed config (`configs/real/<preset>.yaml` + dotted overrides)."""
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -75,12 +74,9 @@ class PlannerConfig:
     hold_margin: float = 0.0      # m of cost a plan must be predicted to gain
 
     def validate(self, backend: str) -> None:
-        from crosshand.plan.closed_loop import HOLD_REFERENCES
+        from crosshand.plan.closed_loop import check_hold_settings
 
-        if self.hold_reference not in HOLD_REFERENCES:
-            raise ConfigError(f"planner.hold_reference {self.hold_reference!r}: choose one of {', '.join(HOLD_REFERENCES)}")
-        if not math.isfinite(self.hold_margin) or self.hold_margin < 0:
-            raise ConfigError(f"planner.hold_margin must be a finite cost >= 0, got {self.hold_margin}")
+        check_hold_settings(self.hold_reference, self.hold_margin, "planner.")
         if self.dynamics not in DYNAMICS:
             raise ConfigError(f"planner.dynamics {self.dynamics!r}: choose one of {', '.join(DYNAMICS)}")
         if self.dynamics == "simulator" and backend != "sim":

@@ -141,14 +141,9 @@ def _hold(cfg: DeployConfig, mpc: Any, state: Any, plan: Any, observed: np.ndarr
     length, or the perceived object's cost."""
     if not cfg.planner.hold_if_worse:
         return None, False
-    from crosshand.plan.closed_loop import should_hold
+    from crosshand.plan.closed_loop import observed_cost, should_hold
 
-    if cfg.planner.hold_reference == "still":
-        reference = mpc.predict_still(state)
-    else:
-        import torch
-
-        reference = float(mpc.cost(torch.as_tensor(np.asarray(observed)[None], dtype=torch.float32), mpc.target)[0])
+    reference = mpc.predict_still(state) if cfg.planner.hold_reference == "still" else observed_cost(mpc, observed)
     return reference, should_hold(plan.task_cost, reference, cfg.planner.hold_margin)
 
 
@@ -223,7 +218,7 @@ def run_deploy(cfg: DeployConfig, out: Path, log: Callable[[str], None] = print,
     capture = Capture(rig=rig, embodiment=hand.uid, task=cfg.task,
                       params={"deploy": {"backend": cfg.backend, "dynamics": cfg.planner.dynamics}})
     objects: list[np.ndarray] = []
-    estimates: list = []  # the latest ObjectEstimate (perception's memory)
+    previous = None  # the latest ObjectEstimate (perception's memory)
     chamfers: list[float] = []
     truths: list[np.ndarray] = []
     replans: list[dict] = []
@@ -234,13 +229,14 @@ def run_deploy(cfg: DeployConfig, out: Path, log: Callable[[str], None] = print,
 
     def perceive() -> None:
         """Read the robot and every camera, perceive the object, append a frame."""
+        nonlocal previous
         t0 = time.perf_counter()
         s = safe.read_state()
         depths = [c.read_depth() for c in devices.cameras]
         # the previous estimate: what the hand hides from every camera now is carried from it
         est = perceive_object(depths, cams, cfg.perception, rig.workspace_lo, rig.workspace_hi,
-                              hand_mesh=hand_mesh.posed(s.qpos, s.wrist_pose), previous=estimates[-1] if estimates else None)
-        estimates[-1:] = [est]
+                              hand_mesh=hand_mesh.posed(s.qpos, s.wrist_pose), previous=previous)
+        previous = est
         safe.heartbeat("perception")
         if capture.frames and pending_action is not None:
             capture.frames[-1].action_qpos = pending_action.qpos
