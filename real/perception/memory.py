@@ -24,7 +24,6 @@ presses). The carried points then hold the last seen shape, minus what the hand 
 """
 from __future__ import annotations
 
-import functools
 from typing import Optional, Sequence
 
 import numpy as np
@@ -47,18 +46,11 @@ def evidence(points: np.ndarray, depths: Sequence[np.ndarray], cameras: Sequence
     return told
 
 
-@functools.lru_cache(maxsize=1)
 def _warp():
-    import warp as wp
-
-    if hasattr(wp, "LOG_WARNING"):  # before init: no banner (warp >= 1.10 has log levels; older ones `quiet`)
-        wp.config.log_level = max(wp.config.log_level, wp.LOG_WARNING)
-    else:
-        wp.config.quiet = True
-    wp.init()
     from crosshand.real.perception import _warp_inside
+    from crosshand.sim.observe.mesh_rays import warp_runtime
 
-    return wp, _warp_inside
+    return warp_runtime(), _warp_inside
 
 
 def signed_distance_to_mesh(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray,
@@ -70,9 +62,10 @@ def signed_distance_to_mesh(points: np.ndarray, vertices: np.ndarray, faces: np.
     faces = np.asarray(faces, np.int32).reshape(-1, 3)
     if len(points) == 0 or len(faces) == 0:
         return out
+    from crosshand.sim.observe.mesh_rays import warp_mesh
+
     wp, kernels = _warp()
-    mesh = wp.Mesh(points=wp.array(np.asarray(vertices, np.float32), dtype=wp.vec3, device="cpu"),
-                   indices=wp.array(faces.ravel(), dtype=wp.int32, device="cpu"))
+    mesh = warp_mesh(vertices, faces, "cpu")
     d = wp.zeros(len(points), dtype=float, device="cpu")
     wp.launch(kernels.signed_distance, dim=len(points), device="cpu",
               inputs=[mesh.id, wp.array(points, dtype=wp.vec3, device="cpu"), float(max_dist), d])

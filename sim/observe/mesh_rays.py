@@ -14,7 +14,8 @@ from crosshand.sim.observe.camera import PinholeCamera
 
 
 @functools.lru_cache(maxsize=1)
-def _warp():
+def warp_runtime():
+    """The warp module, initialised once without its banner (every warp user of the project)."""
     import warp as wp
 
     # before init: no banner (warp >= 1.10 has log levels; older ones `quiet`)
@@ -23,9 +24,20 @@ def _warp():
     else:
         wp.config.quiet = True
     wp.init()
+    return wp
+
+
+def warp_mesh(vertices: np.ndarray, faces: np.ndarray, device: str = "cpu"):
+    """A warp BVH mesh of vertices [V, 3] and triangles [F, 3]."""
+    wp = warp_runtime()
+    return wp.Mesh(points=wp.array(np.asarray(vertices, np.float32), dtype=wp.vec3, device=device),
+                   indices=wp.array(np.asarray(faces, np.int32).ravel(), dtype=wp.int32, device=device))
+
+
+def _warp():
     from crosshand.sim.observe import _warp_rays
 
-    return wp, _warp_rays
+    return warp_runtime(), _warp_rays
 
 
 def mesh_depth(cam: PinholeCamera, pix: np.ndarray, vertices: np.ndarray, faces: np.ndarray,
@@ -39,8 +51,7 @@ def mesh_depth(cam: PinholeCamera, pix: np.ndarray, vertices: np.ndarray, faces:
         return out
     wp, kernels = _warp()
     origins, dirs = cam.pixel_rays_world(pix)
-    mesh = wp.Mesh(points=wp.array(np.asarray(vertices, np.float32), dtype=wp.vec3, device=device),
-                   indices=wp.array(faces.ravel(), dtype=wp.int32, device=device))
+    mesh = warp_mesh(vertices, faces, device)
     s_max = float(cam.far) * 10.0
     s = wp.zeros(len(pix), dtype=float, device=device)
     wp.launch(kernels.cast_rays, dim=len(pix), device=device,
