@@ -157,7 +157,9 @@ def attribute_config(size: str):
     return AttributeConfig(numerical_grid=False)
 
 
-def _diagnose(model, files: list[Path], cfg=None) -> tuple[Any, Any, float]:
+def _diagnose(model, files: list[Path], cfg=None) -> tuple[Any, Any, float, Any]:
+    """Diagnose the episode files blind: (attribution, replay (the caller closes it), seconds, the
+    pooled noise floor the diagnosis used)."""
     from crosshand.diagnose import noise_floor as nf
     from crosshand.diagnose.attribute import attribute
     from crosshand.diagnose.measured import read_measurement
@@ -172,7 +174,7 @@ def _diagnose(model, files: list[Path], cfg=None) -> tuple[Any, Any, float]:
     except BaseException:
         rp.close()          # the solver's buffers go with a failed dataset, not with the run
         raise
-    return att, rp, time.time() - t0
+    return att, rp, time.time() - t0, floor
 
 
 def score(results: list[dict[str, Any]]) -> dict[str, Any]:
@@ -312,7 +314,6 @@ def _run_dataset(model, sp: G.DatasetSpec, strengths: dict, data: Path, labels: 
                  size: str, strength_failures: dict | None = None) -> dict[str, Any]:
     """Generate one sealed dataset (unless its label exists), diagnose it blind, then score it."""
     from crosshand.core.errors import ConfigError
-    from crosshand.diagnose import noise_floor as nf
 
     truth_file = labels / f"{sp.name}.truth.json"
     if not truth_file.is_file():
@@ -325,11 +326,10 @@ def _run_dataset(model, sp: G.DatasetSpec, strengths: dict, data: Path, labels: 
         G.write_dataset(model, sp, spec_strengths(strengths, sp), data / sp.name, labels, rig, FRAME_DT,
                         G.BenchPrior())
     files = sorted((data / sp.name).glob("*.h5"))
-    att, rp, cost = _diagnose(model, files, attribute_config(size))
+    att, rp, cost, floor = _diagnose(model, files, attribute_config(size))
     try:
         label = json.loads(truth_file.read_text())     # read only now, after the answer
-        sigma = nf.pooled([nf.estimate(m) for m in rp.measurements]).sigma
-        r = _score_one(rp, att, label, sigma, model)
+        r = _score_one(rp, att, label, floor.sigma, model)
     finally:
         rp.close()
     r["cost_s"] = cost

@@ -44,7 +44,7 @@ def _attribute(model, files, candidates):
     # docs/diagnose.md on the floor-friction dataset)
     cfg = AttributeConfig(shortlist=len(candidates), iterations=2, numerical=False, max_rounds=1,
                           candidates=candidates, polish=0)
-    att, rp, _ = _diagnose(model, files, cfg)
+    att, rp, _, _ = _diagnose(model, files, cfg)
     rp.close()
     return att
 
