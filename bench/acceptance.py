@@ -202,8 +202,7 @@ def curve_lines(r: dict) -> list[str]:
             cells = []
             for key, name in COLUMNS:
                 d = paired_difference(last["per_episode"][key], per[best[key]][key])
-                tag = (" (significant)" if d["mean"] + d["ci95"] < 0 else
-                       " (significantly worse)" if d["mean"] - d["ci95"] > 0 else "")
+                tag = {"better": " (significant)", "worse": " (significantly worse)"}.get(significance(d), "")
                 cells.append(f"{name.split(' [')[0]} {d['mean']:+.2e} ± {d['ci95']:.0e}{tag}")
             lines += [f"After {last['steps']} steps, paired per episode to the best baseline of each column: "
                       + "; ".join(cells) + ".", ""]
@@ -232,6 +231,15 @@ def paired_difference(mine: list, other: list) -> dict:
     return {"mean": mean, "ci95": ci, "n": n}
 
 
+def significance(d: dict) -> str | None:
+    """"better" or "worse" where a difference's 95% interval (d: mean, ci95, n) excludes 0, else None."""
+    if d["mean"] + d["ci95"] < 0:
+        return "better"
+    if d["mean"] - d["ci95"] > 0:
+        return "worse"
+    return None
+
+
 def paired_lines(r: dict, label: str, against: list[str], what: str = "the best rival of each column") -> list[str]:
     """Markdown lines: per column, the paired difference of `label` to its nearest rival in `against`."""
     per = r["eval"].get("per_episode", {})
@@ -245,7 +253,7 @@ def paired_lines(r: dict, label: str, against: list[str], what: str = "the best 
             continue
         best = min(rivals, key=lambda o: preds[o][key]["mean"])
         d = paired_difference(per[label][key], per[best][key])
-        won = d["n"] > 1 and d["mean"] + d["ci95"] < 0
+        won = d["n"] > 1 and significance(d) == "better"
         sig += won
         cells.append(f"{name.split(' [')[0]} vs {best}: {d['mean']:+.2e} ± {d['ci95']:.0e}" + (" (significant)" if won else ""))
     return [f"{label}, paired per-episode differences to {what} (negative: lower error; "
@@ -443,8 +451,8 @@ def seed_lines(r: dict) -> list[str]:
             if summary[g][key]["mean"] < rivals[best]:
                 won.append(key)
             d = seed_paired(preds, rows, groups[best] if best in groups else best)[key]
-            ok = d["n"] > 1 and d["mean"] + d["ci95"] < 0
-            bad = d["n"] > 1 and d["mean"] - d["ci95"] > 0
+            ok = d["n"] > 1 and significance(d) == "better"
+            bad = d["n"] > 1 and significance(d) == "worse"
             sig += ok
             cells.append(f"{name.split(' [')[0]} vs {best}: {d['mean']:+.2e} ± {d['ci95']:.0e} ({d['n']} seeds"
                          + (", significant" if ok else ", significantly worse" if bad else "") + ")")

@@ -242,8 +242,9 @@ def decide(name: str, gain: float, se: float, dof: int, dbic: float, theta: np.n
     corr, pair = 0.0, None
     for i in ei:
         for j in base_index:
-            if sd[i] > 0 and sd[j] > 0 and abs(cov[i, j] / (sd[i] * sd[j])) > corr:
-                corr, pair = abs(cov[i, j] / (sd[i] * sd[j])), (i, j)
+            r = abs(cov[i, j] / (sd[i] * sd[j])) if sd[i] > 0 and sd[j] > 0 else 0.0
+            if r > corr:
+                corr, pair = r, (i, j)
     label = (lambda i: str(names[i])) if names is not None else (lambda i: f"theta[{i}]")
     arms = identifiability_arms(excludes_off, wald, off, lr_off, lr_threshold, at, plateau, verdicts,
                                 [label(i) for i in ei], corr, None if pair is None else (label(pair[0]), label(pair[1])),
