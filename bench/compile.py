@@ -2,7 +2,7 @@
 optimisation (crosshand.sim.backend.fast_compile, $CROSSHAND_TI_FAST_COMPILE).
 
     .venv/bin/python bench/compile.py [--preset configs/envs/plasticine_tiny.yaml] [--substeps 1500]
-    .venv/bin/python bench/compile.py --demo /tmp/me/demo [--steps 1_data,4_diagnose] [demo overrides ...]
+    .venv/bin/python bench/compile.py --demo runs/compile_demo [--steps 1_data,4_diagnose] [demo overrides ...]
 
 Each mode runs in a fresh interpreter with an empty Taichi offline cache (a cold machine, as CI
 and a first `make demo` see it): build + first reset (compiles every kernel, settles the dough),
