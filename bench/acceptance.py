@@ -49,14 +49,14 @@ BASELINE_LABELS = {"nothing_moves": "nothing moves", "constant_velocity": "const
                    "follows_hand": "follows the hand in contact"}
 
 
-def load_episodes(a, hand: str, task: str) -> list:
-    """The episodes of one hand and task; with --hand-points N, each keeps N of its hand particles
+def load_episodes(a, hand: str, task: str, root: str | None = None) -> list:
+    """The episodes of one hand and task under `root` (default --data); with --hand-points N, each keeps N of its hand particles
     (farthest point sampling on the first frame, the same particles in every frame): the reduced
     size for CPUs, applied alike to training and evaluation."""
     from crosshand.learn.data.episodes import Episode, expand_paths, load_episode
     from crosshand.learn.model.clusters import fps_numpy
 
-    eps = [load_episode(f) for f in expand_paths(str(Path(a.data) / hand / task))]
+    eps = [load_episode(f) for f in expand_paths(str(Path(root or a.data) / hand / task))]
     if not a.hand_points:
         return eps
     out = []
@@ -66,6 +66,11 @@ def load_episodes(a, hand: str, task: str) -> list:
                            embodiment=e.embodiment, task=e.task, has_correspondence=e.has_correspondence, name=e.name,
                            dt=e.dt, schema_version=e.schema_version))
     return out
+
+
+def eval_root(a) -> str:
+    """Where the held-out hand's episodes are read: --eval-data, else --data (the training root)."""
+    return getattr(a, "eval_data", None) or a.data
 
 
 def model_table(a) -> dict:
@@ -115,9 +120,10 @@ def evaluate_models(task: str, held_out: str, trained: dict, a) -> dict:
     from crosshand.learn.evaluate import evaluate_episodes
 
     device = resolve_device(a.device)
-    episodes = load_episodes(a, held_out, task)
+    root = eval_root(a)
+    episodes = load_episodes(a, held_out, task, root)
     if not episodes:
-        raise SystemExit(f"no episodes of {held_out}/{task} under {a.data}")
+        raise SystemExit(f"no episodes of {held_out}/{task} under {root}")
     models = {label: load_world_model(res.best_checkpoint, device) for label, (res, _, _) in trained.items()}
     first = max([a.first_frame] + [m.cfg.history for m in models.values()])
     out = {"episodes": len(episodes), "first_frame": first, "predictors": {}, "per_episode": {}}
@@ -304,6 +310,10 @@ def markdown(results: dict, a, argv: list[str]) -> str:
                       else _cell(p[k])) for k, _ in COLUMNS]
             t = r["train_s"].get(label)
             lines.append(f"| {label} | " + " | ".join(cells) + f" | {'' if t is None else f'{t:.0f} s'} |")
+        roots = r.get("train_data", {})
+        if len(set(roots.values())) > 1:  # merged rows trained on other episodes of the training hands
+            lines += ["", "Training episodes per row: " + "; ".join(f"{k}: {v}" for k, v in roots.items()) + "."]
+        lines.append("")
         baselines = list(BASELINE_LABELS.values())
         dpi = ["DPI-Net config"] if "DPI-Net config" in preds else []
         # rows of one seed of a model trained at several: compared in the seed section below
@@ -329,16 +339,20 @@ def markdown(results: dict, a, argv: list[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-MERGE_KEYS = ("data", "hands", "steps", "epochs", "batch", "hand_points")
+MERGE_KEYS = ("hands", "steps", "epochs", "batch", "hand_points")
 
 
 def merge_results(runs: list[dict], names: list[str]) -> dict:
     """One results dict from several (bench --merge): the rows of every run, per task and held-out
-    hand. Refused unless the runs share the data, hands, budget and seed (MERGE_KEYS) and, per
-    task, the episodes and first evaluated frame; the baselines are then the same numbers."""
+    hand. Refused unless the runs share the evaluated data, hands, budget and seed (MERGE_KEYS) and,
+    per task, the episodes and first evaluated frame; the baselines are then the same numbers. The
+    training data may differ (a row trained on more episodes): each row keeps its root in
+    `train_data`, listed under the table."""
     first = runs[0]
     for r, name in zip(runs[1:], names[1:]):
         diff = [k for k in MERGE_KEYS if r["args"].get(k) != first["args"].get(k)]
+        if eval_root(argparse.Namespace(**r["args"])) != eval_root(argparse.Namespace(**first["args"])):
+            diff.insert(0, "evaluated data (--eval-data, else --data)")
         if diff:
             raise SystemExit(f"--merge: {name} differs from {names[0]} in {', '.join(diff)}")
     seeds = sorted({s for r in runs for s in seeds_of(argparse.Namespace(**r["args"]))})
@@ -365,6 +379,7 @@ def merge_results(runs: list[dict], names: list[str]) -> dict:
             ev.setdefault("per_episode", {}).update(new.get("per_episode", {}))
             ev.setdefault("curve", {}).update(new.get("curve", {}))
             have["train_s"].update(run["train_s"])
+            have.setdefault("train_data", {}).update(run.get("train_data", {}))
     return out
 
 
@@ -383,6 +398,7 @@ def _label_seed(r: dict) -> dict:
         ev["per_episode"] = {name(k): v for k, v in ev.get("per_episode", {}).items()}
         ev["curve"] = {name(k): v for k, v in ev.get("curve", {}).items()}
         run["train_s"] = {name(k): v for k, v in run["train_s"].items()}
+        run["train_data"] = {name(k): v for k, v in run.get("train_data", {}).items()}
     return r
 
 
@@ -485,6 +501,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--data", required=True, help="crosshand generate output root: <data>/<hand>/<task>/*.h5")
     p.add_argument("--tasks", nargs="+", default=["push", "plasticine"])
+    p.add_argument("--eval-data", default=None,
+                   help="read the held-out hand's episodes from this generate root instead of --data (e.g. "
+                        "more held-out episodes than the training root has)")
     p.add_argument("--hands", nargs="+", required=True, help="all hands of the data")
     p.add_argument("--held-out", nargs="+", required=True, help="each one in turn is held out (trained on the others)")
     p.add_argument("--models", nargs="*", default=list(MODELS), choices=list(MODELS))
@@ -548,7 +567,8 @@ def main(argv: list[str] | None = None) -> int:
                     times[row] = secs
                     print(f"  {secs:.0f} s, best validation {res.selection} {res.best_val_loss:.4g}", flush=True)
             ev = evaluate_models(task, held, trained, a)
-            results["runs"][f"{task}/{held}"] = {"train_hands": train_hands, "train_s": times, "eval": ev}
+            results["runs"][f"{task}/{held}"] = {"train_hands": train_hands, "train_s": times, "eval": ev,
+                                                 "train_data": {row: a.data for row in times}}
             Path(a.json).parent.mkdir(parents=True, exist_ok=True)
             Path(a.json).write_text(json.dumps(results, indent=1))
             md = markdown(results, a, ["bench/acceptance.py", *argv])  # after every task: a cut-off run keeps it

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from crosshand.core.errors import ConfigError
 from crosshand.learn.data.mixture import DataConfig
 from crosshand.learn.model.particle_model import WorldModelConfig
+from crosshand.learn.train.lr_schedule import check_schedule
 
 NO_CORR_LOSSES = ("chamfer", "sinkhorn")
 
@@ -17,7 +18,10 @@ class OptimConfig:
     batch_size: int = 32          # scenes per optimiser step and process (effective batch: x world size under DDP)
     epochs: int = 50
     steps_per_epoch: int = 0      # 0: epoch_size // batch_size (rounded up)
-    lr_decay: float = 1.0         # multiplicative learning-rate decay per epoch
+    lr_decay: float = 1.0         # multiplicative learning-rate decay per epoch (lr_schedule exponential)
+    lr_schedule: str = "exponential"  # exponential (lr_decay per epoch) | cosine | linear: from lr at the
+                                      # first step to lr x lr_floor after the run's last (learn/train/lr_schedule.py)
+    lr_floor: float = 0.0         # cosine / linear: the final rate as a fraction of lr
     grad_clip: float = 1.0        # max gradient norm (0: off)
     scale_lr: bool = False        # DDP: linear scaling rule, effective lr = lr x world size (off: lr as given)
 
@@ -91,6 +95,7 @@ class TrainConfig:
             raise ConfigError("optim.batch_size and optim.epochs must be >= 1")
         if not self.optim.lr > 0:
             raise ConfigError(f"optim.lr must be > 0, got {self.optim.lr}")
+        check_schedule(self.optim.lr_schedule, self.optim.lr_floor, self.optim.lr_decay)
         if self.model.history and self.data.history < self.model.history:
             raise ConfigError(f"model.history={self.model.history} needs data.history >= {self.model.history}")
         if not self.eval.horizons or min(self.eval.horizons) < 1:

@@ -48,6 +48,7 @@ from crosshand.learn.train.distributed import (DistContext, all_reduce_sum, broa
                                                effective_hyperparameters, min_max, unused_parameters)
 from crosshand.learn.train.estimate import (PassTimes, device_note, estimate_line, say, scale_by_frames,
                                             time_call, time_step)
+from crosshand.learn.train.lr_schedule import factor_at, make_scheduler, per_step
 from crosshand.learn.train.objective import in_one_step_phase, one_step_phase_steps, unrolled_loss
 from crosshand.learn.train.plots import plot_loss_curves, read_metrics
 from crosshand.learn.train.run_dir import RunPaths, check_same_run
@@ -117,7 +118,8 @@ def train(cfg: TrainConfig, episodes_by_source: Sequence[Sequence] | None = None
                 t0 = time.perf_counter()
                 train_loss, grad_norm, graphs = _train_epoch(run, epoch, bar)
                 train_s = time.perf_counter() - t0
-                run.sched.step()
+                if not per_step(cfg.optim.lr_schedule):
+                    run.sched.step()
                 val = validate(run.model, run.mixture, run.val_rows, ctx.device, cfg.loss, cfg.optim.batch_size,
                                _amp_context(ctx.device, cfg.amp), _loader, ctx)
                 improved, stop = _early_stopping(run, val, train_loss)
@@ -162,6 +164,8 @@ def _train_epoch(run: _Run, epoch: int, bar) -> tuple[float, float, int]:
         clip = cfg.optim.grad_clip if cfg.optim.grad_clip > 0 else math.inf
         norms.append(torch.nn.utils.clip_grad_norm_(model.parameters(), clip).detach())
         run.opt.step()
+        if per_step(cfg.optim.lr_schedule):  # cosine / linear: the rate follows the step's place in the run
+            run.sched.step()
         losses.append(loss.item())
         graphs += b.num_graphs
         if bar is not None:
@@ -275,8 +279,8 @@ def _setup(cfg: TrainConfig, ctx: DistContext, episodes_by_source) -> _Run:
         parallel["find_unused_parameters"] = bool(all_reduce_sum(ctx, torch.tensor([float(len(unused))]))[0] > 0)
         net = ddp_wrapper(ctx, parallel["find_unused_parameters"])(model)
     opt = torch.optim.AdamW(model.parameters(), lr=parallel["effective_lr"], weight_decay=cfg.optim.weight_decay)
-    sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=cfg.optim.lr_decay)
     steps = cfg.optim.steps_per_epoch or max(1, -(-mixture.epoch_size // (cfg.optim.batch_size * ctx.world_size)))
+    sched = make_scheduler(opt, cfg.optim.lr_schedule, cfg.optim.lr_decay, cfg.optim.lr_floor, cfg.optim.epochs * steps)
     run = _Run(cfg=cfg, ctx=ctx, paths=paths, mixture=mixture, model=model, net=net, opt=opt, sched=sched,
                parallel=parallel, dataset_info=dataset_info, selection=selection_key(cfg.select_on, mixture),
                steps=steps, val_rows=mixture.val_rows()[ctx.rank::ctx.world_size])
@@ -304,10 +308,17 @@ def _restore(run: _Run, payload: dict) -> None:
     run.warm_start = ts.get("warm_start")
     before = ts.get("parallel", {})
     lr = run.parallel["effective_lr"]
+    if per_step(cfg.optim.lr_schedule):
+        # the curve of this config's run length (optim.epochs may have grown since the checkpoint): the
+        # step count is restored, the rate the optimiser state carries would be the old curve's
+        for g, base in zip(run.opt.param_groups, run.sched.base_lrs):
+            g["lr"] = base * factor_at(cfg.optim.lr_schedule, cfg.optim.lr_decay, cfg.optim.lr_floor,
+                                       run.start_epoch, run.steps, cfg.optim.epochs * run.steps)
     if before.get("effective_lr", lr) != lr:
         # resumed with another world size under scale_lr: the decayed schedule of the new effective lr
         for g in run.opt.param_groups:
-            g["lr"] = lr * cfg.optim.lr_decay ** run.start_epoch
+            g["lr"] = lr * factor_at(cfg.optim.lr_schedule, cfg.optim.lr_decay, cfg.optim.lr_floor, run.start_epoch,
+                                     run.steps, cfg.optim.epochs * run.steps)
         run.sched.base_lrs = [lr] * len(run.opt.param_groups)
     if before.get("world_size", run.ctx.world_size) != run.ctx.world_size:
         run.parallel["resumed_from_world_size"] = before["world_size"]

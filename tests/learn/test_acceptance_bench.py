@@ -165,3 +165,30 @@ def test_the_last_curve_point_is_paired_per_episode_to_the_best_baseline():
         ev["curve"] = {"ours": [point]}
         text = "\n".join(a.curve_lines(r["runs"]["push/b"]))
         assert f"After 300 steps, paired per episode to the best baseline of each column: one-step MSE {offset:+.2e} ± 0e+00 {word}" in text
+
+
+def test_runs_trained_on_other_data_merge_when_they_were_evaluated_on_the_same_episodes():
+    """A row trained on a larger root merges with one trained on the small root when both read the
+    held-out hand from the same --eval-data (the baselines are the same numbers); each row keeps its
+    training root, listed under the table. Evaluated on other data: refused, naming it."""
+    import pytest
+
+    a = load_bench_script("acceptance")
+    base = {b: 3.0 for b in a.BASELINE_LABELS.values()}
+    small, large = _seed_run({"ours": 1.0, **base}, 0), _seed_run({"ours, more": 0.5, **base}, 0)
+    small["args"].update(data="small", eval_data="large")
+    large["args"].update(data="large", eval_data=None)  # no --eval-data: evaluated on its own --data
+    small["runs"]["push/b"]["train_data"] = {"ours": "small"}
+    large["runs"]["push/b"]["train_data"] = {"ours, more": "large"}
+    m = a.merge_results([small, large], ["s.json", "l.json"])
+    assert m["runs"]["push/b"]["train_data"] == {"ours": "small", "ours, more": "large"}
+    text = a.markdown(m, types.SimpleNamespace(**m["args"]), ["bench/acceptance.py"])
+    assert "Training episodes per row: ours: small; ours, more: large." in text
+    large["args"]["eval_data"] = "elsewhere"
+    with pytest.raises(SystemExit, match="evaluated data"):
+        a.merge_results([small, large], ["s.json", "l.json"])
+    # runs from before --eval-data (no such key) compare their --data
+    old = _seed_run({"DPI-Net config": 2.0, **base}, 0)
+    old["args"]["data"] = "large"
+    assert "DPI-Net config" in a.merge_results([large | {"args": {**large["args"], "eval_data": None}}, old],
+                                               ["l", "o"])["runs"]["push/b"]["eval"]["predictors"]
