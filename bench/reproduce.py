@@ -4,6 +4,7 @@ and write the sections of docs/results.md.
     python bench/reproduce.py --scale small --out runs/reproduce                 # every figure, small scale
     python bench/reproduce.py --scale paper --only fig2 --ray-address auto      # one figure on a cluster
     python bench/reproduce.py --scale small --results docs/results.md           # and rewrite those sections
+    python bench/reproduce.py --scale cpu --out runs/reproduce_cpu --only fig2 fig4 --results docs/results.md
 
 Each figure is the project's own commands, run in order and resumable (each skips what is done):
     data    `crosshand generate` (configs/data/paper.yaml: simulated robot hands, plasticine and push;
@@ -16,7 +17,12 @@ Each figure is the project's own commands, run in order and resumable (each skip
             checkpoints, plus the simulator-oracle row
 A scale is a set of dotted overrides (SCALES below; `--set key=value` adds more). `toy` runs the
 sweeps on the synthetic pushing episodes of crosshand.learn.data.synthetic in seconds: it checks
-the driving, not physics, and its section says so.
+the driving, not physics, and its section says so. `cpu` is the largest that fits a 2-core CPU in
+about an hour and a half, with the world-model acceptance's reduced recipe (docs/results.md, fifth
+round: plasticine on settled dough, 64 hand particles, batch 8, one torch thread, frames from t = 3),
+where that recipe beats all three baselines on a held-out hand; push does not yet, so it is not run.
+A scale may name a data folder to reuse (`reuse_sim`): its hands are linked into <out>/data/sim, the
+hands it lacks are generated with its own generate_config.yaml (so every hand has the same scenes).
 
 docs/results.md: each figure's section lies between `<!-- reproduce:<name> -->` and
 `<!-- /reproduce:<name> -->`; a run replaces its own sections and leaves the rest of the file
@@ -47,6 +53,25 @@ SCALES: dict[str, dict[str, Any]] = {
               "seeds": [0], "ratios": [0.0, 0.5, 1.0, 2.0], "table1": ["--trials", "2"],
               "data_sim": ["envs.push.preset=configs/envs/push_tiny.yaml", "envs.plasticine.preset=configs/envs/plasticine_tiny.yaml"],
               "data_real": ["envs.plasticine.preset=configs/envs/plasticine_tiny.yaml"], "eval_horizons": [5]},
+    # 2-core CPU, ~1.5 h: the acceptance recipe on plasticine (the task whose model beats the baselines)
+    "cpu": {"synthetic": False, "hands": ["ability", "xhand", "allegro", "leap"], "tasks": ["plasticine"],
+            "sim_episodes": 16, "real_episodes": 40, "reuse_sim": "runs/acceptance/data_settled",
+            "train": ["optim.batch_size=8", "optim.epochs=3", "optim.steps_per_epoch=300", "early_stopping_patience=0",
+                      "cpu_threads=1", "device=cpu"],
+            "sweep": ["hand_points=64", "eval_first_frame=3", "eval_emd=true", "backend=local"],
+            "fig2_sweep": ["share_training=true", "metric=rollout10_chamfer"],
+            # measured clouds: Chamfer loss (Sinkhorn took ~100 s per step on this CPU), 300 of the
+            # ~1000 camera points per frame, scored over 25-step rollouts (the whole episode moves
+            # 2.5 noise floors; one frame 0.13)
+            "fig4_train": ["data.resample_points=300", "loss.no_correspondence=chamfer"],
+            "fig4_sweep": ["metric=rollout25_chamfer"], "eval_horizons_fig4": [10, 25],
+            "seeds": [0, 1], "ratios": [0.0, 0.25, 0.5, 1.0, 2.0, 4.0], "table1": None,
+            "base_fig2": "configs/learn/plasticine.yaml", "base_fig4": "configs/learn/plasticine.yaml",
+            "data_real": ["envs.plasticine.preset=configs/envs/plasticine_tiny.yaml", "domain.observe.noise.sigma_b=7e-4",
+                          "backend=local", "progress=false"],
+            "eval_horizons": [5, 10],
+            "table_metrics": ["one_step_mse", "rollout10_mse", "one_step_chamfer", "rollout10_chamfer", "rollout10_emd"],
+            "table_metrics_fig4": ["one_step_chamfer", "rollout10_chamfer", "rollout25_chamfer"]},
     # the paper's sizes (GPU hours: one trial per GPU)
     "paper": {"synthetic": False, "hands": ["ability", "allegro", "xhand", "leap", "shadow", "shadow_no_forearm"],
               "tasks": ["push", "plasticine"], "sim_episodes": 100, "real_episodes": 100, "train": [],
@@ -70,18 +95,50 @@ def crosshand(*args: str) -> list[str]:
     return [sys.executable, "-m", "crosshand.cli", *args]
 
 
-def data_commands(scale: dict, work: Path) -> list[list[str]]:
+def reused_hands(scale: dict) -> list[str]:
+    """The hands whose data the scale's reuse_sim folder holds for every task (linked, not generated)."""
+    root = scale.get("reuse_sim")
+    if not root:
+        return []
+    return [h for h in scale["hands"] if all((Path(root) / h / t).is_dir() for t in scale["tasks"])]
+
+
+def link_reused(scale: dict, work: Path) -> list[str]:
+    """Link each reused hand's folder into <work>/data/sim (relative links); returns what was done."""
+    import os
+
+    done = []
+    sim = work / "data" / "sim"
+    for h in reused_hands(scale):
+        src, dst = Path(scale["reuse_sim"]) / h, sim / h
+        if dst.is_symlink() or dst.exists():
+            if not dst.resolve() == src.resolve():
+                raise SystemExit(f"reproduce: {dst} exists and is not a link to {src}: move it away or use another --out")
+            continue
+        sim.mkdir(parents=True, exist_ok=True)
+        dst.symlink_to(os.path.relpath(src.resolve(), sim.resolve()))
+        done.append(f"ln -s {src} {dst}")
+    return done
+
+
+def data_commands(scale: dict, work: Path, figures: list[str] = list(FIGURES)) -> list[list[str]]:
     if scale["synthetic"]:
         return [[sys.executable, "-m", "crosshand.learn.data.synthetic", "--out", str(work / "data"),
                  "--episodes", str(scale["sim_episodes"]), "--embodiments", *scale["hands"],
                  "--real", str(scale["real_episodes"])]]
-    hands = "[" + ", ".join(scale["hands"]) + "]"
     tasks = "[" + ", ".join(scale["tasks"]) + "]"
-    return [crosshand("generate", "--config", "configs/data/paper.yaml", f"out={work / 'data' / 'sim'}",
-                      f"hands={hands}", f"tasks={tasks}", f"episodes={scale['sim_episodes']}", *scale.get("data_sim", [])),
-            crosshand("generate", "--config", "configs/data/real_standin.yaml", f"out={work / 'data' / 'real'}",
-                      f"domain.labels={work / 'data' / 'real_labels'}", f"episodes={scale['real_episodes']}",
-                      *scale.get("data_real", []))]
+    cmds = []
+    missing = [h for h in scale["hands"] if h not in reused_hands(scale)]
+    if missing:  # the reused folder's own generator config, so every hand has the same scenes
+        config = str(Path(scale["reuse_sim"]) / "generate_config.yaml") if scale.get("reuse_sim") else "configs/data/paper.yaml"
+        cmds.append(crosshand("generate", "--config", config, f"out={work / 'data' / 'sim'}",
+                              f"hands=[{', '.join(missing)}]", f"tasks={tasks}", f"episodes={scale['sim_episodes']}",
+                              *scale.get("data_sim", [])))
+    if any(f in figures for f in ("fig4", "table1")):
+        cmds.append(crosshand("generate", "--config", "configs/data/real_standin.yaml", f"out={work / 'data' / 'real'}",
+                              f"domain.labels={work / 'data' / 'real_labels'}", f"episodes={scale['real_episodes']}",
+                              *scale.get("data_real", [])))
+    return cmds
 
 
 def _flow(items: list[Any]) -> str:
@@ -90,8 +147,12 @@ def _flow(items: list[Any]) -> str:
 
 def sweep_command(fig: str, scale: dict, work: Path, extra: list[str], ray_address: str | None) -> list[str]:
     data = work / "data"
-    common = [f"out_dir={work / fig}", f"seeds={_flow(scale['seeds'])}", f"eval_horizons={_flow(scale['eval_horizons'])}",
-              f"base_overrides={_flow(scale['train'] + ['device=auto'])}"]
+    train = scale["train"] + scale.get(f"{fig}_train", [])
+    if not any(o.startswith("device=") for o in train):
+        train = train + ["device=auto"]
+    horizons = scale.get(f"eval_horizons_{fig}", scale["eval_horizons"])
+    common = [f"out_dir={work / fig}", f"seeds={_flow(scale['seeds'])}", f"eval_horizons={_flow(horizons)}",
+              f"base_overrides={_flow(train)}", *scale.get("sweep", []), *scale.get(f"{fig}_sweep", [])]
     if scale.get("gpus"):
         common.append(f"resources.gpus={scale['gpus']}")
     if fig == "fig2":
@@ -128,17 +189,32 @@ def section(fig: str, scale_name: str, scale: dict, commands: list[str], seconds
     """The markdown of one figure's section (the sweep's own table inline, the plot linked)."""
     title = {"fig2": "Fig. 2: embodiment scaling", "fig4": "Fig. 4: co-training ratio",
              "table1": "Table I: planning with co-trained vs measured-only models"}[fig]
+    train = scale["train"] + scale.get(f"{fig}_train", [])
+    sweep = scale.get("sweep", []) + scale.get(f"{fig}_sweep", [])
     lines = [f"## {title}", "",
              f"Scale `{scale_name}`: hands {', '.join(scale['hands'])}; tasks {', '.join(scale['tasks'])}; "
              f"{scale['sim_episodes']} simulated and {scale['real_episodes']} measured episodes per hand; "
-             f"training overrides `{' '.join(scale['train']) or '(the presets)'}`; seeds {scale['seeds']}; "
-             f"{seconds:.0f} s for this figure.", ""]
+             f"training overrides `{' '.join(train) or '(the presets)'}`"
+             + (f"; sweep overrides `{' '.join(sweep)}`" if sweep else "")
+             + f"; seeds {scale['seeds']}; {seconds:.0f} s for this figure (wall).", ""]
     if scale["synthetic"]:
         lines += ["This is the synthetic toy data of `crosshand.learn.data.synthetic`: it checks that the commands run "
                   "and the tables are made; its numbers say nothing about embodiments or co-training.", ""]
     lines += ["```bash", *commands, "```", ""]
     stem = {"fig2": "scaling.md", "fig4": "cotrain.md"}.get(fig)
-    if stem and (work / fig / stem).is_file():
+    metrics = scale.get(f"table_metrics_{fig}", scale.get("table_metrics"))
+    if stem and metrics and (work / fig / "results").is_dir():
+        from crosshand.learn.sweep.aggregate import aggregate, wide_markdown
+
+        kind = "embodiment_scaling" if fig == "fig2" else "cotrain_ratio"
+        for m in metrics:  # a table and plot per metric (the sweep wrote its plotted metric's)
+            aggregate(work / fig, kind, m, suffix=f"__{m}")
+        lines += ["Held-out episodes of the target; mean ± 95% interval over the trials of a row (over subsets "
+                  "and seeds for Fig. 2; over seeds, else episodes, for Fig. 4; the baselines' over frames); "
+                  "bold: below all three baselines in that column.", "",
+                  wide_markdown(work / fig, kind, metrics).strip(), ""]
+        lines += [f"Plots: `{p}`" for p in sorted(str(q) for q in (work / fig).glob("*.png"))] + [""]
+    elif stem and (work / fig / stem).is_file():
         lines += [(work / fig / stem).read_text().strip(), ""]
         lines += [f"Plots: `{p}`" for p in sorted(str(q) for q in (work / fig).glob("*.png"))] + [""]
     elif fig == "table1" and (work / "table1" / "table1.md").is_file():
@@ -171,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
             and not (work / "fig4" / "results").is_dir():
         raise SystemExit("reproduce: table1 uses the fig4 sweep's checkpoints: run fig4 first (or with it)")
     log: list[str] = []
-    plan: list[tuple[str, list[str]]] = [("data", c) for c in data_commands(scale, work)]
+    plan: list[tuple[str, list[str]]] = [("data", c) for c in data_commands(scale, work, args.only)]
     for fig in args.only:
         cmd = table1_command(scale, work) if fig == "table1" else sweep_command(fig, scale, work, args.set, args.ray_address)
         if cmd is not None:
@@ -181,7 +257,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name}: {' '.join(shlex.quote(c) for c in cmd)}")
         return 0
     secs: dict[str, float] = {}
-    cmds: dict[str, list[str]] = {}
+    cmds: dict[str, list[str]] = {"data": link_reused(scale, work)}
     for name, cmd in plan:
         secs[name] = secs.get(name, 0.0) + run(cmd, log)
         cmds.setdefault(name, []).append(log[-1])

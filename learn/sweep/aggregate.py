@@ -5,6 +5,12 @@ over all C(N-1, x) subsets of the target's held-out error, with a 95% CI over su
 target-only model as a dashed line and the all-hands model at x = N (marked N*).
 Co-training (Fig. 4): per task, the held-out real error per ratio; the CI over episodes of the
 trial's evaluation (over seeds when there are several).
+
+Both tables end with the three baselines of the evaluation (nothing moves, constant velocity,
+follows the hand) on the same held-out episodes, and mark each model row that is below all three
+(`beats_baselines`): a scaling curve above constant velocity says nothing about embodiments.
+Every trial of a target (of a co-training task) is scored on the same episodes from the same
+frame, so the baselines are one value per target; they are taken from its first result.
 """
 from __future__ import annotations
 
@@ -30,6 +36,32 @@ def _metric(r: dict, metric: str) -> tuple[float, float, int]:
     return m.get("mean", float("nan")), m.get("ci95", float("nan")), m.get("n", 0)
 
 
+BASELINE_NAMES = {"nothing_moves": "nothing moves", "constant_velocity": "constant velocity",
+                  "follows_hand": "follows the hand"}
+BASELINE_PREFIX = "baseline: "
+
+
+def _baselines(first: dict, metric: str) -> dict[str, tuple[float, float, int]]:
+    """name -> (mean, ci95, n) of each baseline in one result (empty for results without them)."""
+    out = {}
+    for key, name in BASELINE_NAMES.items():
+        m = first.get("baselines", {}).get(key, {}).get(metric)
+        if m is not None:
+            out[name] = (m.get("mean", float("nan")), m.get("ci95", float("nan")), m.get("n", 0))
+    return out
+
+
+def _beats(mean: float, base: dict[str, tuple[float, float, int]]) -> str:
+    """'yes' when the mean is below every baseline's mean, 'no' when not, '' without baselines."""
+    if not base:
+        return ""
+    return "yes" if all(mean < b[0] for b in base.values()) else "no"
+
+
+def is_baseline(row: dict) -> bool:
+    return str(row.get("train", row.get("ratio", ""))).startswith(BASELINE_PREFIX)
+
+
 def scaling_table(results: list[dict], metric: str) -> list[dict]:
     groups = defaultdict(list)
     for r in results:
@@ -38,12 +70,26 @@ def scaling_table(results: list[dict], metric: str) -> list[dict]:
             continue
         label = t["group"] if t["group"] != "others" else str(t["x"])
         groups[(t["task"], t["target"], label, t["x"] if t["group"] == "others" else (0 if t["group"] == "target_only" else t["x"]))].append(_metric(r, metric)[0])
+    first: dict = {}
+    for r in results:
+        if r["trial"]["kind"] == "embodiment_scaling":
+            first.setdefault((r["trial"]["task"], r["trial"]["target"]), r)
+    base = {k: _baselines(r, metric) for k, r in first.items()}
     rows = []
     for (task, target, label, x), vals in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][3], kv[0][2])):
         m, h, n = mean_ci95(vals)
         rows.append({"task": task, "target": target, "train": label if label in ("target_only", "all") else f"{label} others",
-                     "x": x, "metric": metric, "mean": m, "ci95": h, "n_trials": n})
-    return rows
+                     "x": x, "metric": metric, "mean": m, "ci95": h, "n_trials": n,
+                     "beats_baselines": _beats(m, base[(task, target)])})
+    out = []
+    for i, r in enumerate(rows):  # each target's baselines after its last model row
+        out.append(r)
+        nxt = rows[i + 1] if i + 1 < len(rows) else None
+        if nxt is None or (nxt["task"], nxt["target"]) != (r["task"], r["target"]):
+            for name, (m, h, n) in base[(r["task"], r["target"])].items():
+                out.append({"task": r["task"], "target": r["target"], "train": BASELINE_PREFIX + name, "x": "",
+                            "metric": metric, "mean": m, "ci95": h, "n_trials": "", "beats_baselines": ""})
+    return out
 
 
 def cotrain_table(results: list[dict], metric: str) -> list[dict]:
@@ -59,8 +105,17 @@ def cotrain_table(results: list[dict], metric: str) -> list[dict]:
             m, h, n = _metric(rs[0], metric)
         else:
             m, h, n = mean_ci95([_metric(r, metric)[0] for r in rs])
-        rows.append({"task": task, "ratio": ratio, "metric": metric, "mean": m, "ci95": h, "n": n, "trials": len(rs)})
-    return rows
+        rows.append({"task": task, "ratio": ratio, "metric": metric, "mean": m, "ci95": h, "n": n, "trials": len(rs),
+                     "beats_baselines": _beats(m, _baselines(rs[0], metric))})
+    out = []
+    for i, r in enumerate(rows):  # each task's baselines (the held-out real episodes) after its last ratio
+        out.append(r)
+        if i + 1 == len(rows) or rows[i + 1]["task"] != r["task"]:
+            first = next(x for x in results if x["trial"]["kind"] == "cotrain_ratio" and x["trial"]["task"] == r["task"])
+            for name, (m, h, n) in _baselines(first, metric).items():
+                out.append({"task": r["task"], "ratio": BASELINE_PREFIX + name, "metric": metric, "mean": m, "ci95": h,
+                            "n": n, "trials": "", "beats_baselines": ""})
+    return out
 
 
 def write_tables(rows: list[dict], out_dir: str | Path, stem: str) -> tuple[Path, Path]:
@@ -83,7 +138,7 @@ def write_tables(rows: list[dict], out_dir: str | Path, stem: str) -> tuple[Path
     return csv_path, md_path
 
 
-def plot_scaling(rows: list[dict], out_dir: str | Path) -> list[Path]:
+def plot_scaling(rows: list[dict], out_dir: str | Path, suffix: str = "") -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -94,7 +149,9 @@ def plot_scaling(rows: list[dict], out_dir: str | Path) -> list[Path]:
         targets = sorted({r["target"] for r in rows if r["task"] == task})
         fig, axes = plt.subplots(1, len(targets), figsize=(3.2 * len(targets), 3.0), squeeze=False)
         for ax, target in zip(axes[0], targets):
-            rs = [r for r in rows if r["task"] == task and r["target"] == target]
+            rs = [r for r in rows if r["task"] == task and r["target"] == target and not is_baseline(r)]
+            for j, b in enumerate(r for r in rows if r["task"] == task and r["target"] == target and is_baseline(r)):
+                ax.axhline(b["mean"], ls=":", lw=1, color=f"C{4 + j}", label=b["train"][len(BASELINE_PREFIX):])
             oth = sorted((r for r in rs if r["train"].endswith("others")), key=lambda r: r["x"])
             if oth:
                 x = [r["x"] for r in oth]
@@ -112,14 +169,14 @@ def plot_scaling(rows: list[dict], out_dir: str | Path) -> list[Path]:
         axes[0][-1].legend(fontsize=7)
         fig.suptitle(f"embodiment scaling: {task}")
         fig.tight_layout()
-        p = Path(out_dir) / f"scaling_{task}.png"
+        p = Path(out_dir) / f"scaling_{task}{suffix}.png"
         fig.savefig(p, dpi=120)
         plt.close(fig)
         paths.append(p)
     return paths
 
 
-def plot_cotrain(rows: list[dict], out_dir: str | Path) -> list[Path]:
+def plot_cotrain(rows: list[dict], out_dir: str | Path, suffix: str = "") -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -127,32 +184,60 @@ def plot_cotrain(rows: list[dict], out_dir: str | Path) -> list[Path]:
 
     paths = []
     for task in sorted({r["task"] for r in rows}):
-        rs = [r for r in rows if r["task"] == task]
+        rs = [r for r in rows if r["task"] == task and not is_baseline(r)]
         labels = [("sim only" if r["ratio"] == "sim_only" else ("real only" if r["ratio"] == 0 else f"{r['ratio']:g}")) for r in rs]
         fig, ax = plt.subplots(figsize=(1.0 + 0.8 * len(rs), 3.2))
         ax.bar(range(len(rs)), [r["mean"] for r in rs], yerr=[r["ci95"] for r in rs], capsize=3,
                color=["C1" if r["ratio"] == "sim_only" else "C0" for r in rs])
+        for j, b in enumerate(r for r in rows if r["task"] == task and is_baseline(r)):
+            ax.axhline(b["mean"], ls=":", lw=1, color=f"C{4 + j}", label=b["ratio"][len(BASELINE_PREFIX):])
+        if any(is_baseline(r) for r in rows if r["task"] == task):
+            ax.legend(fontsize=7)
         ax.set_xticks(range(len(rs)), labels)
         ax.set_xlabel("simulated data relative to real")
         ax.set_ylabel(f"held-out real {rs[0]['metric']}")
         ax.set_title(f"co-training: {task}")
         ax.grid(alpha=0.3, axis="y")
         fig.tight_layout()
-        p = Path(out_dir) / f"cotrain_{task}.png"
+        p = Path(out_dir) / f"cotrain_{task}{suffix}.png"
         fig.savefig(p, dpi=120)
         plt.close(fig)
         paths.append(p)
     return paths
 
 
-def aggregate(out_dir: str | Path, kind: str, metric: str) -> dict:
+def aggregate(out_dir: str | Path, kind: str, metric: str, suffix: str = "") -> dict:
+    """Tables <stem><suffix>.csv/.md and plots of one metric (the sweep's plotted metric: no suffix)."""
     results = load_results(out_dir)
     if kind == "embodiment_scaling":
         rows = scaling_table(results, metric)
-        tables = write_tables(rows, out_dir, "scaling")
-        plots = plot_scaling(rows, out_dir) if rows else []
+        tables = write_tables(rows, out_dir, "scaling" + suffix)
+        plots = plot_scaling(rows, out_dir, suffix) if rows else []
     else:
         rows = cotrain_table(results, metric)
-        tables = write_tables(rows, out_dir, "cotrain")
-        plots = plot_cotrain(rows, out_dir) if rows else []
+        tables = write_tables(rows, out_dir, "cotrain" + suffix)
+        plots = plot_cotrain(rows, out_dir, suffix) if rows else []
     return {"rows": rows, "tables": [str(p) for p in tables], "plots": [str(p) for p in plots]}
+
+
+def wide_markdown(out_dir: str | Path, kind: str, metrics: list[str]) -> str:
+    """One markdown table with a column per metric ("mean ± ci95"), bold where the model row is below
+    every baseline of that metric; the rows of aggregate's tables (baselines last per target)."""
+    results = load_results(out_dir)
+    table = scaling_table if kind == "embodiment_scaling" else cotrain_table
+    keys = ("task", "target", "train", "x", "n_trials") if kind == "embodiment_scaling" else ("task", "ratio", "trials")
+    per = [table(results, m) for m in metrics]
+    if not per or not per[0]:
+        return "(no finished trials)\n"
+    lines = ["| " + " | ".join(keys + tuple(metrics)) + " |", "|" + "---|" * (len(keys) + len(metrics))]
+    for i, row in enumerate(per[0]):
+        cells = [str(row[k]) if not isinstance(row[k], float) else f"{row[k]:g}" for k in keys]
+        for rows in per:
+            r = rows[i]
+            if [r.get(k) for k in keys] != [row.get(k) for k in keys]:
+                raise ValueError(f"the tables of {metrics} do not line up at row {i} (a metric missing from "
+                                 f"some results or baselines)")
+            v = f"{r['mean']:.3g}" + (f" ± {r['ci95']:.1g}" if r["ci95"] == r["ci95"] and r["ci95"] > 0 else "")
+            cells.append(f"**{v}**" if r["beats_baselines"] == "yes" else v)
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

@@ -36,6 +36,16 @@ class SweepConfig:
     # evaluation of each trial
     eval_horizons: list[int] = field(default_factory=lambda: [5, 10])  # rollout steps scored
     eval_emd: bool = False               # exact EMD per window is O(N^3): off by default in sweeps
+    eval_first_frame: int = 0            # rollouts and one-step windows from this frame on (at least the
+                                         # model's history): e.g. past the hand's approach, where nothing moves
+    # reduced size for CPUs: each episode keeps this many of its hand particles (farthest point sampling
+    # on its first frame, the same particles in every frame), in training and evaluation alike; 0: all
+    hand_points: int = 0
+    # trials that train on the same hands (the same task and seed) share one training run: with N hands,
+    # 2^N - 1 trainings instead of N (2^(N-1) + 1) (the "all" model is one model for every target, the
+    # target-only model of a is a one-hand model of every other target). Serial backend only: two Ray
+    # trials would train one run folder at once
+    share_training: bool = False
     metric: str = ""                     # plotted metric; "": one_step_mse (scaling) / one_step_chamfer (co-training)
     # execution
     backend: str = "ray"                 # ray | local (serial, in-process: same trial function)
@@ -65,6 +75,12 @@ class SweepConfig:
         else:
             if any(r < 0 for r in self.ratios) or not self.ratios:
                 raise ConfigError(f"sweep ratios must be a non-empty list of values >= 0, got {self.ratios}")
+        if self.eval_first_frame < 0 or self.hand_points < 0:
+            raise ConfigError(f"sweep eval_first_frame and hand_points must be >= 0, got {self.eval_first_frame}, "
+                              f"{self.hand_points}")
+        if self.share_training and self.backend != "local":
+            raise ConfigError("sweep share_training needs backend=local: concurrent Ray trials that share a "
+                              "training run would train one run folder at once")
         if self.resources.cpus < 0 or self.resources.gpus < 0:
             raise ConfigError("sweep resources must be >= 0")
         g = self.resources.gpus

@@ -23,6 +23,7 @@ from typing import Any
 from crosshand.core.atomic import write_bytes_atomic
 from crosshand.core.config import config_to_dict, deep_merge, load_config, parse_overrides, read_yaml
 from crosshand.learn.sweep.config import SweepConfig
+from crosshand.learn.sweep.reduce import keep_hand_points
 from crosshand.sim.generate.config import file_name
 
 
@@ -44,13 +45,17 @@ def enumerate_trials(cfg: SweepConfig) -> list[dict[str, Any]]:
                 plans += [("target_only", [target]), ("all", list(cfg.hands))]
                 for group, train_hands in plans:
                     # hand uids as folder names (procedural/7 -> procedural_7), the generator's mapping
-                    tid = f"emb__{task}__{file_name(target)}__{group}__{'+'.join(map(file_name, train_hands))}__s{seed}"
-                    trials.append({"id": tid, "kind": cfg.kind, "task": task, "seed": seed, "target": target,
-                                   "group": group, "x": len(train_hands), "train_hands": train_hands,
-                                   "sources": [{"path": cfg.data_path.format(task=task, hand=file_name(h)),
-                                                "domain": "sim", "name": h} for h in train_hands],
-                                   "eval": {"path": cfg.data_path.format(task=task, hand=file_name(target)),
-                                            "domain": "sim"}})
+                    hands = '+'.join(map(file_name, train_hands))
+                    tid = f"emb__{task}__{file_name(target)}__{group}__{hands}__s{seed}"
+                    trial = {"id": tid, "kind": cfg.kind, "task": task, "seed": seed, "target": target,
+                             "group": group, "x": len(train_hands), "train_hands": train_hands,
+                             "sources": [{"path": cfg.data_path.format(task=task, hand=file_name(h)),
+                                          "domain": "sim", "name": h} for h in train_hands],
+                             "eval": {"path": cfg.data_path.format(task=task, hand=file_name(target)),
+                                      "domain": "sim"}}
+                    if cfg.share_training:  # train_hands keep the order of cfg.hands: one set, one name
+                        trial["train_id"] = f"emb__{task}__train__{hands}__s{seed}"
+                    trials.append(trial)
         else:
             sim = {"path": cfg.sim_path.format(task=task), "domain": "sim", "name": "sim"}
             real = {"path": cfg.real_path.format(task=task), "domain": "real", "name": "real"}
@@ -75,7 +80,7 @@ def trial_train_config(cfg: SweepConfig, trial: dict[str, Any]) -> dict[str, Any
     ratio = trial.get("ratio")
     cotrain = ratio if (trial["kind"] == "cotrain_ratio" and ratio is not None) else None
     top = {"data": {"sources": sources, "cotrain_ratio": cotrain},
-           "run_dir": str(Path(cfg.out_dir) / "trials" / trial["id"]), "seed": int(trial["seed"]),
+           "run_dir": str(Path(cfg.out_dir) / "trials" / trial.get("train_id", trial["id"])), "seed": int(trial["seed"]),
            "progress": False, "final_eval": False}
     return deep_merge(data, top)
 
@@ -109,20 +114,30 @@ def run_trial(trial: dict[str, Any], sweep: dict[str, Any]) -> dict[str, Any]:
 
     cfg = decode_config(SweepConfig, sweep, "sweep")
     tc = decode_config(TrainConfig, trial_train_config(cfg, trial), f"trial {trial['id']}")
-    res = train(tc)
+    # a shared training run (share_training) is trained by its first trial; the others resume it finished
+    if cfg.hand_points:
+        from crosshand.learn.data.mixture import load_source
+
+        res = train(tc, episodes_by_source=[keep_hand_points(load_source(s, i), cfg.hand_points)
+                                            for i, s in enumerate(tc.data.sources)])
+    else:
+        res = train(tc)
     files = expand_paths(trial["eval"]["path"])
     eps = [e for e in (load_episode(f) for f in files) if e.domain == trial["eval"]["domain"]]
-    _, held_out = split_episodes(eps, tc.data.val_fraction, tc.data.split_seed)
+    _, held_out = split_episodes(keep_hand_points(eps, cfg.hand_points), tc.data.val_fraction, tc.data.split_seed)
     if not held_out:
         raise ValueError(f"trial {trial['id']}: no held-out episodes in {trial['eval']['path']} "
                          f"(val_fraction={tc.data.val_fraction})")
     device = resolve_device(tc.device)
-    ev = evaluate_episodes(load_world_model(res.best_checkpoint, device), held_out, cfg.eval_horizons, device,
-                           emd=cfg.eval_emd)
-    write_text_atomic(Path(tc.run_dir) / "eval.md", format_markdown(ev, f"Trial {trial['id']}: held-out episodes"))
+    model = load_world_model(res.best_checkpoint, device)
+    first = max(cfg.eval_first_frame, model.cfg.history)
+    ev = evaluate_episodes(model, held_out, cfg.eval_horizons, device, emd=cfg.eval_emd, first_frame=first)
+    name = f"eval__{file_name(trial['target'])}.md" if "train_id" in trial else "eval.md"
+    write_text_atomic(Path(tc.run_dir) / name, format_markdown(ev, f"Trial {trial['id']}: held-out episodes"))
     return {"trial": trial, "metrics": ev["all"]["model"], "baselines": {p: ev["all"][p] for p in BASELINES},
             "verdict": ev["verdict"]["all"], "groups": ev["groups"], "eval_episodes": [e.name for e in held_out],
-            "best_val_loss": res.best_val_loss, "epochs_run": res.epochs_run, "checkpoint": str(res.best_checkpoint)}
+            "eval_first_frame": first, "best_val_loss": res.best_val_loss, "epochs_run": res.epochs_run,
+            "checkpoint": str(res.best_checkpoint)}
 
 
 def write_json_atomic(path: str | os.PathLike, obj: Any) -> Path:
@@ -155,6 +170,9 @@ def load_sweep_config(path: str | None, overrides=()) -> SweepConfig:
 
 # sweep keys that say how to run, not what: a re-run may change them
 EXECUTION_KEYS = ("backend", "ray_address", "num_cpus", "num_gpus", "resources.")
+# keys added after sweeps were first written, with their defaults: left out of the identity at the
+# default, so a folder written before they existed is still the same sweep
+LATER_KEYS = {"eval_first_frame": 0, "hand_points": 0, "share_training": False}
 
 
 def sweep_identity(cfg: SweepConfig) -> dict[str, Any]:
@@ -164,7 +182,8 @@ def sweep_identity(cfg: SweepConfig) -> dict[str, Any]:
     from crosshand.learn.train.run_dir import flatten
 
     keys = {k: v for k, v in flatten(config_to_dict(cfg)).items()
-            if not any(k == e or (e.endswith(".") and k.startswith(e)) for e in EXECUTION_KEYS)}
+            if not any(k == e or (e.endswith(".") and k.startswith(e)) for e in EXECUTION_KEYS)
+            and not (k in LATER_KEYS and v == LATER_KEYS[k])}
     base = Path(cfg.base_config)
     keys["base_config_sha256"] = hashlib.sha256(base.read_bytes()).hexdigest() if base.is_file() else ""
     return keys

@@ -43,3 +43,41 @@ def test_toy_scale_drives_both_sweeps_to_tables(tmp_path, monkeypatch):
     assert "| task | target |" in text or "| task |" in text          # the sweep's own table is inline
     assert "synthetic toy data" in text                               # and it says what the toy scale is
     assert len(list((tmp_path / "work" / "fig4" / "results").glob("*.json"))) == 3   # ratios 0, 1 and sim-only
+
+
+def test_a_reused_data_folder_is_linked_and_only_its_missing_hands_are_generated(tmp_path):
+    rp = load_bench_script("reproduce")
+    reuse = tmp_path / "old"
+    for h in ("ability", "xhand"):
+        (reuse / h / "plasticine").mkdir(parents=True)
+    (reuse / "allegro" / "push").mkdir(parents=True)  # another task only: not reusable for plasticine
+    scale = dict(rp.SCALES["cpu"], reuse_sim=str(reuse), hands=["ability", "xhand", "allegro", "leap"])
+    work = tmp_path / "work"
+    assert rp.reused_hands(scale) == ["ability", "xhand"]
+    fig2_only = rp.data_commands(scale, work, ["fig2"])
+    assert len(fig2_only) == 1                      # no measured data for Fig. 2
+    gen = fig2_only[0]
+    assert str(reuse / "generate_config.yaml") in gen and "hands=[allegro, leap]" in gen
+    assert any("real_standin" in c for c in rp.data_commands(scale, work, ["fig2", "fig4"])[-1])
+    done = rp.link_reused(scale, work)
+    assert len(done) == 2 and (work / "data" / "sim" / "xhand" / "plasticine").is_dir()
+    assert not (work / "data" / "sim" / "xhand").resolve().is_relative_to(work)  # a link to the old folder
+    assert rp.link_reused(scale, work) == []        # a re-run finds its links
+    (work / "data" / "sim" / "xhand").unlink()
+    (work / "data" / "sim" / "xhand").mkdir()
+    with pytest.raises(SystemExit, match="not a link"):
+        rp.link_reused(scale, work)
+
+
+def test_cpu_scale_sweeps_carry_the_acceptance_recipe(tmp_path):
+    rp = load_bench_script("reproduce")
+    scale = rp.SCALES["cpu"]
+    fig2 = rp.sweep_command("fig2", scale, tmp_path, [], None)
+    fig4 = rp.sweep_command("fig4", scale, tmp_path, [], None)
+    for cmd in (fig2, fig4):
+        assert "hand_points=64" in cmd and "eval_first_frame=3" in cmd and "backend=local" in cmd
+        base = next(c for c in cmd if c.startswith("base_overrides="))
+        assert "optim.batch_size=8" in base and "cpu_threads=1" in base and "device=auto" not in base
+    assert "share_training=true" in fig2 and "share_training=true" not in fig4
+    assert "loss.no_correspondence=chamfer" in next(c for c in fig4 if c.startswith("base_overrides="))
+    assert "eval_horizons=[10, 25]" in fig4 and "eval_horizons=[5, 10]" in fig2

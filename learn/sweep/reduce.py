@@ -1,0 +1,34 @@
+"""The reduced size of CPU sweeps: fewer hand particles per episode.
+
+Most of a graph world model's nodes are hand particles; on a CPU a sweep of dozens of trainings is
+affordable only with fewer of them. Each episode keeps n of its hand particles, chosen by farthest
+point sampling on its first frame, and the same particles in every frame (positions and
+displacements alike), so the hand's motion is unchanged, only sampled more coarsely. The object
+particles are all kept. Training and evaluation must see the same reduction.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Sequence
+
+import numpy as np
+
+from crosshand.learn.data.episodes import Episode
+
+
+def keep_hand_points(episodes: Sequence[Episode], n: int) -> list[Episode]:
+    """Each episode with n of its hand particles (all of them where it has n or fewer); n = 0: unchanged."""
+    if n < 0:
+        raise ValueError(f"hand points must be >= 0, got {n}")
+    if n == 0:
+        return list(episodes)
+    from crosshand.learn.model.clusters import fps_numpy
+
+    out = []
+    for e in episodes:
+        if e.hand.shape[1] <= n:
+            out.append(e)
+            continue
+        keep = np.sort(fps_numpy(e.hand[0], n))
+        out.append(dataclasses.replace(e, hand=e.hand[:, keep], hand_disp=e.hand_disp[:, keep]))
+    return out
