@@ -56,16 +56,17 @@ SCALES: dict[str, dict[str, Any]] = {
     # 2-core CPU, ~1.5 h: the acceptance recipe on plasticine (the task whose model beats the baselines)
     "cpu": {"synthetic": False, "hands": ["ability", "xhand", "allegro", "leap"], "tasks": ["plasticine"],
             "sim_episodes": 16, "real_episodes": 40, "reuse_sim": "runs/acceptance/data_settled",
-            "train": ["optim.batch_size=8", "optim.epochs=3", "optim.steps_per_epoch=300", "early_stopping_patience=0",
+            "train": ["optim.batch_size=8", "optim.epochs=2", "optim.steps_per_epoch=300", "early_stopping_patience=0",
                       "cpu_threads=1", "device=cpu"],
-            "sweep": ["hand_points=64", "eval_first_frame=3", "eval_emd=true", "backend=local"],
-            "fig2_sweep": ["share_training=true", "metric=rollout10_chamfer"],
-            # measured clouds: Chamfer loss (Sinkhorn took ~100 s per step on this CPU), 300 of the
-            # ~1000 camera points per frame, scored over 25-step rollouts (the whole episode moves
-            # 2.5 noise floors; one frame 0.13)
-            "fig4_train": ["data.resample_points=300", "loss.no_correspondence=chamfer"],
+            "sweep": ["hand_points=64", "eval_first_frame=3", "eval_emd=true", "backend=local", "resources.gpus=0"],
+            "fig2_sweep": ["share_training=true"],  # plotted: one-step MSE, the paper's Fig. 2 metric
+            # measured clouds: Chamfer loss (Sinkhorn took ~100 s per step on this CPU), 100 of the
+            # ~1000 camera points per frame in training (a measured-only step costs ~0.5 s at 100, ~4x
+            # a simulated one), scored over 25-step rollouts on every point (the whole episode moves
+            # 2.5 noise floors; one frame 0.15)
+            "fig4_train": ["data.resample_points=100", "loss.no_correspondence=chamfer"],
             "fig4_sweep": ["metric=rollout25_chamfer"], "eval_horizons_fig4": [10, 25],
-            "seeds": [0, 1], "ratios": [0.0, 0.25, 0.5, 1.0, 2.0, 4.0], "table1": None,
+            "seeds": [0], "ratios": [0.0, 0.5, 1.0, 2.0], "table1": None,
             "base_fig2": "configs/learn/plasticine.yaml", "base_fig4": "configs/learn/plasticine.yaml",
             "data_real": ["envs.plasticine.preset=configs/envs/plasticine_tiny.yaml", "domain.observe.noise.sigma_b=7e-4",
                           "backend=local", "progress=false"],
@@ -185,18 +186,32 @@ def table1_command(scale: dict, work: Path) -> list[str] | None:
             str(work / "table1"), *scale["table1"]]
 
 
+def trial_seconds(sweep_dir: Path) -> tuple[float, int]:
+    """(summed wall time, count) of the finished trials of a sweep, from the span each result records:
+    a sweep resumed over several invocations is timed whole."""
+    spent, n = 0.0, 0
+    for f in sorted((sweep_dir / "results").glob("*.json")):
+        p = json.loads(f.read_text()).get("placement", {})
+        if "start" in p and "end" in p:
+            spent, n = spent + p["end"] - p["start"], n + 1
+    return spent, n
+
+
 def section(fig: str, scale_name: str, scale: dict, commands: list[str], seconds: float, work: Path) -> str:
     """The markdown of one figure's section (the sweep's own table inline, the plot linked)."""
     title = {"fig2": "Fig. 2: embodiment scaling", "fig4": "Fig. 4: co-training ratio",
              "table1": "Table I: planning with co-trained vs measured-only models"}[fig]
     train = scale["train"] + scale.get(f"{fig}_train", [])
     sweep = scale.get("sweep", []) + scale.get(f"{fig}_sweep", [])
+    spent, n = trial_seconds(work / fig)
     lines = [f"## {title}", "",
              f"Scale `{scale_name}`: hands {', '.join(scale['hands'])}; tasks {', '.join(scale['tasks'])}; "
              f"{scale['sim_episodes']} simulated and {scale['real_episodes']} measured episodes per hand; "
              f"training overrides `{' '.join(train) or '(the presets)'}`"
              + (f"; sweep overrides `{' '.join(sweep)}`" if sweep else "")
-             + f"; seeds {scale['seeds']}; {seconds:.0f} s for this figure (wall).", ""]
+             + f"; seeds {scale['seeds']}; {seconds:.0f} s wall for this invocation"
+             + (f", {spent:.0f} s wall in the {n} trials' runs (over every invocation that ran them)" if n else "")
+             + ".", ""]
     if scale["synthetic"]:
         lines += ["This is the synthetic toy data of `crosshand.learn.data.synthetic`: it checks that the commands run "
                   "and the tables are made; its numbers say nothing about embodiments or co-training.", ""]

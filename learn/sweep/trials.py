@@ -86,8 +86,9 @@ def trial_train_config(cfg: SweepConfig, trial: dict[str, Any]) -> dict[str, Any
 
 
 def check_trial_devices(cfg: SweepConfig, trials: list[dict[str, Any]]) -> None:
-    """GPU trials must train on CUDA: Ray gives each its GPU, a device=cpu config would leave it idle."""
-    if cfg.resources.gpus <= 0 or not trials:
+    """GPU trials must train on CUDA: Ray gives each its GPU, a device=cpu config would leave it idle.
+    The serial backend reserves nothing (resources are Ray's), so there is nothing to check."""
+    if cfg.resources.gpus <= 0 or not trials or cfg.backend == "local":
         return
     from crosshand.core.config import decode_config
     from crosshand.learn.train.config import TrainConfig

@@ -163,3 +163,17 @@ def test_a_shared_sweep_trains_once_per_hand_set_and_evaluates_every_target(tmp_
         ["eval__ball.md", "eval__fork.md"]
     # every training read the reduced episodes: 5 hand particles, not 24
     assert seen and all(n == 5 for n in seen)
+
+
+def test_the_gpu_device_check_applies_to_ray_trials_only(tmp_path):
+    from crosshand.core.paths import REPO_ROOT
+    from crosshand.learn.sweep.trials import check_trial_devices
+    from crosshand.learn.sweep.config import TrialResources
+
+    kw = dict(hands=["a", "b"], base_config=str(REPO_ROOT / "configs/learn/tiny.yaml"), base_overrides=["device=cpu"],
+              resources=TrialResources(gpus=0.25))
+    local = SweepConfig(backend="local", **kw)
+    check_trial_devices(local, enumerate_trials(local))  # serial trials reserve no GPU: nothing sits idle
+    ray = SweepConfig(backend="ray", **kw)
+    with pytest.raises(ConfigError, match="device=cpu"):
+        check_trial_devices(ray, enumerate_trials(ray))
