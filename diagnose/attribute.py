@@ -17,6 +17,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from crosshand.diagnose import final_refit
 from crosshand.diagnose import library as lib
 from crosshand.diagnose import stats
 from crosshand.diagnose.compare import Comparison, from_distances
@@ -44,7 +45,11 @@ class AttributeConfig:
                                           # identifiability (a weaker candidate would be a wrong name)
     screen_scales: tuple[float, ...] = SCREEN_SCALES  # probe sizes of the sensitivity screen (shares of each probe)
     line_search: bool = True        # start each fit at the best point along the screen's step (effects
-                                    # saturate: see line_search_starts)
+                                    # saturate: see line_search_starts); screen_rank "linear" only
+    screen_rank: str = "realised"   # realised: rank every candidate by the calibration loss reached along
+                                    # its screen step, the current parameters moving with it (one batched
+                                    # solve; fits start at the line's best); linear: by the linearised
+                                    # prediction, the line searched for the shortlist with the base held
     all_episodes: bool = True       # once decided, refit the accepted model on every episode and give
                                     # jackknife-over-episodes intervals (diagnose.estimate)
     numerical: bool = True          # test the numerical pseudo-effects (substeps, grid)
@@ -74,6 +79,8 @@ class Attribution:
     cost: dict[str, float]
     numerical: list[dict[str, Any]]
     all_episodes: dict[str, Any] | None = None   # the accepted model refitted on every episode
+    dropped: list[dict[str, Any]] = field(default_factory=list)  # accepted on the calibration episodes,
+                                                                 # not identifiable over all (final_refit)
 
     def to_json(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -147,7 +154,8 @@ def screen_sets(cands: Sequence[lib.Candidate], base_over: dict[str, Any], scale
 
 
 def _linear_screen(fit0: FitResult, J_extra: np.ndarray, cols: dict[tuple[str, float], list[int]],
-                   cands: dict[str, lib.Candidate], theta0: np.ndarray, parts0: Parts
+                   cands: dict[str, lib.Candidate], theta0: np.ndarray, parts0: Parts,
+                   base_steps: dict[str, np.ndarray] | None = None
                    ) -> tuple[dict[str, float], dict[str, np.ndarray], dict[str, float]]:
     """Predicted calibration loss of each candidate from the linearised residual (bounded LS), the
     candidate's part of that step (natural units, from its off value) and the probe share it came
@@ -155,7 +163,10 @@ def _linear_screen(fit0: FitResult, J_extra: np.ndarray, cols: dict[tuple[str, f
     the smallest |ln rho|, rho = |d / (s probe)| (the step in units of that secant's probes; a
     secant is exact at its own probe, and its linear prediction degrades away from it). Not the
     lowest predicted loss: a small secant's straight line extrapolated far past its probe
-    promises more than the curved response gives (measured on the fast benchmark's tilt)."""
+    promises more than the curved response gives (measured on the fast benchmark's tilt).
+
+    `base_steps`, where given, receives per candidate the same step's part in the current model's
+    parameters (the base and the effects accepted so far move with the candidate in the fit)."""
     from scipy.optimize import lsq_linear
 
     lo0, hi0 = parts0.bounds()
@@ -172,11 +183,13 @@ def _linear_screen(fit0: FitResult, J_extra: np.ndarray, cols: dict[tuple[str, f
         d = (res.x * h)[len(h0):]
         probes = s * np.array([p.probe or p.step for p in c.params])
         rho = float(np.linalg.norm(d / probes))
-        per.setdefault(name, []).append((abs(np.log(rho)) if rho > 0 else np.inf, loss, d, s))
+        per.setdefault(name, []).append((abs(np.log(rho)) if rho > 0 else np.inf, loss, d, s, (res.x * h)[:len(h0)]))
     out, steps, scale = {}, {}, {}
     for name, rows in per.items():
-        _, loss, d, s = min(rows, key=lambda x: (x[0], x[1]))
+        _, loss, d, s, db = min(rows, key=lambda x: (x[0], x[1]))
         out[name], steps[name], scale[name] = loss, d, s
+        if base_steps is not None:
+            base_steps[name] = db
     return out, steps, scale
 
 
@@ -185,7 +198,8 @@ LINE_SEARCH = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)   # multiples of the screen's line
 
 def line_search_starts(ev: Evaluator, fit0: FitResult, parts0: Parts, cands: Sequence[lib.Candidate],
                        steps: dict[str, np.ndarray], episodes: Sequence[int],
-                       multiples: Sequence[float] = LINE_SEARCH, flat: float = 0.02
+                       multiples: Sequence[float] = LINE_SEARCH, flat: float = 0.02,
+                       base_steps: dict[str, np.ndarray] | None = None
                        ) -> tuple[list[np.ndarray], list[dict[str, Any]]]:
     """Where each candidate's fit starts: the best calibration loss along its screen step
     (off + s d, s in `multiples`, clipped to the bounds; the base and accepted parameters held at
@@ -196,25 +210,37 @@ def line_search_starts(ev: Evaluator, fit0: FitResult, parts0: Parts, cands: Seq
     Effects saturate: floor friction stops mattering once the dough sticks (measured on the demo's
     data: the loss falls 28.9 -> 11.3 from mu 0 to 0.7, then 11.3 -> 11.1 to 1.2). A Gauss-Newton
     step from the off value follows the steep start of such a curve and two iterations stopped at
-    mu 0.08-0.10 for a truth of 0.98, with an interval of a point that was not the minimum."""
+    mu 0.08-0.10 for a truth of 0.98, with an interval of a point that was not the minimum.
+
+    `base_steps` (the screen's step of the current model's parameters per candidate,
+    _linear_screen's): the line moves them too, theta_cur + s db (clipped), and a fit starts there.
+    An effect that trades with a base parameter needs it: measured on the benchmark's hardening 3x
+    (truth 1342 Pa with a yield stress 18% below the base refit's), along the screen's step the
+    calibration loss goes 0.8036, 0.8006, 0.7966 at s = 0.5, 1, 2 with the yield stress moving
+    with it, and rises 0.8072, 0.8123, 0.8362 with the base held.
+    Each note holds the line's losses and `best_loss` (the current fit's loss where nothing along
+    the line beats it): what the realised screen ranks by."""
     starts, notes, sets, meta = [], [], [], []
+    lo0, hi0 = parts0.bounds()
     for c in cands:
         d = steps.get(c.name)
+        db = None if base_steps is None else base_steps.get(c.name)
         lo = np.array([p.lo for p in c.params])
         hi = np.array([p.hi for p in c.params])
-        thetas = []
+        points: list[tuple[np.ndarray, np.ndarray]] = []
         if d is not None and np.any(d != 0):
             for m in multiples:
                 th = np.clip(c.off + m * d, lo, hi)
-                if not any(np.allclose(th, t) for t in thetas):
-                    thetas.append(th)
-        meta.append((c, len(sets), thetas))
+                cur = fit0.theta if db is None else np.clip(fit0.theta + m * db, lo0, hi0)
+                if not any(np.allclose(th, t) and np.allclose(cur, u) for u, t in points):
+                    points.append((cur, th))
+        meta.append((c, len(sets), points))
         full = Parts(parts0.cands + [c])
-        sets += [full.overrides(np.concatenate([fit0.theta, th])) for th in thetas]
+        sets += [full.overrides(np.concatenate([cur, th])) for cur, th in points]
     vecs = ev.vectors(sets, episodes) if sets else []
-    for c, a, thetas in meta:
-        losses = [float(np.mean(v ** 2)) for v in vecs[a:a + len(thetas)]]
-        best = c.off.astype(float)
+    for c, a, points in meta:
+        losses = [float(np.mean(v ** 2)) for v in vecs[a:a + len(points)]]
+        best, cur = c.off.astype(float), fit0.theta
         if losses and min(losses) < fit0.loss:
             # the point nearest the off value that reaches all but `flat` of the line's best
             # improvement: on a saturated plateau the far end (often the bound) is no better
@@ -222,10 +248,11 @@ def line_search_starts(ev: Evaluator, fit0: FitResult, parts0: Parts, cands: Seq
             lo_loss = min(losses)
             near = [k for k, v in enumerate(losses) if v <= lo_loss + flat * (fit0.loss - lo_loss)]
             scale = np.array([p.step for p in c.params])
-            best = thetas[min(near, key=lambda k: np.linalg.norm((thetas[k] - c.off) / scale))]
-        starts.append(np.concatenate([fit0.theta, best]))
-        notes.append({"candidate": c.name, "line": [t.tolist() for t in thetas], "losses": losses,
-                      "start": best.tolist()})
+            cur, best = points[min(near, key=lambda k: np.linalg.norm((points[k][1] - c.off) / scale))]
+        starts.append(np.concatenate([cur, best]))
+        notes.append({"candidate": c.name, "line": [t.tolist() for _, t in points], "losses": losses,
+                      "line_current": [u.tolist() for u, _ in points] if base_steps is not None else None,
+                      "start": best.tolist(), "best_loss": min([fit0.loss] + losses)})
     return starts, notes
 
 
@@ -279,6 +306,7 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
     if any(not len(m.camera_eyes) for m in replay.measurements):
         library.pop("depth_bias", None)   # the rays of the points are unknown without the cameras
     accepted: list[tuple[lib.Candidate, np.ndarray]] = []
+    before_accept: list[tuple | None] = []   # the current model, held-out losses, localisation before each
     log: list[dict[str, Any]] = []
     ranking: list[dict[str, Any]] = []
     numerical: list[dict[str, Any]] = []
@@ -303,16 +331,33 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
         sets, cols, steps = screen_sets(remaining, parts_cur.overrides(fit_cur.theta), cfg.screen_scales)
         vecs = ev.vectors(sets, cal)
         J_extra = np.stack([(v - fit_cur.r) for v in vecs], axis=1) / steps
+        base_steps: dict[str, np.ndarray] = {}
         predicted, screen_steps, screen_scale = _linear_screen(fit_cur, J_extra, cols, {c.name: c for c in remaining},
-                                                               fit_cur.theta, parts_cur)
-        order = sorted(predicted, key=predicted.get)
-        short = order[:cfg.shortlist]
-        if cfg.line_search:
-            cand_starts, line_notes = line_search_starts(ev, fit_cur, parts_cur, [library[n] for n in short],
-                                                         screen_steps, cal)
+                                                               fit_cur.theta, parts_cur, base_steps)
+        realised: dict[str, float] = {}
+        if cfg.screen_rank == "realised":
+            # every candidate's line (its step with the current parameters moving along, one batched
+            # solve), ranked by the loss it reaches: the linear prediction is wrong both ways for a
+            # curved response (measured on hardening 3x: hardening predicted 0.8050, reached 0.7966;
+            # rate-dependent yield predicted 0.7988, the screen's best, reached 0.865 at half its
+            # step and 1.02 at it)
+            starts_all, notes_all = line_search_starts(ev, fit_cur, parts_cur, remaining, screen_steps, cal,
+                                                       base_steps=base_steps)
+            realised = {n["candidate"]: n["best_loss"] for n in notes_all}
+            order = sorted(realised, key=lambda n: (realised[n], predicted[n]))
+            short = order[:cfg.shortlist]
+            by_name = {n["candidate"]: (st, n) for st, n in zip(starts_all, notes_all)}
+            cand_starts = [by_name[n][0] for n in short]
+            line_notes = [by_name[n][1] for n in short]
         else:
-            cand_starts = [np.concatenate([fit_cur.theta, library[n].off.astype(float)]) for n in short]
-            line_notes = [None] * len(short)
+            order = sorted(predicted, key=predicted.get)
+            short = order[:cfg.shortlist]
+            if cfg.line_search:
+                cand_starts, line_notes = line_search_starts(ev, fit_cur, parts_cur, [library[n] for n in short],
+                                                             screen_steps, cal)
+            else:
+                cand_starts = [np.concatenate([fit_cur.theta, library[n].off.astype(float)]) for n in short]
+                line_notes = [None] * len(short)
         # (3) full fits of the shortlist with the base (and accepted) parameters, and beside them
         # the current model itself refitted from the same start with the same effort: a
         # candidate is compared with that, not with the fit it started from, or the further
@@ -363,14 +408,17 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
                               "held_out_episode_losses": loss_h.tolist(),
                               "held_out_episode_losses_before": np.asarray(loss_held_cur).tolist(),
                               "linear_prediction": predicted[name], "screen_probe_share": screen_scale[name],
+                              "screen_realised": realised.get(name),
                               "round": rnd + 1, "kind": c.kind,
                               "parameters": {p.name: float(t) for p, t in zip(c.params, f.theta[p_cur:])},
                               "base": {p.name: float(np.exp(t) if p.log else t) for p, t in zip(base.params, f.theta[:base.k])}})
             decisions.append((d, f, loss_h, loc_c))
             log.append({"candidate": name, "accepted": d.accepted, "reason": d.reason, "gates": d.gates, **d.figures})
         for name in order[cfg.shortlist:]:
-            log.append({"candidate": name, "accepted": False, "reason": "not shortlisted by the linear pass",
-                        "round": rnd + 1, "linear_prediction": predicted[name], "gates": {}})
+            log.append({"candidate": name, "accepted": False,
+                        "reason": ("not shortlisted by the screen" if realised else "not shortlisted by the linear pass"),
+                        "round": rnd + 1, "linear_prediction": predicted[name], "screen_realised": realised.get(name),
+                        "gates": {}})
         if rnd == 0:
             ranking = sorted([{"candidate": d.candidate, "held_out_gain": d.figures["held_out_gain"],
                                "accepted": d.accepted} for d, *_ in decisions], key=lambda x: -x["held_out_gain"])
@@ -403,25 +451,54 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
         if cfg.polish > 0 and cfg.fitter == "gauss_newton":
             f, loss_h, loc_c = _polish(ev, replay, f, loss_h, loc_c, cal, held, floor, cfg, neff["n_eff"],
                                        len(fit_cur.theta), c, log, rnd + 1)
+        before_accept.append((parts_cur, fit_cur, loss_held_cur, loc_cur))
         accepted.append((c, f.theta[len(fit_cur.theta):]))
         parts_cur, fit_cur, loss_held_cur, loc_cur = f.parts, f, loss_h, loc_c
-    final = parts_cur.overrides(fit_cur.theta)
-    acc = [{"candidate": c.name, "parameters": {p.name: float(t) for p, t in zip(c.params, th)},
-            **next(x for x in log if x["candidate"] == c.name and x["accepted"])} for c, th in accepted]
+    dropped: list[dict[str, Any]] = []
     all_eps = None
     if accepted and cfg.all_episodes:
-        from crosshand.diagnose.estimate import over_all_episodes
-
         everything = list(range(len(replay.measurements)))
         # n_eff of all episodes: the calibration's per residual, times all episodes' residual count
         n_all = sum(sum(len(replay.measurements[e].points(t)) for t in range(1, replay.measurements[e].n_frames))
                     for e in everything)
         neff_all = neff["n_eff"] * n_all / max(neff["n"], 1)
-        est = over_all_episodes(ev, parts_cur, fit_cur.theta, everything, max(cfg.iterations, 4),
-                                profiled=list(range(base.k, len(fit_cur.theta))), n_eff=neff_all)
-        all_eps = {"base": {p.name: float(np.exp(t) if p.log else t)
-                            for p, t in zip(base.params, est.theta[:base.k])}, **est.to_json()}
-        final = parts_cur.overrides(est.theta)
+
+        def drop(k: int, record: dict[str, Any]) -> tuple[Parts, np.ndarray]:
+            # the calibration model without accepted effect k, and its held-out figures: the state
+            # before it was accepted where it was the last one, else refitted without it
+            nonlocal parts_cur, fit_cur, loss_held_cur, loc_cur
+            name = accepted[k][0].name
+            if k == len(accepted) - 1 and before_accept[k] is not None:
+                parts_cur, fit_cur, loss_held_cur, loc_cur = before_accept[k]
+            else:
+                p, th = final_refit.without(parts_cur, fit_cur.theta, k)
+                fit_cur = gauss_newton(ev, [p], [th], cal, cfg.iterations)[0]
+                parts_cur = p
+                raw = ev.per_frame([p.overrides(fit_cur.theta)], held)[0]
+                loss_held_cur = ev.episode_losses(raw)
+                loc_cur = localise(_comparison(replay, held, raw, floor), replay.floor_z)
+                for j in range(k + 1, len(before_accept)):
+                    before_accept[j] = None      # those states held the dropped effect
+            accepted.pop(k)
+            before_accept.pop(k)
+            entry = next(e for e in log if e["candidate"] == name and e["accepted"])
+            entry["accepted"] = False
+            entry["reason"] = "dropped after the refit over all episodes: " + "; ".join(record["failed"])
+            entry["all_episodes_dropped"] = record
+            for r in ranking:
+                if r["candidate"] == name:
+                    r["accepted"] = False
+            return parts_cur, fit_cur.theta
+
+        est, parts_cur, dropped = final_refit.settle(ev, parts_cur, fit_cur.theta, everything,
+                                                     max(cfg.iterations, 4), neff_all, cfg.gates, drop)
+        if est is not None:
+            all_eps = {"base": {p.name: float(np.exp(t) if p.log else t)
+                                for p, t in zip(base.params, est.theta[:base.k])}, **est.to_json()}
+    final = parts_cur.overrides(fit_cur.theta if all_eps is None else est.theta)
+    acc = [{"candidate": c.name, "parameters": {p.name: float(t) for p, t in zip(c.params, th)},
+            **next(x for x in log if x["candidate"] == c.name and x["accepted"])} for c, th in accepted]
+    if all_eps is not None:
         a0 = base.k
         for entry, (c, _) in zip(acc, accepted):
             sl = slice(a0, a0 + c.k)
@@ -436,7 +513,7 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
             verdicts = [(est.profile or {}).get(str(j), {}).get("bound") for j in range(sl.start, sl.stop)]
             entry["one_sided"] = [v.get("one_sided") if v else None for v in verdicts]
             entry["bound_verdicts_all_episodes"] = verdicts
-    answer = _answer(accepted, loc_cur, cfg, numerical, acc)
+    answer = _answer(accepted, loc_cur, cfg, numerical, acc, dropped)
     return Attribution(
         accepted=acc, split={"calibration": cal, "held_out": held, "kinds": kinds}, ranking=ranking, log=log,
         answer=answer,
@@ -444,7 +521,7 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
                   "parameters": {p.name: float(np.exp(t)) for p, t in zip(base.params, first_base.theta)}},
         final_overrides={k: (list(v) if isinstance(v, tuple) else v) for k, v in final.items()},
         localisation_before=loc_before, localisation_after=loc_cur, held_out_before=held_before,
-        held_out_after=float(np.sum(loss_held_cur)), n_eff=neff, all_episodes=all_eps,
+        held_out_after=float(np.sum(loss_held_cur)), n_eff=neff, all_episodes=all_eps, dropped=dropped,
         cost={"batched_solves": ev.runs, "scene_frames": ev.scene_frames}, numerical=numerical)
 
 
@@ -560,7 +637,9 @@ def _one_sided_note(entry: dict[str, Any], c: lib.Candidate) -> str:
             rel, end = (">=", lo[i]) if side == "lower bound" else ("<=", hi[i])
             notes.append(f"{p.name} {rel} {end:.3g}: the loss is flat up to the end of its range, "
                          f"{p.hi if side == 'lower bound' else p.lo:g}; the value is a {side}")
-        elif v and v.get("verdict") == "past bound":
+        elif v and v.get("verdict") == "past bound" and v["bound"] != float(c.off[i]):
+            # (at the off value's end the loss falling toward it says the effect is not wanted: the
+            # interval arm's business, final_refit, not a note on a value that may lie beyond)
             # accepted on the calibration episodes, but over all of them the loss still falls at
             # the bound: the range, not the data, ends the estimate
             notes.append(f"{p.name} = {v['bound']:g}, the end of its range: the loss still falls there, "
@@ -569,12 +648,14 @@ def _one_sided_note(entry: dict[str, Any], c: lib.Candidate) -> str:
 
 
 def _answer(accepted: list, loc: dict[str, Any], cfg: AttributeConfig, numerical: list[dict[str, Any]],
-            entries: list[dict[str, Any]] | None = None) -> str:
+            entries: list[dict[str, Any]] | None = None, dropped: list[dict[str, Any]] | None = None) -> str:
     parts = []
     if accepted:
         entries = entries or [{} for _ in accepted]
         parts.append("missing effect(s): " + ", ".join(c.name + _one_sided_note(e, c)
                                                         for (c, _), e in zip(accepted, entries)))
+    if dropped:
+        parts.append(final_refit.dropped_note(dropped))
     num = [n["variant"] for n in numerical if n["blames_discretisation"]]
     if num:
         parts.append("discretisation error: a finer " + " and a finer ".join(num) + " alone lowers the held-out "

@@ -47,11 +47,14 @@ class Estimate:
     episodes: list[int]
     loss: float
     profile: dict[str, Any] | None = None    # per profiled parameter index: grid, losses, interval
+    correlation: np.ndarray | None = None    # of theta, from the Gauss-Newton information J^T J at the
+                                             # estimate (the collinearity arm of identifiability)
 
     def to_json(self) -> dict[str, Any]:
         return {"theta": self.theta.tolist(), "interval": [self.interval[0].tolist(), self.interval[1].tolist()],
                 "se": self.se.tolist(), "leave_one_out": self.leave_one_out.tolist(), "episodes": self.episodes,
                 "loss": self.loss, "profile": self.profile,
+                "correlation": None if self.correlation is None else self.correlation.tolist(),
                 "method": "all episodes; jackknife over episodes (t_{0.975, n-1}) united with a profile "
                           "likelihood-ratio interval on n_eff"}
 
@@ -210,4 +213,14 @@ def over_all_episodes(ev: Evaluator, parts: Parts, start: np.ndarray, episodes: 
                 # bound); a loss still falling there is reported as such (the bound decided it)
                 prof[str(j)]["bound"] = bound_verdict(g, L, float(fit.theta[j]), lo[j], hi[j], n_eff)
             lo_i[j], hi_i[j] = min(lo_i[j], a), max(hi_i[j], b)
-    return Estimate(parts, fit.theta.copy(), (lo_i, hi_i), se, loo, episodes, float(np.mean(r ** 2)), prof)
+    return Estimate(parts, fit.theta.copy(), (lo_i, hi_i), se, loo, episodes, float(np.mean(r ** 2)), prof,
+                    information_correlation(J))
+
+
+def information_correlation(J: np.ndarray) -> np.ndarray:
+    """Correlation matrix of the Gauss-Newton covariance (J^T J)^-1 (its scale, the residual
+    variance and n / n_eff, cancels); a parameter the residual does not see gets 0."""
+    cov = np.linalg.pinv(J.T @ J, rcond=1e-10)
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    outer = np.outer(sd, sd)
+    return np.where(outer > 0, cov / np.where(outer > 0, outer, 1.0), 0.0)
