@@ -13,7 +13,12 @@ Prints one `name=value` line per figure of DIAGNOSE.md's table, with the benchma
 writes `<out>/results.json` (a row per dataset), `<out>/figures.json` and `<out>/datasets.md` (the
 per-dataset table). A dataset whose generation, diagnosis or scoring raises does not end the run:
 its row holds the error (and traceback), it counts as a miss in every figure its label puts it in,
-and `datasets_failed` names it. Resumable: a finished dataset is kept, a failed one is tried again.
+and `datasets_failed` names it. Resumable: a finished dataset is kept, a failed one is tried again;
+every row records the commit it ran at (`commit`: a resumed run may mix them). The order is the
+figures' first: small and full run a null and the 10x out-of-library case, then every effect's 10x
+with its 3x right after it, the other nulls, the 3x out-of-library and the two-effect case, and the
+1x datasets last; strengths are calibrated when a dataset first needs them, so a run cut short
+spent nothing on datasets it never reached.
 """
 from __future__ import annotations
 
@@ -62,21 +67,29 @@ def specs(size: str) -> list[G.DatasetSpec]:
                                      n_frames=12))
         return out
     seeds = 1 if size == "small" else 3
+    figures_first: list[G.DatasetSpec] = []   # 10x, 3x, null, out-of-library, two-effect
+    lowest: list[G.DatasetSpec] = []          # 1x: the weakest figure, run last
     for s in range(seeds):
+        by_level: dict[float, list[G.DatasetSpec]] = {1.0: [], 3.0: [], 10.0: []}
         for i, e in enumerate(LIBRARY_EFFECTS):
             for lv in (1.0, 3.0, 10.0):
-                out.append(G.DatasetSpec(f"{e}_{int(lv)}x_s{s}", 1000 * s + 10 * i + int(lv), hidden=[(e, lv)],
-                                         families=_families(s + i), n_frames=14))
-        for k in range(3):
-            out.append(G.DatasetSpec(f"null_s{s}_{k}", 5000 + 10 * s + k, families=_families(k), n_frames=14))
-        out.append(G.DatasetSpec(f"two_damping_floor_friction_s{s}", 6000 + s,
-                                 hidden=[("floor_friction", 3.0), ("damping", 3.0)], families=fam, n_frames=14))
-        for k, lv in enumerate((3.0, 10.0)):
-            out.append(G.DatasetSpec(f"outside_swelling_{int(lv)}x_s{s}", 7000 + 10 * s + k, outside="swelling",
-                                     outside_level=lv, families=fam, n_frames=14))
-    return out
-
-
+                by_level[lv].append(G.DatasetSpec(f"{e}_{int(lv)}x_s{s}", 1000 * s + 10 * i + int(lv),
+                                                  hidden=[(e, lv)], families=_families(s + i), n_frames=14))
+        nulls = [G.DatasetSpec(f"null_s{s}_{k}", 5000 + 10 * s + k, families=_families(k), n_frames=14)
+                 for k in range(3)]
+        outside = [G.DatasetSpec(f"outside_swelling_{int(lv)}x_s{s}", 7000 + 10 * s + k, outside="swelling",
+                                 outside_level=lv, families=fam, n_frames=14) for k, lv in enumerate((3.0, 10.0))]
+        two = G.DatasetSpec(f"two_damping_floor_friction_s{s}", 6000 + s,
+                            hidden=[("floor_friction", 3.0), ("damping", 3.0)], families=fam, n_frames=14)
+        # the order they run in (a run cut short has reached the first): one null and the strong
+        # out-of-library case first, then every effect's 10x with its 3x right after it (top-1 and
+        # parameter recovery at both levels), the other nulls and out-of-library, the two-effect case
+        figures_first += [nulls[0], outside[1]]
+        for ten, three in zip(by_level[10.0], by_level[3.0]):
+            figures_first += [ten, three]
+        figures_first += nulls[1:] + [outside[0], two]
+        lowest += by_level[1.0]
+    return figures_first + lowest
 def _families(k: int) -> list[str]:
     """Three action families, three episodes each (one calibrates, two are held out)."""
     three = [("press", "push_slide", "pinch"), ("press", "push_slide", "lift_release"),
@@ -90,11 +103,17 @@ def reference_key(spec: G.DatasetSpec) -> str:
     return "+".join(spec.families) + f"/{spec.n_frames}"
 
 
-def _strengths(model, spec_list: list[G.DatasetSpec], rig: G.RigConfig, cache: Path) -> tuple[dict, dict]:
+def _strengths(model, spec_list: list[G.DatasetSpec], rig: G.RigConfig, cache: Path,
+               only: G.DatasetSpec | None = None) -> tuple[dict, dict]:
     """Strength per (effect, level, reference_key), calibrated once per key on reference worlds of
     that key's action families at the nominal base (a fixed seed, not the dataset's own worlds),
     and the calibration error per (effect, level, reference_key) where one raised (the datasets
     that need that strength fail with it; the cache keeps only strengths).
+
+    `only`: calibrate just the effects that dataset hides, on its key (every level of them that
+    `spec_list` asks on that key: one batched solve covers them all). The benchmark calls it per
+    dataset, so that a run cut short has not spent its time on the strengths of datasets it
+    never reached (size small: 12 effects x 3 levels on 4 keys).
 
     Why the dataset's own families: how far an effect moves particles depends on the action (a
     floor friction of 0.026 moved them 2.7 mm in reference worlds of press, pinch, push-slide and
@@ -105,13 +124,15 @@ def _strengths(model, spec_list: list[G.DatasetSpec], rig: G.RigConfig, cache: P
     failures: dict[tuple[str, float, str], str] = {}
     need: dict[str, dict[str, set]] = {}
     refs: dict[str, G.DatasetSpec] = {}
+    wanted = None if only is None else {n for n, _ in only.hidden} | ({only.outside} if only.outside else set())
     for sp in spec_list:
         key = reference_key(sp)
+        if only is not None and key != reference_key(only):
+            continue
         refs.setdefault(key, sp)
-        for name, lv in sp.hidden:
-            need.setdefault(key, {}).setdefault(name, set()).add(lv)
-        if sp.outside:
-            need.setdefault(key, {}).setdefault(sp.outside, set()).add(sp.outside_level)
+        for name, lv in list(sp.hidden) + ([(sp.outside, sp.outside_level)] if sp.outside else []):
+            if wanted is None or name in wanted:
+                need.setdefault(key, {}).setdefault(name, set()).add(lv)
     m = model.solver.materials[model.material_name]
     base = {f"{model.material_name}.E": float(m.E), f"{model.material_name}.yield_stress": float(m.yield_stress)}
     for key, effects in need.items():
@@ -204,6 +225,7 @@ def score(results: list[dict[str, Any]]) -> dict[str, Any]:
     rec10 = [ok(r) and r["recovery"] <= 0.05 for r in by_level[10.0] if not ok(r) or r["recovery"] is not None]
     moves = [r for r in single if r["label"]["hidden"][0][0] not in MEASUREMENT_EFFECTS]
     loc = [ok(r) and bool(r["localised"]) for r in moves if not ok(r) or r["localised"] is not None]
+    baseline = constant_answer_baseline([r for r in moves if ok(r) and r["localised"] is not None])
     two = [ok(r) and set(x[0] for x in r["label"]["hidden"]) <= set(r["accepted"])
            for r in results if len(r["label"]["hidden"]) == 2]
     failed = [r for r in results if not ok(r)]
@@ -222,10 +244,26 @@ def score(results: list[dict[str, Any]]) -> dict[str, Any]:
         "error_within_1.25x_true": frac([ok(r) and r["true_ratio"] <= 1.25 for r in with_ratio]),
         "parameter_within_10pct_3x": frac(rec3), "parameter_within_5pct_10x": frac(rec10),
         "localisation_top_region_overlaps": frac(loc),
+        "localisation_constant_answer_baseline": baseline,
         "world_model_error_fall": "not measured inside the benchmark (regenerate + init_from fine-tune + threeway, measured once on its floor-friction dataset: docs/diagnose.md)",
         "datasets_failed": (f"{len(failed)} ({'; '.join(r['label']['name'] + ': ' + r['error'] for r in failed)})"
                             if failed else "0"),
     }
+
+
+def constant_answer_baseline(rows: list[dict[str, Any]]) -> str:
+    """What always answering one region would score on the same rows (those with acting_regions):
+    the region flagged most often, and beside it how many rows could tell a localising rule from a
+    constant one (not every region acts). A localisation figure no better than this says nothing."""
+    rows = [r for r in rows if r.get("acting_regions")]
+    if not rows:
+        return "n/a (no dataset with the regions where its effect acts)"
+    flagged = [f for f in ((r.get("flagged") or {}).get("region") for r in rows) if f]
+    common = max(dict.fromkeys(flagged), key=flagged.count) if flagged else "near floor"
+    hits = [common in r["acting_regions"] for r in rows]
+    informative = sum(len(r["acting_regions"]) < 3 for r in rows)
+    return (f"{np.mean(hits):.2f} ({sum(hits)}/{len(hits)}) always \"{common}\" (the region flagged most often); "
+            f"{informative}/{len(rows)} datasets where the effect does not act in every region")
 
 
 def _score_one(rp, att, label: dict, sigma: float, model) -> dict[str, Any]:
@@ -258,7 +296,10 @@ def _score_one(rp, att, label: dict, sigma: float, model) -> dict[str, Any]:
         off = np.array(att.accepted[0]["off"], float)
         out["recovery"] = float(np.linalg.norm(fitted - truth) / max(np.linalg.norm(truth - off), 1e-12))
     if len(hidden) == 1:
-        out["localised"] = _localised(rp, att, label, sigma)
+        stats = _effect_regions(rp, att, label, sigma)
+        out["effect_regions"] = stats
+        out["acting_regions"] = acting_regions(stats) if stats else None
+        out["localised"] = localised(att.localisation_before.get("top"), stats)
     # every decision's statistics as the attribution logged them (the gates, the Wald and likelihood-
     # ratio arms of identifiability, the base correlation, the bound verdicts): a rejection's reason
     # must be readable from the stored run
@@ -269,45 +310,85 @@ def _score_one(rp, att, label: dict, sigma: float, model) -> dict[str, Any]:
     return out
 
 
-def _localised(rp, att, label: dict, sigma: float) -> bool | None:
-    """Does the top flagged region hold >= 20% of the particles the hidden effect moved by > sigma?"""
+LOCALISED_SHARE = 0.5    # a region is where the effect acts if its RMS displacement is this share of the largest
+
+
+def region_displacements(frames: Any, floor_z: float, spacing: float, sigma: float, cfg: Any = None
+                         ) -> dict[str, dict[str, float]]:
+    """Per region (near hand, near floor, free surface): how the hidden effect moved the surface
+    particles there. frames: (with [n, 3], without [n, 3], hand [h, 3]) per frame after the first,
+    the same particles simulated with and without the effect. Regions as localise labels the
+    measured points (from the positions with the effect); interior particles are left out, no
+    measured point is there. Each: n (surface particle-frames), moved (displaced by more than
+    sigma), rms_displacement [m]."""
     from crosshand.diagnose.localise import LocaliseConfig, regions
-    from crosshand.diagnose.replay import Job
     from crosshand.diagnose.residuals import surface_mask
     from scipy.spatial import cKDTree
 
-    top = att.localisation_before.get("top")
-    if top is None or label["time_offset"] or label["hidden"][0][0] in MEASUREMENT_EFFECTS:
-        return None   # a measurement effect moves no particle
+    cfg = cfg or LocaliseConfig()
+    names = ("near hand", "near floor", "free surface")
+    n = np.zeros(3)
+    moved = np.zeros(3)
+    ss = np.zeros(3)
+    for a, b, hand in frames:
+        on_surface = surface_mask(a, spacing)
+        pa = a[on_surface]
+        disp = np.linalg.norm(pa - b[on_surface], axis=1)
+        hd, _ = cKDTree(hand).query(pa)
+        lab = regions(pa, hd, floor_z, cfg)
+        for i in range(3):
+            sel = lab == i
+            n[i] += sel.sum()
+            moved[i] += np.sum(disp[sel] > sigma)
+            ss[i] += np.sum(disp[sel] ** 2)
+    return {r: {"n": float(n[i]), "moved": float(moved[i]),
+                "rms_displacement": float(np.sqrt(ss[i] / n[i])) if n[i] else 0.0} for i, r in enumerate(names)}
+
+
+def acting_regions(stats: dict[str, dict[str, float]], share: float = LOCALISED_SHARE) -> list[str]:
+    """Where the hidden effect acts: the regions whose RMS displacement of surface particles is at
+    least `share` of the largest region's ([] when it moved no particle by more than the noise).
+
+    Why this and not "the flagged region holds >= 20% of the moved particles" (the rule until
+    session 10): a dough's bottom layers hold a large share of its surface, and an effect that moves
+    the whole object moves them too, so "near floor" held 20% of the moved particles for every
+    effect of tiny_levels and a diagnosis that always answered "near floor" passed 9/9. Per
+    particle the displacement tells where the effect acts; an effect that moves every region alike
+    (a tilt sliding the dough) acts everywhere, and there any region is a right answer."""
+    if not stats or sum(v["moved"] for v in stats.values()) == 0:
+        return []
+    top = max(v["rms_displacement"] for v in stats.values() if v["n"])
+    return [r for r, v in stats.items() if v["n"] and v["rms_displacement"] >= share * top]
+
+
+def _effect_regions(rp, att, label: dict, sigma: float) -> dict[str, dict[str, float]] | None:
+    """region_displacements of the hidden effect on the held-out episodes, simulated from their
+    measured initial states with the true parameters, with and without it (None for a measurement
+    effect: it moves no particle)."""
+    from crosshand.diagnose.replay import Job
+
+    if label["time_offset"] or label["hidden"][0][0] in MEASUREMENT_EFFECTS:
+        return None
     name = label["hidden"][0][0]
     c = {x.name: x for x in lib.library(rp.model)}[name]
     without = dict(label["true_params"])
     without.update(c.apply(c.off.astype(float), without))
     held = att.split["held_out"]
-    # from the measured initial states: a model run, with and without the hidden effect
     jobs = [Job(e, 0, rp.measurements[e].n_frames, p) for p in (label["true_params"], without) for e in held]
     preds = rp.run(jobs)
     n = len(held)
-    counts = {"near hand": 0, "near floor": 0, "free surface": 0}
-    cfg = LocaliseConfig()
-    for k, e in enumerate(held):
-        a, b = preds[k], preds[n + k]
-        m = rp.measurements[e]
-        for t in range(1, len(a)):
-            # surface particles only: the regions label what the cameras see (an interior particle
-            # would count as "free surface", which no measured point is)
-            on_surface = surface_mask(a[t], rp.model.particle_spacing)
-            moved = (np.linalg.norm(a[t] - b[t], axis=1) > sigma) & on_surface
-            if not moved.any():
-                continue
-            hd, _ = cKDTree(m.hand[t]).query(a[t][moved])
-            lab = regions(a[t][moved], hd, rp.floor_z, cfg)
-            for i, r in enumerate(("near hand", "near floor", "free surface")):
-                counts[r] += int(np.sum(lab == i))
-    total = sum(counts.values())
-    if total == 0:
+    frames = ((preds[k][t], preds[n + k][t], rp.measurements[e].hand[t])
+              for k, e in enumerate(held) for t in range(1, len(preds[k])))
+    return region_displacements(frames, rp.floor_z, rp.model.particle_spacing, sigma)
+
+
+def localised(top: dict[str, Any] | None, stats: dict[str, dict[str, float]] | None) -> bool | None:
+    """Is the top flagged region one of the regions where the hidden effect acts (acting_regions)?
+    None where there is nothing to score (no flagged region, or the effect moved no particle)."""
+    acting = acting_regions(stats) if stats else []
+    if top is None or not acting:
         return None
-    return bool(counts.get(top["region"], 0) >= 0.2 * total)
+    return top["region"] in acting
 
 
 def _run_dataset(model, sp: G.DatasetSpec, strengths: dict, data: Path, labels: Path, rig: G.RigConfig,
@@ -357,6 +438,27 @@ def failed_result(sp: G.DatasetSpec, labels: Path, err: BaseException) -> dict[s
             "localised": None, "cost_s": None}
 
 
+def source_commit() -> str:
+    """The commit the diagnosis code runs at: $CROSSHAND_COMMIT where set (a run from an exported
+    tree, `git archive`, has no repository), else `git rev-parse HEAD` of the checkout holding this
+    file, with "-dirty" when its code folders differ from that commit; "unknown" without git."""
+    import os
+    import subprocess
+
+    if os.environ.get("CROSSHAND_COMMIT"):
+        return os.environ["CROSSHAND_COMMIT"]
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                              check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no", "--",
+                                "diagnose", "sim", "crosshand", "configs"], capture_output=True, text=True,
+                               check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head + ("-dirty" if dirty else "")
+
+
 def run_benchmark(size: str, out: Path, model_path: str | None = None) -> Iterator[str]:
     from crosshand.core.progress import progress_bar
     from crosshand.diagnose.model import load_model
@@ -369,7 +471,7 @@ def run_benchmark(size: str, out: Path, model_path: str | None = None) -> Iterat
     data, labels = out / "data", out / "labels"
     G.check_sealed(data, labels)
     t_start = time.time()
-    strengths, strength_failures = _strengths(model, spec_list, rig, labels / "strengths.json")
+    commit = source_commit()
     results = []
     done_path = out / "results.json"
     done = json.loads(done_path.read_text()) if done_path.is_file() else {}
@@ -381,9 +483,11 @@ def run_benchmark(size: str, out: Path, model_path: str | None = None) -> Iterat
                 bar.advance(task)
                 continue
             try:                                # a failed one is tried again on resume
+                strengths, strength_failures = _strengths(model, spec_list, rig, labels / "strengths.json", only=sp)
                 r = _run_dataset(model, sp, strengths, data, labels, rig, size, strength_failures)
             except Exception as e:  # noqa: BLE001  (any dataset's failure is its row, not the run's end)
                 r = failed_result(sp, labels, e)
+            r["commit"] = commit                # a resumed run's rows may come from several commits
             results.append(r)
             done[sp.name] = r
             write_json(done_path, done)

@@ -83,6 +83,33 @@ def test_each_dataset_takes_the_strengths_of_its_own_action_families():
         assert names.index(f"{e}_3x_s0") == names.index(f"{e}_10x_s0") + (3 if e == "floor_friction" else 1)
 
 
+def test_the_small_and_full_sizes_run_the_figures_datasets_first():
+    from crosshand.diagnose.benchmark.run import LIBRARY_EFFECTS, specs
+
+    for size, seeds in (("small", 1), ("full", 3)):
+        names = [s.name for s in specs(size)]
+        assert len(names) == len(set(names)) == 42 * seeds
+        # the 1x datasets (the weakest figure) come after every other one
+        ones = [i for i, n in enumerate(names) if "_1x_" in n]
+        assert len(ones) == len(LIBRARY_EFFECTS) * seeds and min(ones) == len(names) - len(ones)
+        # a null and the 10x out-of-library case first, then each effect's 3x right after its 10x
+        assert names[:2] == ["null_s0_0", "outside_swelling_10x_s0"]
+        for e in LIBRARY_EFFECTS:
+            assert names.index(f"{e}_3x_s0") == names.index(f"{e}_10x_s0") + 1
+    # the same datasets as before the reordering: names and seeds unchanged
+    small = {s.name: s.seed for s in specs("small")}
+    assert small["floor_friction_10x_s0"] == 10 and small["null_s0_2"] == 5002 and small["depth_bias_1x_s0"] == 111
+
+
+def test_the_commit_of_a_run_from_an_exported_tree(monkeypatch):
+    from crosshand.diagnose.benchmark.run import source_commit
+
+    monkeypatch.setenv("CROSSHAND_COMMIT", "abc123")
+    assert source_commit() == "abc123"
+    monkeypatch.delenv("CROSSHAND_COMMIT")
+    assert source_commit() != "abc123" and source_commit()
+
+
 def _null_row(name):
     # a finished null dataset's row, as _score_one writes it (the diagnosis itself is not under test here)
     return {"label": {"name": name, "hidden": [], "outside": None, "values": {}}, "answer": "no confident answer",
@@ -117,6 +144,8 @@ def test_a_failing_dataset_is_recorded_as_a_miss_and_the_run_goes_on(tmp_path, m
     assert res["null_s1"]["error"].startswith("ValueError: unknown action family 'no_such_family'")
     assert "Traceback" in res["null_s1"]["traceback"]
     assert res["null_s0"]["error"] is None
+    # every row, finished or failed, records the commit it ran at (a resumed run mixes commits)
+    assert {r["commit"] for r in res.values()} == {R.source_commit()}
     # nothing half-sealed: no label of a dataset that was not written
     assert not (tmp_path / "labels" / "null_s1.truth.json").exists()
     # the failed 10x dataset is a miss in every figure a single hidden effect enters
