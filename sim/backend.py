@@ -108,20 +108,22 @@ def require():
 
 
 # Taichi's LLVM backends (CPU, CUDA) hold at most 512 field trees (SNodeTrees) per process and
-# crash without a message when one more is made. Every materialisation of newly declared fields
-# makes a tree (a solver model makes about 12), and nothing of ours frees them: the engine pool
-# keeps every model for reuse. FIELD_TREE_HEADROOM is what one model may need at most.
+# crash without a message when one more is made. A solver engine keeps its fields in one tree
+# (crosshand.sim.field_tree), which the engine pool destroys, least recently used first, when the
+# live trees pass FIELD_TREE_LIMIT - FIELD_TREE_HEADROOM; what it cannot free is the trees of
+# engines that live solvers hold, and fields made outside an engine (Taichi's implicit root).
 FIELD_TREE_LIMIT = 512
 FIELD_TREE_HEADROOM = 32
 
 
 def field_trees() -> int:
-    """Field trees this process has made so far (Taichi's high-water mark; 0 before init)."""
+    """Field trees this process holds now (Taichi's high-water mark less the ids freed for reuse;
+    0 before init)."""
     if _STATE["arch"] is None:
         return 0
-    from taichi.lang import impl
+    from crosshand.sim import field_tree
 
-    return int(impl.get_runtime().prog.get_snode_tree_size())
+    return field_tree.live_trees()
 
 
 def check_field_tree_budget(what: str) -> None:
@@ -131,10 +133,11 @@ def check_field_tree_budget(what: str) -> None:
     n = field_trees()
     if n > FIELD_TREE_LIMIT - FIELD_TREE_HEADROOM:
         raise SimulationError(
-            f"{what}: this process has made {n} of Taichi's {FIELD_TREE_LIMIT} field trees (each distinct "
-            f"solver model takes about 12 and keeps them); building another could crash the process. "
-            f"Build fewer distinct models per process (same sizes and structure reuse a model), or run "
-            f"the work in several processes")
+            f"{what}: this process holds {n} of Taichi's {FIELD_TREE_LIMIT} field trees, in solver engines "
+            f"that live solvers hold (one tree each) or fields made outside an engine; building another "
+            f"could crash the process. Close solvers you are done with (solver.close()), build fewer "
+            f"distinct models at once (same sizes and structure reuse a model), or run the work in "
+            f"several processes")
 
 
 def device_name() -> str:

@@ -30,6 +30,7 @@ from typing import Any, ClassVar, Sequence
 import numpy as np
 
 from crosshand.core.errors import ConfigError
+from crosshand.sim import field_tree
 
 
 @dataclass(frozen=True)
@@ -159,6 +160,15 @@ class ParamHost:
     def built(self) -> bool:
         return "prm" in self.__dict__
 
+    def check_usable(self) -> None:
+        """A clear error instead of a crash once the engine that built this object was destroyed
+        (its fields freed: crosshand.sim.field_tree)."""
+        if self.__dict__.get("released"):
+            from crosshand.core.errors import SimulationError
+
+            raise SimulationError(f"{self.__dict__.get('name', type(self).__name__)}: the solver engine that built "
+                                  f"this object was destroyed (its fields are freed); use a new Solver's")
+
     def resolve(self, info: ModelInfo) -> None:
         """Hook: fill parameters left as None from the model (e.g. wall positions). Default: nothing."""
 
@@ -216,6 +226,7 @@ class ParamHost:
 
     def set_param(self, p: str, values: Any) -> None:
         """Set parameter p for every scene: a scalar/vector (broadcast) or an array [B] / [B, k]."""
+        self.check_usable()
         shape = self._param_shape(p)
         arr = np.asarray(values, dtype=np.float64)
         try:
@@ -232,11 +243,11 @@ class ParamHost:
                 raise ConfigError(f"{self.name}.{p} [{self.UNITS.get(p, '')}] must lie in [{lo}, {hi}]; "
                                   f"got {arr[bad].ravel()[0]} (scene {int(np.argwhere(bad)[0][0])})")
         arr32 = np.ascontiguousarray(arr, dtype=np.float32)
-        getattr(self.prm, p).from_numpy(arr32)
+        field_tree.put(getattr(self.prm, p), arr32)
         self._host_values[p] = arr32.astype(np.float64)  # what the kernels see
         if self.DERIVED and len(self._host_values) == len(self.PARAMS):  # all set (build sets them in turn)
             for d, value in self.derive(dict(self._host_values)).items():
-                getattr(self.drv, d).from_numpy(np.ascontiguousarray(
+                field_tree.put(getattr(self.drv, d), np.ascontiguousarray(
                     np.broadcast_to(value, (self.batch,) + np.shape(value)[1:]), dtype=np.float32))
 
     def get_param(self, p: str) -> np.ndarray:
@@ -251,6 +262,7 @@ class ParamHost:
 
     def device_values(self, p: str) -> np.ndarray:
         """The parameter field as the kernels see it, read back from the device ([B] or [B, k] float32)."""
+        self.check_usable()
         self._param_shape(p)
         return getattr(self.prm, p).to_numpy()
 
@@ -265,10 +277,11 @@ class ParamHost:
 
 
 def _per_scene_field(ti: Any, shape: tuple[int, ...], batch: int) -> Any:
-    """[B] f32 field for a scalar, [B] k-vector field for a k-vector."""
+    """[B] f32 field for a scalar, [B] k-vector field for a k-vector (in the engine's field tree,
+    crosshand.sim.field_tree)."""
     if len(shape) == 0:
-        return ti.field(ti.f32, shape=batch)
-    return ti.Vector.field(shape[0], ti.f32, shape=batch)
+        return field_tree.alloc().field(ti.f32, batch)
+    return field_tree.alloc().vector(shape[0], ti.f32, batch)
 
 
 def _hashable(v: Any) -> Any:

@@ -54,6 +54,7 @@ from draccus.choice_types import ChoiceType
 
 from crosshand.core.errors import ConfigError
 from crosshand.core.registry import Registry, RegistryChoice
+from crosshand.sim import field_tree
 from crosshand.sim.backend import ti
 from crosshand.sim.params import ModelInfo, ParamHost
 
@@ -134,7 +135,7 @@ class Effect(ParamHost, RegistryChoice, ChoiceType, registry=EFFECTS):
 
         ti_ = backend.require()
         super().build(name, info)
-        self.active_flag = ti_.field(ti_.i32, shape=info.batch)
+        self.active_flag = field_tree.alloc().field(ti_.i32, info.batch)
         self.set_active(self.active)
 
     def rebind(self, config: "ParamHost", info: ModelInfo) -> None:
@@ -144,10 +145,12 @@ class Effect(ParamHost, RegistryChoice, ChoiceType, registry=EFFECTS):
 
     def set_active(self, mask: Any) -> None:
         """mask: bool or [B] bools."""
+        self.check_usable()
         arr = np.broadcast_to(np.asarray(mask, dtype=bool), (self.batch,))
-        self.active_flag.from_numpy(arr.astype(np.int32))
+        field_tree.put(self.active_flag, arr.astype(np.int32))
 
     def get_active(self) -> np.ndarray:
+        self.check_usable()
         return self.active_flag.to_numpy().astype(bool)
 
     # ---- kernel side ------------------------------------------------------------------------

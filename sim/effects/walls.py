@@ -12,6 +12,7 @@ from typing import Any, ClassVar, Optional  # no "from __future__ import annotat
 import numpy as np
 
 from crosshand.core.errors import ConfigError
+from crosshand.sim import field_tree
 from crosshand.sim.backend import ti
 from crosshand.sim.effects.base import Effect
 from crosshand.sim.params import ModelInfo, param
@@ -65,7 +66,9 @@ class Boundary(WallGeometry):
     lo / hi (a fluid filled wall to wall spreads 0.6-0.75 dx beyond each face;
     tests/sim/effects/test_effects_walls.py). A stiffer material sinks less into the wall layer (a
     soft elastic block on the floor: 0.3-0.4 dx, tests/sim/materials/test_materials_template.py).
-    Place material by lo / hi; compare positions against lo - 0.7 dx / hi + 0.7 dx.
+    Place material by lo / hi; compare positions against lo - 0.7 dx / hi + 0.7 dx. However hard it
+    is pressed, no particle gets more than 1.5 dx (the B-spline support) beyond a face: the bound
+    and its conditions are in crosshand.sim.mpm.solver ("The floor").
 
     Reaction: the impulse m (v_in - v_out) the wall nodes take from the material is accumulated
     per scene and face like a collider's (`reaction()`, `face_reaction()`, `reset_reaction()`)."""
@@ -95,7 +98,7 @@ class Boundary(WallGeometry):
 
         ti_ = backend.require()
         super().build(name, info)
-        self.impulse = ti_.Vector.field(3, ti_.f32, shape=(info.batch, len(FACES)))  # [N s] per face
+        self.impulse = field_tree.alloc().vector(3, ti_.f32, (info.batch, len(FACES)))  # [N s] per face
         self.reset_reaction()
 
     def rebind(self, config: "Boundary", info: ModelInfo) -> None:
@@ -107,7 +110,7 @@ class Boundary(WallGeometry):
 
     def reset_reaction(self) -> None:
         """Zero the reaction accumulators and start a new window."""
-        self.impulse.fill(0.0)
+        field_tree.fill(self.impulse, 0.0)
         self._window = 0.0
 
     @property

@@ -10,6 +10,28 @@
 The substep recipe (one fused kernel, see kernels.py): clear grid -> P2G (material update: plastic
 return mapping + Kirchhoff stress) -> grid stage (momentum to velocity; effects in order: forces,
 then walls and colliders) -> G2P (and particle-stage effects).
+
+The floor (any Boundary face; the plasticine env's table at z = 0 is one): particles sit up to
+FLOOR_SINK_BOUND = 1.5 cells below the face, never further. This is the discretisation, not an
+error. The wall condition acts on grid NODES beyond the face (z_i < lo: the node on the face plane
+itself is free, as in the reference MLS-MPM codes), and a particle's velocity is the quadratic
+B-spline average of the 27 nodes within 1.5 dx of it. A particle above lo - 1.5 dx still gets weight
+from the free node at lo, so material pressed against the floor flows into the wall layer; a
+particle at or below lo - 1.5 dx sees only wall nodes, whose velocity into the wall was removed
+(zero for sticky), so it cannot move further in. It cannot step past that plane either: at a
+height delta <= dx above it only the node at lo pulls it in, with weight (delta / dx)^2 / 2, so its
+step dt |v_node| (delta / dx)^2 / 2 stays below delta unless a node moves 2 dx^2 / delta >= 2 cells
+in one substep (the CFL checks stop runs far below that). Hence z_p > lo - 1.5 dx always, provided
+(a) the Boundary is the last grid effect on the wall nodes (the env puts the floor last) and (b) no
+particle-stage effect moves particles into the wall (a collider's guard pushes particles out of a
+shape reaching below lo). Measured on the CPU with the plasticine preset (von Mises, E 200 kPa,
+yield 5 kPa, dx = 5 mm, dt = 0.1 ms, Coulomb floor mu 0.5 at z = 0, the env's grid origin): a
+3 x 3 x 2 cm block (1152 particles) resting 0.3 s: lowest particle +0.19 dx (it starts at
++0.25 dx); then pressed by a box plate to 8 mm: -0.57 dx (-2.9 mm), to 3 mm: -0.74 dx (-3.7 mm);
+the lab model's plasticine under 11.8 kPa: -0.7 dx (Coulomb floor), -0.9 dx (frictionless).
+tests/sim/mpm/test_mpm_physics.py holds the bound.
+Place material by lo, and read "on the table" as z > lo - 1.5 dx (Boundary.EFFECTIVE_OFFSET,
+0.7 dx, is where fluid at rest ends up).
 """
 from __future__ import annotations
 
@@ -21,7 +43,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from crosshand.core.errors import ConfigError, SchemaError
+from crosshand.core.errors import ConfigError, SchemaError, SimulationError
+from crosshand.sim import field_tree
 from crosshand.sim.effects.base import Effect
 from crosshand.sim.materials.base import Material
 from crosshand.sim.mpm import kernels, stability
@@ -44,6 +67,9 @@ class Layout:
 # the layout new engines get; bench/mpm.py swaps it to measure alternatives
 LAYOUT = Layout()
 
+# [cells] how far below a Boundary face a particle can get at most (module docstring, "The floor")
+FLOOR_SINK_BOUND = 1.5
+
 
 def engine_key(config: SolverConfig, batch: int, n_particles: int, layout: Layout | None = None) -> tuple:
     """What a compiled engine depends on: sizes, grid constants, the layout and the static structure
@@ -55,19 +81,19 @@ def engine_key(config: SolverConfig, batch: int, n_particles: int, layout: Layou
             tuple((n, e.static_signature()) for n, e in config.effects.items()))
 
 
-def _particle_fields(ti, B: int, N: int) -> SimpleNamespace:
+def _particle_fields(ti, fields: field_tree.FieldTree, B: int, N: int) -> SimpleNamespace:
     """x, v, x0 [B, N] 3-vectors; C, F [B, N] 3x3; Jp, vol, particle_param f32; mat, active i32.
     Each field is its own array (structure of arrays), scene-major. x0 and particle_param are
     inputs of the materials (never written by the kernels)."""
 
     def make(kind: str, dtype):
         if kind == "s":
-            return ti.field(dtype, shape=(B, N))
+            return fields.field(dtype, (B, N))
         if kind == "v":
-            return ti.Vector.field(3, dtype, shape=(B, N))
-        return ti.Matrix.field(3, 3, dtype, shape=(B, N))
+            return fields.vector(3, dtype, (B, N))
+        return fields.matrix(3, 3, dtype, (B, N))
 
-    hi = ti.field(ti.i32, shape=())  # particle loop bound (kernels.particle_at), set by set_state
+    hi = fields.field(ti.i32, ())  # particle loop bound (kernels.particle_at), set by set_state
     return SimpleNamespace(x=make("v", ti.f32), v=make("v", ti.f32), C=make("m", ti.f32), F=make("m", ti.f32),
                            Jp=make("s", ti.f32), vol=make("s", ti.f32), mat=make("s", ti.i32),
                            active=make("s", ti.i32), x0=make("v", ti.f32), particle_param=make("s", ti.f32),
@@ -77,13 +103,31 @@ def _particle_fields(ti, B: int, N: int) -> SimpleNamespace:
 class _Engine:
     """Fields + compiled kernels for one static model. Taichi compiles a kernel per set of fields
     it touches (seconds on a CPU), so a solver built for the same static model as an engine no
-    live solver holds reuses it: parameters are re-bound, nothing is recompiled."""
+    live solver holds reuses it: parameters are re-bound, nothing is recompiled.
+
+    Every field of the engine (particles, grid, and those of its materials, effects and SDF
+    volumes) lives in ONE Taichi field tree (crosshand.sim.field_tree), freed by `destroy()` when
+    the pool gives the engine up; a destroyed engine raises on use."""
 
     def __init__(self, config: SolverConfig, info: ModelInfo, n_particles: int, layout: Layout):
         from crosshand.sim import backend
 
         ti = backend.require()
         self.layout = layout
+        self.destroyed = False
+        self.last_used = 0
+        with field_tree.collect(f"a solver model of {info.batch} scene(s) x {n_particles} particles") as fields:
+            self._build_fields(ti, fields, config, info, n_particles, layout)
+        self.fields = fields
+        self.mats = [self.materials[n] for n in config.materials]
+        self.substep = kernels.build_substep(self.P, self.G, self.mats, self.grid_effects,
+                                             self.particle_effects, self.geo)
+        self.check = kernels.build_check(self.P, self.geo, self.report)
+        self.stages: dict | None = None
+        self.owner: Any = None
+
+    def _build_fields(self, ti, fields: field_tree.FieldTree, config: SolverConfig, info: ModelInfo,
+                      n_particles: int, layout: Layout) -> None:
         self.materials: dict[str, Material] = {}
         for name, mat in config.materials.items():
             m = copy.deepcopy(mat)  # the config objects stay plain dataclasses
@@ -99,26 +143,20 @@ class _Engine:
         self.grid_effects = [self.effects[n] for n in stage_order(config.effects, "grid")]
         self.particle_effects = [self.effects[n] for n in stage_order(config.effects, "particle")]
         B, N, res = info.batch, n_particles, info.res
-        self.P = _particle_fields(ti, B, N)
-        self.G = SimpleNamespace(v=ti.Vector.field(3, ti.f32, shape=(B,) + res), m=ti.field(ti.f32, shape=(B,) + res))
+        self.P = _particle_fields(ti, fields, B, N)
+        self.G = SimpleNamespace(v=fields.vector(3, ti.f32, (B,) + res), m=fields.field(ti.f32, (B,) + res))
         tb = int(layout.touched_block)
         self.G.tb = tb
         if tb > 0:
-            self.G.touched = ti.field(ti.i32, shape=(B,) + tuple(-(-r // tb) for r in res))
-            self.G.touched.fill(-1)
-            self.G.stamp = ti.field(ti.i32, shape=())
+            self.G.touched = fields.field(ti.i32, (B,) + tuple(-(-r // tb) for r in res))
+            field_tree.fill(self.G.touched, -1)
+            self.G.stamp = fields.field(ti.i32, ())
         self.geo = SimpleNamespace(dx=info.dx, inv_dx=1.0 / info.dx, lo=info.lo, res=res)
         for m in self.materials.values():
             m.bind_particles(self.P)
         for e in self.effects.values():
             e.bind_particles(self.P)
-        self.report = ti.field(ti.i32, shape=(B, 9))  # see kernels.build_check
-        self.mats = [self.materials[n] for n in config.materials]
-        self.substep = kernels.build_substep(self.P, self.G, self.mats, self.grid_effects,
-                                             self.particle_effects, self.geo)
-        self.check = kernels.build_check(self.P, self.geo, self.report)
-        self.stages: dict | None = None
-        self.owner: Any = None
+        self.report = fields.field(ti.i32, (B, 9))  # see kernels.build_check
 
     def rebind(self, config: SolverConfig, info: ModelInfo) -> None:
         for name, m in self.materials.items():
@@ -129,25 +167,75 @@ class _Engine:
     def free(self) -> bool:
         return self.owner is None or self.owner() is None
 
+    def destroy(self) -> None:
+        """Free the engine's field tree. Its kernels read those fields, so from now on the engine
+        (and every Solver that held it) refuses to run; Taichi recompiles the kernels of the other
+        engines at their next launch (crosshand.sim.field_tree)."""
+        if self.destroyed:
+            return
+        self.destroyed = True
+        self.fields.destroy()
+
+        def gone(*_args: Any, **_kwargs: Any) -> None:
+            raise SimulationError("this solver engine was destroyed (its field tree was freed); build a new Solver")
+
+        self.substep = self.check = gone
+        self.stages = None
+        for host in list(self.materials.values()) + list(self.effects.values()):
+            host.released = True
+
 
 _POOL: dict[tuple, list[_Engine]] = {}
+_USES = [0]  # acquisitions so far: an engine's last_used orders evictions (least recently used first)
 
 
 def _acquire_engine(config: SolverConfig, info: ModelInfo, n_particles: int, owner: Any) -> tuple[_Engine, bool]:
     layout = LAYOUT
     key = engine_key(config, info.batch, n_particles, layout)
+    _USES[0] += 1
     for engine in _POOL.get(key, []):
         if engine.free():
             engine.rebind(config, info)
             engine.owner = weakref.ref(owner)
+            engine.last_used = _USES[0]
             return engine, True
     from crosshand.sim import backend
 
-    backend.check_field_tree_budget(f"a solver model of {info.batch} scene(s) x {n_particles} particles")
+    what = f"a solver model of {info.batch} scene(s) x {n_particles} particles"
+    if field_tree.live_trees() > backend.FIELD_TREE_LIMIT - backend.FIELD_TREE_HEADROOM:
+        # destroy down to half the trigger: one batch (one recompile of the engines that stay) for
+        # the next ~240 new models
+        release_engines(keep_trees=max(1, (backend.FIELD_TREE_LIMIT - backend.FIELD_TREE_HEADROOM) // 2))
+    backend.check_field_tree_budget(what)  # what no eviction could free: engines of live solvers
     engine = _Engine(config, info, n_particles, layout)
     engine.owner = weakref.ref(owner)
+    engine.last_used = _USES[0]
     _POOL.setdefault(key, []).append(engine)
     return engine, False
+
+
+def release_engines(keep_trees: int = 0) -> int:
+    """Destroy engines no live solver holds, least recently used first, until at most `keep_trees`
+    field trees are live (0: every free engine). Returns how many were destroyed. The pool calls it
+    when trees run low; a process that is done with a set of models may call it to free their
+    memory. Either way Taichi then recompiles the kernels of the engines that remain (from its
+    offline cache) at their next launch, so destroy in batches, not one engine at a time."""
+    free = sorted((e for engines in _POOL.values() for e in engines if e.free()), key=lambda e: e.last_used)
+    destroyed = 0
+    for engine in free:
+        if keep_trees and field_tree.live_trees() <= keep_trees:
+            break
+        engine.destroy()
+        destroyed += 1
+    _drop_destroyed()
+    return destroyed
+
+
+def _drop_destroyed() -> None:
+    for key in list(_POOL):
+        _POOL[key] = [e for e in _POOL[key] if not e.destroyed]
+        if not _POOL[key]:
+            del _POOL[key]
 
 
 class Solver:
@@ -172,18 +260,56 @@ class Solver:
             stability.check_cfl(np.array([max(speeds)]), self.dt, self.dx, st.velocity_cfl, 0, "collider")
 
         self._engine, self.reused_engine = _acquire_engine(config, self.info, self.n_particles, self)
-        eng = self._engine
-        self.materials: dict[str, Material] = eng.materials
-        self.effects: dict[str, Effect] = eng.effects
-        self.material_names = list(self.materials)
-        self.P, self.G, self.geo = eng.P, eng.G, eng.geo
+        self.material_names = list(self._engine.materials)
         self.time = 0.0
         self.substep_count = 0
         self.set_state(self.empty_state())
 
-    def close(self) -> None:
-        """Give the compiled engine back to the pool now (a later Solver of the same model reuses it)."""
-        self._engine.owner = None
+    def close(self, release: bool = False) -> None:
+        """Give the compiled engine back to the pool now: a later Solver of the same model reuses
+        it, or the pool destroys it when field trees run low. release=True destroys it at once
+        (frees its memory; see `release_engines` for what that costs). Either way this Solver
+        refuses every later use (another Solver may hold the engine by then)."""
+        eng = self.__dict__.get("_engine")
+        if eng is None:
+            return
+        eng.owner = None
+        self._engine = None
+        if release:
+            eng.destroy()
+            _drop_destroyed()
+
+    @property
+    def closed(self) -> bool:
+        return self.__dict__.get("_engine") is None
+
+    def _live(self) -> _Engine:
+        eng = self.__dict__.get("_engine")
+        if eng is None:
+            raise SimulationError("this Solver was closed (its engine went back to the pool); build a new Solver")
+        return eng
+
+    # the engine's objects, through _live(): a closed solver's fields may belong to another solver
+    # by now, or be freed
+    @property
+    def materials(self) -> dict[str, Material]:
+        return self._live().materials
+
+    @property
+    def effects(self) -> dict[str, Effect]:
+        return self._live().effects
+
+    @property
+    def P(self) -> SimpleNamespace:
+        return self._live().P
+
+    @property
+    def G(self) -> SimpleNamespace:
+        return self._live().G
+
+    @property
+    def geo(self) -> SimpleNamespace:
+        return self._live().geo
 
     # ---- state ---------------------------------------------------------------------------------
     def empty_state(self) -> MPMState:
@@ -252,6 +378,7 @@ class Solver:
         `stability.check_every` substeps). alpha = (k + 1) / n is passed to the effects so colliders
         can interpolate their pose across the step."""
         n = int(n_substeps)
+        eng = self._live()
         if n < 1:
             return
         every = self.config.stability.check_every
@@ -259,7 +386,7 @@ class Solver:
             e.begin_step(n, self.dt)
         for k in range(n):
             t = self.time + self.dt
-            self._engine.substep(self.dt, t, (k + 1) / n)
+            eng.substep(self.dt, t, (k + 1) / n)
             self.time = t
             self.substep_count += 1
             if every and self.substep_count % every == 0:
@@ -269,7 +396,7 @@ class Solver:
 
     def check(self) -> None:
         """Raise SimulationError for NaN/inf or particles out of the domain, StabilityError for CFL."""
-        eng = self._engine
+        eng = self._live()
         eng.check()
         report = eng.report.to_numpy()  # [B, 9]: one device -> host transfer
         stability.raise_on_bad(report[:, 0:4], report[:, 4:8], self.substep_count,
@@ -281,7 +408,7 @@ class Solver:
     def stages(self) -> dict:
         """The recipe's stages as separate kernels (compiled on first use): clear_grid(), p2g(dt),
         grid_update(dt, t, alpha), g2p(dt, t, alpha). For tests and inspection; `step` is faster."""
-        eng = self._engine
+        eng = self._live()
         if eng.stages is None:
             eng.stages = kernels.build_stages(eng.P, eng.G, eng.mats, eng.grid_effects, eng.particle_effects,
                                               eng.geo)

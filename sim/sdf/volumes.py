@@ -20,6 +20,7 @@ from typing import Sequence
 import numpy as np
 import taichi as ti
 
+from crosshand.sim import field_tree
 from crosshand.sim.sdf.mesh_bake import BakedSDF
 
 vec3 = ti.types.vector(3, ti.f32)
@@ -43,17 +44,18 @@ class SDFVolumes:
         total = int(sum(sizes)) if sizes else 1
         if total >= 2 ** 31:
             raise ValueError(f"SDF volumes hold {total} nodes, beyond int32 indexing; coarsen the spacing")
-        self.values = ti.field(ti.f32, shape=total)
-        self.offset = ti.field(ti.i32, shape=n)
-        self.dims = ti.Vector.field(3, ti.i32, shape=n)
-        self.origin = ti.Vector.field(3, ti.f32, shape=n)
-        self.spacing = ti.field(ti.f32, shape=n)
+        fields = field_tree.alloc()  # the engine's field tree when built in one (crosshand.sim.field_tree)
+        self.values = fields.field(ti.f32, total)
+        self.offset = fields.field(ti.i32, n)
+        self.dims = fields.vector(3, ti.i32, n)
+        self.origin = fields.vector(3, ti.f32, n)
+        self.spacing = fields.field(ti.f32, n)
         if sizes:
-            self.values.from_numpy(np.concatenate([bk.values.ravel() for bk in unique.values()]).astype(np.float32))
-            self.offset.from_numpy(offsets.astype(np.int32))
-            self.dims.from_numpy(np.array([bk.shape for bk in unique.values()], np.int32))
-            self.origin.from_numpy(np.array([bk.origin for bk in unique.values()], np.float32))
-            self.spacing.from_numpy(np.array([bk.spacing for bk in unique.values()], np.float32))
+            field_tree.put(self.values, np.concatenate([bk.values.ravel() for bk in unique.values()]).astype(np.float32))
+            field_tree.put(self.offset, offsets.astype(np.int32))
+            field_tree.put(self.dims, np.array([bk.shape for bk in unique.values()], np.int32))
+            field_tree.put(self.origin, np.array([bk.origin for bk in unique.values()], np.float32))
+            field_tree.put(self.spacing, np.array([bk.spacing for bk in unique.values()], np.float32))
         self.nbytes = 4 * total
 
     def index(self, key: str) -> int:

@@ -28,6 +28,7 @@ from typing import Any, ClassVar, Optional
 import numpy as np
 
 from crosshand.core.errors import ConfigError, StabilityError
+from crosshand.sim import field_tree
 from crosshand.sim.backend import ti
 from crosshand.sim.effects.base import Effect
 from crosshand.sim.effects.colliders import motion as M
@@ -145,26 +146,27 @@ class Colliders(Effect):
         self._analytic_present = [k for k in self._kinds_present if k != prim.MESH]
         self._has_mesh = prim.MESH in self._kinds_present
 
-        self.kind = ti.field(ti.i32, shape=S)                        # shape kind id (crosshand.sim.sdf.primitives)
-        self.prm_shape = ti.Vector.field(4, ti.f32, shape=S)         # analytic sizes [m]
-        self.vol_id = ti.field(ti.i32, shape=S)                      # mesh: volume index in self.volumes
-        self.bound = ti.field(ti.f32, shape=S)                       # early-out radius about the origin [m]
-        self.motion = ti.field(ti.f32, shape=(info.batch, S, M.K))   # packed motion (motion.py layout)
-        self.sweep = ti.Vector.field(4, ti.f32, shape=(info.batch, S))  # broad phase (MotionTable.swept_spheres)
+        fields = field_tree.alloc()  # the engine's one field tree (crosshand.sim.field_tree)
+        self.kind = fields.field(ti.i32, S)                           # shape kind id (crosshand.sim.sdf.primitives)
+        self.prm_shape = fields.vector(4, ti.f32, S)                  # analytic sizes [m]
+        self.vol_id = fields.field(ti.i32, S)                         # mesh: volume index in self.volumes
+        self.bound = fields.field(ti.f32, S)                          # early-out radius about the origin [m]
+        self.motion = fields.field(ti.f32, (info.batch, S, M.K))      # packed motion (motion.py layout)
+        self.sweep = fields.vector(4, ti.f32, (info.batch, S))        # broad phase (MotionTable.swept_spheres)
         # groups: runs of consecutive shapes with the same `group` (a shape without one is alone)
         starts = [i for i in range(S) if i == 0 or self.shapes[i].group is None
                   or self.shapes[i].group != self.shapes[i - 1].group]
         self._group_starts = np.array(starts, np.int64)
         self.n_groups = len(starts)
-        self.group_start = ti.field(ti.i32, shape=self.n_groups + 1)
-        self.group_start.from_numpy(np.array(starts + [S], np.int32))
-        self.group_sweep = ti.Vector.field(4, ti.f32, shape=(info.batch, self.n_groups))
-        self.impulse = ti.Vector.field(3, ti.f32, shape=(info.batch, S))          # [N s]
-        self.angular_impulse = ti.Vector.field(3, ti.f32, shape=(info.batch, S))  # [N m s] about the origin
-        self.kind.from_numpy(np.array([KIND_IDS[s.kind] for s in self.shapes], np.int32))
-        self.prm_shape.from_numpy(np.array([s.params() for s in self.shapes], np.float32))
-        self.vol_id.from_numpy(np.array([self.volumes.index(k) if k else 0 for k in vol_of], np.int32))
-        self.bound.from_numpy(np.minimum(self._radius + self._skin, 1e30).astype(np.float32))
+        self.group_start = fields.field(ti.i32, self.n_groups + 1)
+        field_tree.put(self.group_start, np.array(starts + [S], np.int32))
+        self.group_sweep = fields.vector(4, ti.f32, (info.batch, self.n_groups))
+        self.impulse = fields.vector(3, ti.f32, (info.batch, S))      # [N s]
+        self.angular_impulse = fields.vector(3, ti.f32, (info.batch, S))  # [N m s] about the origin
+        field_tree.put(self.kind, np.array([KIND_IDS[s.kind] for s in self.shapes], np.int32))
+        field_tree.put(self.prm_shape, np.array([s.params() for s in self.shapes], np.float32))
+        field_tree.put(self.vol_id, np.array([self.volumes.index(k) if k else 0 for k in vol_of], np.int32))
+        field_tree.put(self.bound, np.minimum(self._radius + self._skin, 1e30).astype(np.float32))
         self._reset_runtime()
 
     def _reset_runtime(self) -> None:
@@ -247,8 +249,8 @@ class Colliders(Effect):
     # ---- host API: reaction ----------------------------------------------------------------------
     def reset_reaction(self) -> None:
         """Zero the reaction accumulators and start a new window."""
-        self.impulse.fill(0.0)
-        self.angular_impulse.fill(0.0)
+        field_tree.fill(self.impulse, 0.0)
+        field_tree.fill(self.angular_impulse, 0.0)
         self._window = 0.0
 
     @property

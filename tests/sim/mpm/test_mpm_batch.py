@@ -130,7 +130,11 @@ def test_engine_is_reused_by_a_new_solver_of_the_same_model(batched):
     assert again.reused_engine and again._engine is engine
     assert again.get_param("gravity.g").tolist() == pytest.approx([9.81] * 3)  # re-bound to the config
     assert again.get_active("damping").tolist() == [False] * 3
-    engine.owner = __import__("weakref").ref(batched)  # hand it back to the fixture's solver
+    with pytest.raises(SimulationError, match="closed"):  # the closed solver no longer reaches the engine
+        batched.step(1)
+    again.close()
+    batched._engine = engine  # hand it back to the fixture's solver (test only: close is final)
+    engine.owner = __import__("weakref").ref(batched)
 
 
 def test_nan_and_escape_name_scene_substep_and_quantity(batched):

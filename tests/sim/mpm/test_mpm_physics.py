@@ -1,6 +1,7 @@
 """Closed-form physics on the lab model (B = 1, one compiled engine shared with the parity tests):
 free fall x = x0 - g t^2 / 2 until contact; a block sliding on a Coulomb floor stops within
-v0^2 / (2 mu g)."""
+v0^2 / (2 mu g); plasticine pressed onto the floor stays above lo - 1.5 dx (the B-spline support:
+crosshand.sim.mpm.solver, "The floor")."""
 import numpy as np
 import pytest
 
@@ -76,3 +77,35 @@ def test_block_sliding_on_coulomb_floor_stops_within_v2_over_2_mu_g(lab):
     assert distance == pytest.approx(expected, rel=0.10), (distance, expected)
     t_stop = (int(np.argmax(com)) * 10) * lab.dt
     assert t_stop == pytest.approx(stop_time, rel=0.15), (t_stop, stop_time)
+
+
+@pytest.mark.parametrize("friction", [0.5, 0.0])  # Coulomb floor, and a frictionless (slip) one
+def test_pressed_plasticine_stays_above_the_b_spline_bound_below_the_floor(lab, friction):
+    from crosshand.sim.mpm.solver import FLOOR_SINK_BOUND
+
+    floor = float(lab.effects["floor"].get_param("lo")[0, 2])
+    dx = lab.dx
+    # 2 cm of plasticine (yield stress 5 kPa) under a 4 cm elastic block of 30 g/cm^3: 11.8 kPa
+    # presses it flat and squeezes its bottom particles into the floor's wall layer
+    st = block_state([[{"center": (0.115, 0.115, floor + 0.01 + 1e-4), "size": (0.04, 0.04, 0.02), "material": "plasticine"},
+                       {"center": (0.115, 0.115, floor + 0.04 + 2e-4), "size": (0.04, 0.04, 0.04), "material": "elastic"}]],
+                     lab.config)
+    _effects(lab, gravity=True, floor=True, walls=True)
+    density = lab.get_param("elastic.density")
+    lab.set_param("elastic.density", 3.0e4)
+    lab.set_param("floor.friction", friction)
+    try:
+        lab.set_state(st)
+        act = st.active[0]
+        lowest = np.inf
+        for _ in range(200):  # 0.4 s, checked every 10 substeps
+            lab.step(10)
+            lowest = min(lowest, float(lab.get_state().x[0, act, 2].min()))
+    finally:
+        lab.set_param("elastic.density", density)
+        lab.set_param("floor.friction", 0.5)
+    # the press does reach into the wall layer (measured -0.7 dx with friction, -0.9 dx without),
+    # so the bound below is tested, not trivially met; a floor applied one node too deep (nodes at
+    # lo - dx left free) lets the same press sink ~1 dx further and fails it
+    assert lowest < floor - 0.25 * dx
+    assert lowest > floor - FLOOR_SINK_BOUND * dx
