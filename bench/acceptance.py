@@ -260,8 +260,10 @@ def paired_lines(r: dict, label: str, against: list[str], what: str = "the best 
         best = min(rivals, key=lambda o: preds[o][key]["mean"])
         d = paired_difference(per[label][key], per[best][key])
         won = d["n"] > 1 and significance(d) == "better"
+        lost = d["n"] > 1 and significance(d) == "worse"
         sig += won
-        cells.append(f"{name.split(' [')[0]} vs {best}: {d['mean']:+.2e} ± {d['ci95']:.0e}" + (" (significant)" if won else ""))
+        cells.append(f"{name.split(' [')[0]} vs {best}: {d['mean']:+.2e} ± {d['ci95']:.0e}"
+                     + (" (significant)" if won else " (significantly worse)" if lost else ""))
     return [f"{label}, paired per-episode differences to {what} (negative: lower error; "
             f"significant where the 95% interval excludes 0, {sig} of {len(cells)}): " + "; ".join(cells) + ".", ""]
 

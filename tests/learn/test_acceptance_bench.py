@@ -192,3 +192,15 @@ def test_runs_trained_on_other_data_merge_when_they_were_evaluated_on_the_same_e
     old["args"]["data"] = "large"
     assert "DPI-Net config" in a.merge_results([large | {"args": {**large["args"], "eval_data": None}}, old],
                                                ["l", "o"])["runs"]["push/b"]["eval"]["predictors"]
+
+
+def test_paired_lines_mark_significant_losses_as_well_as_wins():
+    """A row 1 above the baseline on every episode: its paired difference +1 ± 0 is marked
+    significantly worse (a loss was printed like a tie before); 1 below: significant."""
+    a = load_bench_script("acceptance")
+    for offset, word in ((-1.0, "(significant)"), (1.0, "(significantly worse)")):
+        r = _seed_run({"ours": 4.0 + offset, "nothing moves": 4.0}, 0)["runs"]["push/b"]
+        r["eval"]["per_episode"] = {"nothing moves": {k: [4.0, 5.0, 9.0] for k, _ in a.COLUMNS},
+                                    "ours": {k: [4.0 + offset, 5.0 + offset, 9.0 + offset] for k, _ in a.COLUMNS}}
+        text = "\n".join(a.paired_lines(r, "ours", ["nothing moves"]))
+        assert f"one-step MSE vs nothing moves: {offset:+.2e} ± 0e+00 {word}" in text
