@@ -58,15 +58,19 @@ SCALES: dict[str, dict[str, Any]] = {
             "sim_episodes": 16, "real_episodes": 40, "reuse_sim": "runs/acceptance/data_settled",
             "train": ["optim.batch_size=8", "optim.epochs=2", "optim.steps_per_epoch=300", "early_stopping_patience=0",
                       "cpu_threads=1", "device=cpu"],
-            "sweep": ["hand_points=64", "eval_first_frame=3", "eval_emd=true", "backend=local", "resources.gpus=0"],
-            "fig2_sweep": ["share_training=true"],  # plotted: one-step MSE, the paper's Fig. 2 metric
+            "sweep": ["hand_points=64", "eval_first_frame=3", "backend=local", "resources.gpus=0"],
+            # plotted: one-step MSE, the paper's Fig. 2 metric; EMD of 50 dough particles is cheap (Fig. 4's
+            # measured clouds of ~1000 points are scored by Chamfer only)
+            "fig2_sweep": ["share_training=true", "eval_emd=true"],
             # measured clouds: Chamfer loss (Sinkhorn took ~100 s per step on this CPU), 100 of the
             # ~1000 camera points per frame in training (a measured-only step costs ~0.5 s at 100, ~4x
             # a simulated one), scored over 25-step rollouts on every point (the whole episode moves
             # 2.5 noise floors; one frame 0.15)
             "fig4_train": ["data.resample_points=100", "loss.no_correspondence=chamfer"],
-            "fig4_sweep": ["metric=rollout25_chamfer"], "eval_horizons_fig4": [10, 25],
-            "seeds": [0], "ratios": [0.0, 0.5, 1.0, 2.0], "table1": None,
+            # scored on 300 of each measured frame's points: at 1000 the evaluation of 8 held-out episodes
+            # took longer than the trial's training on this CPU (>10 min wall at load 10)
+            "fig4_sweep": ["metric=rollout25_chamfer", "eval_points=300"], "eval_horizons_fig4": [10, 25],
+            "seeds": [0], "ratios": [0.0, 1.0], "table1": None,
             "base_fig2": "configs/learn/plasticine.yaml", "base_fig4": "configs/learn/plasticine.yaml",
             "data_real": ["envs.plasticine.preset=configs/envs/plasticine_tiny.yaml", "domain.observe.noise.sigma_b=7e-4",
                           "backend=local", "progress=false"],

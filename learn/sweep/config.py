@@ -41,6 +41,10 @@ class SweepConfig:
     # reduced size for CPUs: each episode keeps this many of its hand particles (farthest point sampling
     # on its first frame, the same particles in every frame), in training and evaluation alike; 0: all
     hand_points: int = 0
+    # measured clouds scored on this many of their points per frame (reduce.subsample_measured); 0: all.
+    # The model's cost grows with the points: on this 2-core CPU a 1000-point evaluation of 8 episodes
+    # took longer than the trial's training
+    eval_points: int = 0
     # trials that train on the same hands (the same task and seed) share one training run: with N hands,
     # 2^N - 1 trainings instead of N (2^(N-1) + 1) (the "all" model is one model for every target, the
     # target-only model of a is a one-hand model of every other target). Serial backend only: two Ray
@@ -75,9 +79,9 @@ class SweepConfig:
         else:
             if any(r < 0 for r in self.ratios) or not self.ratios:
                 raise ConfigError(f"sweep ratios must be a non-empty list of values >= 0, got {self.ratios}")
-        if self.eval_first_frame < 0 or self.hand_points < 0:
-            raise ConfigError(f"sweep eval_first_frame and hand_points must be >= 0, got {self.eval_first_frame}, "
-                              f"{self.hand_points}")
+        if min(self.eval_first_frame, self.hand_points, self.eval_points) < 0:
+            raise ConfigError(f"sweep eval_first_frame, hand_points and eval_points must be >= 0, got "
+                              f"{self.eval_first_frame}, {self.hand_points}, {self.eval_points}")
         if self.share_training and self.backend != "local":
             raise ConfigError("sweep share_training needs backend=local: concurrent Ray trials that share a "
                               "training run would train one run folder at once")

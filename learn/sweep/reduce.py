@@ -32,3 +32,24 @@ def keep_hand_points(episodes: Sequence[Episode], n: int) -> list[Episode]:
         keep = np.sort(fps_numpy(e.hand[0], n))
         out.append(dataclasses.replace(e, hand=e.hand[:, keep], hand_disp=e.hand_disp[:, keep]))
     return out
+
+
+def subsample_measured(episodes: Sequence[Episode], n: int, seed: int = 0) -> list[Episode]:
+    """Each measured episode (no correspondences) with n of its points per frame, drawn independently per
+    frame as a camera would give them, from a generator seeded by (seed, episode name): the same points
+    on every call, whatever the trial. Simulated episodes, and clouds of n or fewer points, are unchanged;
+    n = 0: unchanged. Fewer points raise the Chamfer floor of two draws of one frame (the noise the
+    generator's signal/noise line reports at its own count), so compare only evaluations at one n."""
+    if n < 0:
+        raise ValueError(f"evaluation points must be >= 0, got {n}")
+    import zlib
+
+    out = []
+    for e in episodes:
+        if n == 0 or e.has_correspondence or e.obj.shape[1] <= n:
+            out.append(e)
+            continue
+        rng = np.random.default_rng([seed, zlib.crc32(e.name.rsplit("/", 1)[-1].encode())])
+        idx = np.stack([rng.choice(e.obj.shape[1], n, replace=False) for _ in range(e.obj.shape[0])])
+        out.append(dataclasses.replace(e, obj=np.take_along_axis(e.obj, idx[:, :, None], axis=1)))
+    return out

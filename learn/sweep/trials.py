@@ -23,7 +23,7 @@ from typing import Any
 from crosshand.core.atomic import write_bytes_atomic
 from crosshand.core.config import config_to_dict, deep_merge, load_config, parse_overrides, read_yaml
 from crosshand.learn.sweep.config import SweepConfig
-from crosshand.learn.sweep.reduce import keep_hand_points
+from crosshand.learn.sweep.reduce import keep_hand_points, subsample_measured
 from crosshand.sim.generate.config import file_name
 
 
@@ -126,6 +126,7 @@ def run_trial(trial: dict[str, Any], sweep: dict[str, Any]) -> dict[str, Any]:
     files = expand_paths(trial["eval"]["path"])
     eps = [e for e in (load_episode(f) for f in files) if e.domain == trial["eval"]["domain"]]
     _, held_out = split_episodes(keep_hand_points(eps, cfg.hand_points), tc.data.val_fraction, tc.data.split_seed)
+    held_out = subsample_measured(held_out, cfg.eval_points)
     if not held_out:
         raise ValueError(f"trial {trial['id']}: no held-out episodes in {trial['eval']['path']} "
                          f"(val_fraction={tc.data.val_fraction})")
@@ -173,7 +174,7 @@ def load_sweep_config(path: str | None, overrides=()) -> SweepConfig:
 EXECUTION_KEYS = ("backend", "ray_address", "num_cpus", "num_gpus", "resources.")
 # keys added after sweeps were first written, with their defaults: left out of the identity at the
 # default, so a folder written before they existed is still the same sweep
-LATER_KEYS = {"eval_first_frame": 0, "hand_points": 0, "share_training": False}
+LATER_KEYS = {"eval_first_frame": 0, "hand_points": 0, "share_training": False, "eval_points": 0}
 
 
 def sweep_identity(cfg: SweepConfig) -> dict[str, Any]:

@@ -2,6 +2,7 @@
 baselines in the scaling and co-training tables."""
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -177,3 +178,26 @@ def test_the_gpu_device_check_applies_to_ray_trials_only(tmp_path):
     ray = SweepConfig(backend="ray", **kw)
     with pytest.raises(ConfigError, match="device=cpu"):
         check_trial_devices(ray, enumerate_trials(ray))
+
+
+def test_measured_clouds_are_subsampled_per_frame_and_simulated_ones_kept():
+    from crosshand.learn.sweep.reduce import subsample_measured
+
+    sim = _episode(6)
+    rng = np.random.default_rng(3)
+    T, N = 4, 50
+    real = Episode(hand=sim.hand, obj=rng.normal(size=(T, N, 3)) * 0.01, hand_disp=sim.hand_disp, domain="real",
+                   embodiment="human", task="plasticine", has_correspondence=False, name="dir/real-7.h5")
+    s, r = subsample_measured([sim, real], 20)
+    assert s is sim and r.obj.shape == (T, 20, 3)
+    for t in range(T):  # every kept point is a point of that frame, none twice
+        rows = {tuple(p) for p in real.obj[t]}
+        assert all(tuple(p) in rows for p in r.obj[t]) and len({tuple(p) for p in r.obj[t]}) == 20
+    again = subsample_measured([real], 20)[0]
+    np.testing.assert_array_equal(again.obj, r.obj)  # the same draw on every call
+    still = dataclasses.replace(real, obj=np.repeat(real.obj[:1], T, axis=0))  # one cloud in every frame
+    drawn = subsample_measured([still], 20)[0].obj
+    assert not all(np.array_equal(drawn[0], drawn[t]) for t in range(1, T))  # a new draw per frame
+    assert subsample_measured([real], 0)[0] is real and subsample_measured([real], 50)[0] is real
+    with pytest.raises(ValueError, match=">= 0"):
+        subsample_measured([real], -1)
