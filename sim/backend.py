@@ -107,37 +107,7 @@ def require():
     return ti
 
 
-# Taichi's LLVM backends (CPU, CUDA) hold at most 512 field trees (SNodeTrees) per process and
-# crash without a message when one more is made. A solver engine keeps its fields in one tree
-# (crosshand.sim.field_tree), which the engine pool destroys, least recently used first, when the
-# live trees pass FIELD_TREE_LIMIT - FIELD_TREE_HEADROOM; what it cannot free is the trees of
-# engines that live solvers hold, and fields made outside an engine (Taichi's implicit root).
-FIELD_TREE_LIMIT = 512
-FIELD_TREE_HEADROOM = 32
-
-
-def field_trees() -> int:
-    """Field trees this process holds now (Taichi's high-water mark less the ids freed for reuse;
-    0 before init)."""
-    if _STATE["arch"] is None:
-        return 0
-    from crosshand.sim import field_tree
-
-    return field_tree.live_trees()
-
-
-def check_field_tree_budget(what: str) -> None:
-    """A clear error, before Taichi's crash, when too few field trees are left to build `what`."""
-    from crosshand.core.errors import SimulationError
-
-    n = field_trees()
-    if n > FIELD_TREE_LIMIT - FIELD_TREE_HEADROOM:
-        raise SimulationError(
-            f"{what}: this process holds {n} of Taichi's {FIELD_TREE_LIMIT} field trees, in solver engines "
-            f"that live solvers hold (one tree each) or fields made outside an engine; building another "
-            f"could crash the process. Close solvers you are done with (solver.close()), build fewer "
-            f"distinct models at once (same sizes and structure reuse a model), or run the work in "
-            f"several processes")
+# Taichi's limit of 512 field trees per process, and what the engines do about it: crosshand.sim.field_tree.
 
 
 def device_name() -> str:

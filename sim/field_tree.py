@@ -209,16 +209,37 @@ def _note_new_tree(tree_id: int, count_before: int) -> None:
         del _FREE_IDS[_FREE_IDS.index(tree_id):]
 
 
+# Taichi's limit, and the headroom kept below it: when the live trees pass LIMIT - HEADROOM the
+# engine pool destroys free engines; what it cannot free is the trees of engines that live solvers
+# hold, and fields made outside an engine (Taichi's implicit root), for which check_field_tree_budget
+# raises a clear error before Taichi's crash.
+FIELD_TREE_LIMIT = 512
+FIELD_TREE_HEADROOM = 32
+
+
 def free_tree_ids() -> int:
     """Destroyed tree ids Taichi will hand out again (an upper bound: implicit-root trees made
     since the last tree of ours may have taken some)."""
     return len(_FREE_IDS)
 
 
-def live_trees() -> int:
-    """Field trees this process holds now: Taichi's high-water mark less the freed ids."""
+def field_trees() -> int:
+    """Field trees this process holds now: Taichi's high-water mark less the ids freed for reuse
+    (0 before Taichi is initialised)."""
     from crosshand.sim import backend
 
     if not backend.initialized():
         return 0
     return _tree_count() - len(_FREE_IDS)
+
+
+def check_field_tree_budget(what: str) -> None:
+    """A clear error, before Taichi's crash, when too few field trees are left to build `what`."""
+    n = field_trees()
+    if n > FIELD_TREE_LIMIT - FIELD_TREE_HEADROOM:
+        raise SimulationError(
+            f"{what}: this process holds {n} of Taichi's {FIELD_TREE_LIMIT} field trees, in solver engines "
+            f"that live solvers hold (one tree each) or fields made outside an engine; building another "
+            f"could crash the process. Close solvers you are done with (solver.close()), build fewer "
+            f"distinct models at once (same sizes and structure reuse a model), or run the work in "
+            f"several processes")

@@ -30,7 +30,7 @@ ALLOWED = {
 }
 # Sub-layers: a sub-package (or top module) may import only those of a lower rank, and itself.
 SUBLAYERS = {
-    "sim": [{"backend"}, {"params", "sdf", "render", "observe"}, {"materials", "effects"}, {"mpm"},
+    "sim": [{"backend"}, {"field_tree"}, {"params", "sdf", "render", "observe"}, {"materials", "effects"}, {"mpm"},
             {"scene", "coupling"}, {"envs"}, {"generate"}],
     "learn": [{"losses"}, {"model"}, {"data", "checkpoint"}, {"evaluate"}, {"train"}, {"sweep"}],
 }

@@ -199,14 +199,13 @@ def _acquire_engine(config: SolverConfig, info: ModelInfo, n_particles: int, own
             engine.owner = weakref.ref(owner)
             engine.last_used = _USES[0]
             return engine, True
-    from crosshand.sim import backend
-
     what = f"a solver model of {info.batch} scene(s) x {n_particles} particles"
-    if field_tree.live_trees() > backend.FIELD_TREE_LIMIT - backend.FIELD_TREE_HEADROOM:
+    trigger = field_tree.FIELD_TREE_LIMIT - field_tree.FIELD_TREE_HEADROOM
+    if field_tree.field_trees() > trigger:
         # destroy down to half the trigger: one batch (one recompile of the engines that stay) for
         # the next ~240 new models
-        release_engines(keep_trees=max(1, (backend.FIELD_TREE_LIMIT - backend.FIELD_TREE_HEADROOM) // 2))
-    backend.check_field_tree_budget(what)  # what no eviction could free: engines of live solvers
+        release_engines(keep_trees=max(1, trigger // 2))
+    field_tree.check_field_tree_budget(what)  # what no eviction could free: engines of live solvers
     engine = _Engine(config, info, n_particles, layout)
     engine.owner = weakref.ref(owner)
     engine.last_used = _USES[0]
@@ -223,7 +222,7 @@ def release_engines(keep_trees: int = 0) -> int:
     free = sorted((e for engines in _POOL.values() for e in engines if e.free()), key=lambda e: e.last_used)
     destroyed = 0
     for engine in free:
-        if keep_trees and field_tree.live_trees() <= keep_trees:
+        if keep_trees and field_tree.field_trees() <= keep_trees:
             break
         engine.destroy()
         destroyed += 1

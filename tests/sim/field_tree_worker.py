@@ -51,7 +51,7 @@ def scenario_ids(report: dict) -> None:
     from crosshand.sim import backend, field_tree
 
     ti = backend.require()
-    start = backend.field_trees()
+    start = field_tree.field_trees()
     seen = set()
     for k in range(600):
         with field_tree.collect("probe") as tree:
@@ -62,7 +62,7 @@ def scenario_ids(report: dict) -> None:
             raise AssertionError(f"tree {k}: wrote {[k, k + 1, k + 2]}, read {f.to_numpy().tolist()}")
         seen.add(tree.tree_id)
         tree.destroy()
-    report.update(start=start, end=backend.field_trees(), distinct_ids=len(seen))
+    report.update(start=start, end=field_tree.field_trees(), distinct_ids=len(seen))
 
 
 def scenario_closed(report: dict) -> None:
@@ -74,9 +74,9 @@ def scenario_closed(report: dict) -> None:
 
     solver = Solver(tiny_config(), batch=1, n_particles=TINY_N)
     engine, elastic, floor = solver._engine, solver.materials["elastic"], solver.effects["floor"]
-    live = backend.field_trees()
+    live = field_tree.field_trees()
     solver.close(release=True)
-    report["trees_freed"] = live - backend.field_trees()
+    report["trees_freed"] = live - field_tree.field_trees()
     errors = {}
     for name, use in [("step", lambda: solver.step(1)), ("get_state", solver.get_state),
                       ("set_param", lambda: solver.set_param("elastic.E", 3.0e4)),
@@ -113,14 +113,14 @@ def scenario_evict(report: dict, n_models: int, limit: int | None, state_path: s
 
     backend.require()
     if limit is not None:
-        backend.FIELD_TREE_LIMIT = limit
+        field_tree.FIELD_TREE_LIMIT = limit
     start_high = field_tree._tree_count()
     peak = 0
     for k in range(n_models):
         s = solver_mod.Solver(tiny_config(), batch=1, n_particles=TINY_N + k)  # distinct sizes: new models
         assert not s.reused_engine, k
         s.close()
-        peak = max(peak, backend.field_trees())
+        peak = max(peak, field_tree.field_trees())
     engines_left = sum(len(v) for v in solver_mod._POOL.values())
     before_probe = field_tree._tree_count()
     probe = solver_mod.Solver(tiny_config(), batch=1, n_particles=PROBE_N)

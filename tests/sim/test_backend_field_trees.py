@@ -6,21 +6,21 @@ from crosshand.sim.mpm.testing import lab_config
 
 
 def test_a_new_model_counts_field_trees_and_a_reused_one_does_not(ti_backend):
-    from crosshand.sim import backend
+    from crosshand.sim import backend, field_tree
     from crosshand.sim.mpm.solver import Solver
 
     backend.require().sync()  # Taichi's first materialisation makes its root tree: not the model's
-    before = backend.field_trees()
+    before = field_tree.field_trees()
     s = Solver(lab_config(), batch=1, n_particles=7)  # a size no other test builds: a new model
-    after = backend.field_trees()
+    after = field_tree.field_trees()
     assert after == before + 1  # every field of the engine in one tree (crosshand.sim.field_tree)
     del s  # its engine is free now: the same model again reuses it and makes no tree
     again = Solver(lab_config(), batch=1, n_particles=7)
-    assert again.reused_engine and backend.field_trees() == after
+    assert again.reused_engine and field_tree.field_trees() == after
 
 
 def test_too_few_trees_left_is_a_clear_error_not_a_crash(ti_backend, monkeypatch):
-    from crosshand.sim import backend
+    from crosshand.sim import backend, field_tree
     from crosshand.sim.mpm.solver import Solver
 
     from crosshand.sim.mpm import solver as solver_mod
@@ -31,7 +31,7 @@ def test_too_few_trees_left_is_a_clear_error_not_a_crash(ti_backend, monkeypatch
     # a NEW model is refused up front ...
     released = []
     monkeypatch.setattr(solver_mod, "release_engines", lambda keep_trees=0: released.append(keep_trees) or 0)
-    monkeypatch.setattr(backend, "FIELD_TREE_LIMIT", backend.field_trees() + backend.FIELD_TREE_HEADROOM - 1)
+    monkeypatch.setattr(field_tree, "FIELD_TREE_LIMIT", field_tree.field_trees() + field_tree.FIELD_TREE_HEADROOM - 1)
     with pytest.raises(SimulationError, match=r"field trees.*several processes"):
         Solver(lab_config(), batch=1, n_particles=6)
     assert released  # ... after the pool tried to free trees

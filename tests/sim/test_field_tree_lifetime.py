@@ -33,14 +33,14 @@ def test_writes_wait_for_the_tree_and_every_field_of_a_block_shares_it(ti_backen
 
     ti = backend.require()
     ti.sync()  # Taichi's first materialisation makes its root tree: not one of ours
-    before = backend.field_trees()
+    before = field_tree.field_trees()
     with field_tree.collect("two fields") as tree:
         a = field_tree.alloc().field(ti.f32, 4)
         b = field_tree.alloc().vector(3, ti.i32, (2,))
         field_tree.put(a, np.arange(4, dtype=np.float32))
         field_tree.fill(b, 7)
         assert not tree.finalized  # (a write now would make Taichi refuse the unfinished tree)
-    assert backend.field_trees() == before + 1  # one tree for both fields, the writes done on leaving
+    assert field_tree.field_trees() == before + 1  # one tree for both fields, the writes done on leaving
     assert a.to_numpy().tolist() == [0.0, 1.0, 2.0, 3.0] and b.to_numpy().tolist() == [[7, 7, 7]] * 2
     assert field_tree.alloc().__class__.__name__ == "_ImplicitRoot"  # outside a block: Taichi's root
 
