@@ -87,7 +87,8 @@ SCALES: dict[str, dict[str, Any]] = {
 
 def run(cmd: list[str], log: list[str]) -> float:
     """Run one command (its output streams through), record it, return its wall time."""
-    log.append(" ".join(shlex.quote(c) for c in cmd))
+    # the interpreter as `python` (no machine path in the docs the log goes into)
+    log.append(" ".join(shlex.quote("python" if c == sys.executable else c) for c in cmd))
     print("$", log[-1], flush=True)
     t0 = time.time()
     r = subprocess.run(cmd)
@@ -216,6 +217,9 @@ def section(fig: str, scale_name: str, scale: dict, commands: list[str], seconds
              + f"; seeds {scale['seeds']}; {seconds:.0f} s wall for this invocation"
              + (f", {spent:.0f} s wall in the {n} trials' runs (over every invocation that ran them)" if n else "")
              + ".", ""]
+    if reused_hands(scale):
+        lines += [f"Simulated data of {', '.join(reused_hands(scale))} reused from `{scale['reuse_sim']}` (linked into "
+                  f"`{work / 'data' / 'sim'}`); the other hands generated with its generate_config.yaml.", ""]
     if scale["synthetic"]:
         lines += ["This is the synthetic toy data of `crosshand.learn.data.synthetic`: it checks that the commands run "
                   "and the tables are made; its numbers say nothing about embodiments or co-training.", ""]
@@ -229,7 +233,7 @@ def section(fig: str, scale_name: str, scale: dict, commands: list[str], seconds
         for m in metrics:  # a table and plot per metric (the sweep wrote its plotted metric's)
             aggregate(work / fig, kind, m, suffix=f"__{m}")
         lines += ["Held-out episodes of the target; mean ± 95% interval over the trials of a row (over subsets "
-                  "and seeds for Fig. 2; over seeds, else episodes, for Fig. 4; the baselines' over frames); "
+                  "and seeds for Fig. 2; over seeds, else episodes, for Fig. 4; the baselines' over the held-out episodes); "
                   "bold: below all three baselines in that column.", "",
                   wide_markdown(work / fig, kind, metrics).strip(), ""]
         lines += [f"Plots: `{p}`" for p in sorted(str(q) for q in (work / fig).glob("*.png"))] + [""]
