@@ -11,7 +11,8 @@ and rollouts start at the largest history of the compared models).
         --hands ability xhand allegro --held-out allegro --steps 1500 --batch 32 --device auto \\
         --out docs/results.md --json runs/acceptance/results.json
 
---data is a `crosshand generate` output root (<data>/<hand>/<task>/*.h5). The table, the command
+--data is a `crosshand generate` output root (<data>/<hand>/<task>/*.h5); --eval-data another
+root to read the held-out hand from (more held-out episodes than the training root has). The table, the command
 that made it, the device and the wall times go to --out; every number with its interval to --json.
 
 Training seeds: `--seeds 0 1 2` trains every model once per seed (rows "LABEL [seed N]"), and
