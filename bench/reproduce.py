@@ -18,7 +18,7 @@ Each figure is the project's own commands, run in order and resumable (each skip
 A scale is a set of dotted overrides (SCALES below; `--set key=value` adds more). `toy` runs the
 sweeps on the synthetic pushing episodes of crosshand.learn.data.synthetic in seconds: it checks
 the driving, not physics, and its section says so. `cpu` is the largest that fits a 2-core CPU in
-about an hour and a half, with the world-model acceptance's reduced recipe (docs/results.md, fifth
+about an hour (data 9 min, Fig. 2 37 min, Fig. 4 13 min at load 5-10), with the world-model acceptance's reduced recipe (docs/results.md, fifth
 round: plasticine on settled dough, 64 hand particles, batch 8, one torch thread, frames from t = 3),
 where that recipe beats all three baselines on a held-out hand; push does not yet, so it is not run.
 A scale may name a data folder to reuse (`reuse_sim`): its hands are linked into <out>/data/sim, the
