@@ -40,8 +40,8 @@ optim:
   batch_size: 32
   epochs: 100
   # per epoch; lr_schedule: cosine (over the run's steps, lr_decay 1) lowered the 1500-step held-out 10-step
-  # Chamfer 1.52 -> 1.24 cm at one seed of a 5-epoch CPU run, not every column below the baselines: not
-  # adopted (docs/results.md, CPU ablations, sixth round)
+  # Chamfer 1.52 -> 1.24 and 1.46 -> 1.20 cm at two seeds of a 5-epoch CPU run, but 10-step MSE stayed above
+  # follows-the-hand: not adopted (docs/results.md, CPU ablations, sixth round)
   lr_decay: 0.98
 eval:
   horizons: [5, 10]
