@@ -202,8 +202,10 @@ def trial_seconds(sweep_dir: Path) -> tuple[float, int]:
     return spent, n
 
 
-def section(fig: str, scale_name: str, scale: dict, commands: list[str], seconds: float, work: Path) -> str:
-    """The markdown of one figure's section (the sweep's own table inline, the plot linked)."""
+def section(fig: str, scale_name: str, scale: dict, commands: list[str], seconds: float, work: Path,
+            results: Path | None = None) -> str:
+    """The markdown of one figure's section (the sweep's own table inline, the plots linked; with
+    `results`, the plotted metric's plots are copied beside it, so the document shows them)."""
     title = {"fig2": "Fig. 2: embodiment scaling", "fig4": "Fig. 4: co-training ratio",
              "table1": "Table I: planning with co-trained vs measured-only models"}[fig]
     train = scale["train"] + scale.get(f"{fig}_train", [])
@@ -236,13 +238,36 @@ def section(fig: str, scale_name: str, scale: dict, commands: list[str], seconds
                   "and seeds for Fig. 2; over seeds, else episodes, for Fig. 4; the baselines' over the held-out episodes); "
                   "bold: below all three baselines in that column.", "",
                   wide_markdown(work / fig, kind, metrics).strip(), ""]
-        lines += [f"Plots: `{p}`" for p in sorted(str(q) for q in (work / fig).glob("*.png"))] + [""]
+        lines += plot_lines(fig, scale_name, work, results)
     elif stem and (work / fig / stem).is_file():
         lines += [(work / fig / stem).read_text().strip(), ""]
-        lines += [f"Plots: `{p}`" for p in sorted(str(q) for q in (work / fig).glob("*.png"))] + [""]
+        lines += plot_lines(fig, scale_name, work, results)
     elif fig == "table1" and (work / "table1" / "table1.md").is_file():
         lines += [(work / "table1" / "table1.md").read_text().strip(), ""]
     return "\n".join(lines)
+
+
+def plot_lines(fig: str, scale_name: str, work: Path, results: Path | None) -> list[str]:
+    """Markdown for a figure's plots. The plots live under the run folder (git-ignored), so a results
+    document would link to files a reader of the repository does not have: with `results`, the plots
+    of the plotted metric (the sweep's own, names without "__<metric>") are copied into
+    `<results dir>/figures/` and embedded; the per-metric ones are listed by path."""
+    pngs = sorted((work / fig).glob("*.png"))
+    if results is None:
+        return [f"Plots: `{p}`" for p in pngs] + [""]
+    import shutil
+
+    dest = results.parent / "figures"
+    dest.mkdir(parents=True, exist_ok=True)
+    out = []
+    for p in pngs:
+        if "__" in p.stem:
+            out.append(f"Plot of another metric: `{p}`")
+            continue
+        name = f"{fig}_{scale_name}_{p.name}"
+        shutil.copyfile(p, dest / name)
+        out.append(f"![{fig}: {p.stem}](figures/{name})")
+    return out + [""]
 
 
 def write_sections(results: Path, sections: dict[str, str]) -> None:
@@ -284,7 +309,8 @@ def main(argv: list[str] | None = None) -> int:
     for name, cmd in plan:
         secs[name] = secs.get(name, 0.0) + run(cmd, log)
         cmds.setdefault(name, []).append(log[-1])
-    sections = {fig: section(fig, args.scale, scale, cmds["data"] + cmds[fig], secs[fig], work)
+    results = Path(args.results) if args.results else None
+    sections = {fig: section(fig, args.scale, scale, cmds["data"] + cmds[fig], secs[fig], work, results)
                 for fig in args.only if fig in cmds}
     if args.results:
         write_sections(Path(args.results), sections)

@@ -81,3 +81,20 @@ def test_cpu_scale_sweeps_carry_the_acceptance_recipe(tmp_path):
     assert "share_training=true" in fig2 and "share_training=true" not in fig4
     assert "loss.no_correspondence=chamfer" in next(c for c in fig4 if c.startswith("base_overrides="))
     assert "eval_horizons=[10, 25]" in fig4 and "eval_horizons=[5, 10]" in fig2
+
+
+def test_plots_are_copied_beside_the_results_document_and_embedded(tmp_path):
+    rp = load_bench_script("reproduce")
+    work = tmp_path / "work"
+    (work / "fig2").mkdir(parents=True)
+    (work / "fig2" / "scaling_push.png").write_bytes(b"\x89PNG main")
+    (work / "fig2" / "scaling_push__rollout10_mse.png").write_bytes(b"\x89PNG other")
+    results = tmp_path / "docs" / "results.md"
+    lines = rp.plot_lines("fig2", "cpu", work, results)
+    copied = tmp_path / "docs" / "figures" / "fig2_cpu_scaling_push.png"
+    assert copied.read_bytes() == b"\x89PNG main"                      # the plotted metric's plot, copied
+    assert "![fig2: scaling_push](figures/fig2_cpu_scaling_push.png)" in lines   # and embedded by a relative link
+    assert not (tmp_path / "docs" / "figures" / "fig2_cpu_scaling_push__rollout10_mse.png").exists()
+    assert any("scaling_push__rollout10_mse.png" in x and "![" not in x for x in lines)
+    # without a results document: every plot listed by its path, nothing copied
+    assert all(x.startswith("Plots: ") for x in rp.plot_lines("fig2", "cpu", work, None) if x)
