@@ -149,22 +149,23 @@ def alloc() -> "FieldTree | _ImplicitRoot":
     return _CURRENT[-1] if _CURRENT else _ImplicitRoot()
 
 
-def put(f: Any, array: Any) -> None:
-    """f.from_numpy(array), queued while f's tree is not finalised."""
+def _when_ready(f: Any, write: Callable[[], None]) -> None:
+    """Run a write to field f now, or queue it until f's tree is finalised."""
     tree = _PENDING.get(id(f))
     if tree is None:
-        f.from_numpy(array)
+        write()
     else:
-        tree.when_ready(lambda: f.from_numpy(array))
+        tree.when_ready(write)
+
+
+def put(f: Any, array: Any) -> None:
+    """f.from_numpy(array), queued while f's tree is not finalised."""
+    _when_ready(f, lambda: f.from_numpy(array))
 
 
 def fill(f: Any, value: Any) -> None:
     """f.fill(value), queued while f's tree is not finalised."""
-    tree = _PENDING.get(id(f))
-    if tree is None:
-        f.fill(value)
-    else:
-        tree.when_ready(lambda: f.fill(value))
+    _when_ready(f, lambda: f.fill(value))
 
 
 @contextmanager

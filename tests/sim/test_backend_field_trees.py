@@ -20,7 +20,7 @@ def test_a_new_model_counts_field_trees_and_a_reused_one_does_not(ti_backend):
 
 
 def test_too_few_trees_left_is_a_clear_error_not_a_crash(ti_backend, monkeypatch):
-    from crosshand.sim import backend, field_tree
+    from crosshand.sim import field_tree
     from crosshand.sim.mpm.solver import Solver
 
     from crosshand.sim.mpm import solver as solver_mod

@@ -32,7 +32,7 @@ from crosshand.sim import field_tree
 from crosshand.sim.backend import ti
 from crosshand.sim.effects.base import Effect
 from crosshand.sim.effects.colliders import motion as M
-from crosshand.sim.effects.colliders.shapes import KINDS, ShapeSpec, load_mesh_arrays
+from crosshand.sim.effects.colliders.shapes import ShapeSpec, load_mesh_arrays
 from crosshand.sim.params import ModelInfo, param
 from crosshand.sim.sdf import primitives as prim
 from crosshand.sim.sdf.rigid import quat_from_rotvec, quat_mul, quat_to_mat, slerp
