@@ -95,15 +95,19 @@ class FieldTree:
             raise SimulationError(f"{self.what}: its field tree was destroyed")
         if self._tree is not None:
             return
+        self._build()
+        writes, self._writes = self._writes, []
+        for fn in writes:
+            fn()
+
+    def _build(self) -> None:
+        """Finalise the builder into a Taichi tree and note its id; its fields stop queueing writes."""
         before = _tree_count()
         self._tree = self._builder.finalize(raise_warning=False)
         self.tree_id = int(self._tree.id)
         _note_new_tree(self.tree_id, before)
         for f in self._fields:
             _PENDING.pop(id(f), None)
-        writes, self._writes = self._writes, []
-        for fn in writes:
-            fn()
 
     def destroy(self) -> None:
         """Free the tree (its id goes back to Taichi). Taichi then drops every compiled kernel of
@@ -111,12 +115,7 @@ class FieldTree:
         if self.destroyed:
             return
         if self._tree is None:  # an aborted build: a builder Taichi still tracks must be finalised
-            before = _tree_count()
-            self._tree = self._builder.finalize(raise_warning=False)
-            self.tree_id = int(self._tree.id)
-            _note_new_tree(self.tree_id, before)
-        for f in self._fields:
-            _PENDING.pop(id(f), None)
+            self._build()
         self._tree.destroy()
         self.destroyed = True
         self._fields = []
