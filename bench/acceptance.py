@@ -54,19 +54,11 @@ def load_episodes(a, hand: str, task: str, root: str | None = None) -> list:
     """The episodes of one hand and task under `root` (default --data); with --hand-points N, each keeps N of its hand particles
     (farthest point sampling on the first frame, the same particles in every frame): the reduced
     size for CPUs, applied alike to training and evaluation."""
-    from crosshand.learn.data.episodes import Episode, expand_paths, load_episode
-    from crosshand.learn.model.clusters import fps_numpy
+    from crosshand.learn.data.episodes import expand_paths, load_episode
+    from crosshand.learn.sweep.reduce import keep_hand_points  # the sweeps' reduction: one rule for both
 
     eps = [load_episode(f) for f in expand_paths(str(Path(root or a.data) / hand / task))]
-    if not a.hand_points:
-        return eps
-    out = []
-    for e in eps:
-        keep = np.sort(fps_numpy(e.hand[0], a.hand_points))
-        out.append(Episode(hand=e.hand[:, keep], obj=e.obj, hand_disp=e.hand_disp[:, keep], domain=e.domain,
-                           embodiment=e.embodiment, task=e.task, has_correspondence=e.has_correspondence, name=e.name,
-                           dt=e.dt, schema_version=e.schema_version))
-    return out
+    return keep_hand_points(eps, a.hand_points or 0)
 
 
 def eval_root(a) -> str:
