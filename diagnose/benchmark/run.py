@@ -321,12 +321,12 @@ def region_displacements(frames: Any, floor_z: float, spacing: float, sigma: flo
     measured points (from the positions with the effect); interior particles are left out, no
     measured point is there. Each: n (surface particle-frames), moved (displaced by more than
     sigma), rms_displacement [m]."""
-    from crosshand.diagnose.localise import LocaliseConfig, regions
+    from crosshand.diagnose.localise import REGIONS, LocaliseConfig, regions
     from crosshand.diagnose.residuals import surface_mask
     from scipy.spatial import cKDTree
 
     cfg = cfg or LocaliseConfig()
-    names = ("near hand", "near floor", "free surface")
+    names = REGIONS[:3]   # the surface regions, in the label order of regions(); interior points are left out
     n = np.zeros(3)
     moved = np.zeros(3)
     ss = np.zeros(3)
