@@ -28,6 +28,13 @@ class SweepConfig:
     targets: list[str] = field(default_factory=list)  # empty: every hand
     data_path: str = "runs/data/sim/{hand}/{task}"
     max_subset_size: int = 0             # 0: up to N-1 other hands
+    # sampled subsets (learn/sweep/subsets.py), for pools too large for every subset: non-empty, the
+    # training sizes x; per size, subsets_per_size distinct subsets drawn (seeded by subset_seed) from the
+    # pool = the hands that are not targets + train_pool, the same subsets for every target
+    subset_sizes: list[int] = field(default_factory=list)
+    subsets_per_size: int = 3
+    subset_seed: int = 0
+    train_pool: list[str] = field(default_factory=list)  # hands trained on, never targets (procedural/<seed>)
     # co-training ratio: sim:real amounts, evaluated on held-out real episodes
     sim_path: str = "runs/data/sim/*/{task}"
     real_path: str = "runs/data/real/*/{task}"
@@ -66,8 +73,9 @@ class SweepConfig:
         if not self.tasks or not self.seeds:
             raise ConfigError("sweep tasks and seeds must not be empty")
         if self.kind == "embodiment_scaling":
-            if len(self.hands) < 2:
+            if len(self.hands) + len(self.train_pool) < 2:
                 raise ConfigError(f"embodiment_scaling needs at least 2 hands, got {self.hands}")
+            self._validate_sampled()
             unknown = set(self.targets) - set(self.hands)
             if unknown:
                 raise ConfigError(f"sweep targets {sorted(unknown)} are not in hands {self.hands}")
@@ -91,6 +99,40 @@ class SweepConfig:
         if g > 1:
             raise ConfigError(f"sweep resources.gpus={g:g}: a trial trains on one device; several GPUs per trial "
                               f"would sit idle (use 1, or a fraction to pack trials)")
+
+    def _validate_sampled(self) -> None:
+        from crosshand.learn.sweep.subsets import subset_pool
+
+        if not self.subset_sizes:
+            if self.train_pool:
+                raise ConfigError("sweep train_pool needs subset_sizes (the sampled-subset mode): every subset "
+                                  "of a pool of training-only hands is too many trials")
+            return
+        if not self.hands:
+            raise ConfigError("sweep hands is empty: the targets are hands (train_pool only trains)")
+        in_both = [h for h in self.train_pool if h in (self.targets or self.hands)]
+        if in_both:
+            raise ConfigError(f"sweep train_pool holds target hand(s) {in_both}: a training-only hand is never "
+                              f"evaluated, and a target's own episodes must not train its 'other hands' models")
+        if set(self.train_pool) & set(self.hands) or len(set(self.train_pool)) != len(self.train_pool):
+            raise ConfigError(f"sweep train_pool {self.train_pool} repeats a hand (of itself or of hands "
+                              f"{self.hands}): each hand once")
+        from crosshand.sim.generate.config import check_hand_uids
+
+        check_hand_uids(list(self.hands) + list(self.train_pool), "sweep hands and train_pool")
+        if self.max_subset_size:
+            raise ConfigError("sweep max_subset_size bounds the every-subset mode; with subset_sizes list the "
+                              "sizes instead")
+        if self.subsets_per_size < 1 or self.subset_seed < 0:
+            raise ConfigError(f"sweep subsets_per_size must be >= 1 and subset_seed >= 0, got "
+                              f"{self.subsets_per_size}, {self.subset_seed}")
+        pool = subset_pool(self)
+        bad = [x for x in self.subset_sizes if not 1 <= x <= len(pool)]
+        if bad:
+            raise ConfigError(f"sweep subset_sizes {bad} outside 1..{len(pool)}: the pool (hands that are not "
+                              f"targets, and train_pool) holds {len(pool)} hand(s) {pool}")
+        if len(set(self.subset_sizes)) != len(self.subset_sizes):
+            raise ConfigError(f"sweep subset_sizes has duplicates: {self.subset_sizes}")
 
     def plotted_metric(self) -> str:
         return self.metric or ("one_step_mse" if self.kind == "embodiment_scaling" else "one_step_chamfer")

@@ -2,7 +2,10 @@
 
 Embodiment scaling, per task and target hand t among N hands: every subset S of the other hands
 with |S| = x for x = 1..N-1 (all C(N-1, x) of them), plus "target_only" ({t}) and "all" (every
-hand, t included; the paper's x = N*). Every trial of a target is evaluated on the same held-out
+hand, t included; the paper's x = N*). With subset_sizes (the sampled mode, for tens of hands),
+the subsets are K per listed size drawn from the hands that are not targets plus the
+training-only train_pool, the same for every target (learn/sweep/subsets.py); "all" also holds
+train_pool. Every trial of a target is evaluated on the same held-out
 episodes of t: the validation split is by episode hash (learn/data/mixture.py), so t's held-out
 episodes never enter training even in the trials that train on t.
 
@@ -31,21 +34,50 @@ def _ratio_label(r: float) -> str:
     return f"{r:g}".replace(".", "p")
 
 
+# a trial id names its result file (results/<id>.json, at most 255 bytes): the hands' part stays below
+# this (the every-subset mode's robot hands, 6 of them, are ~60 characters: their ids are unchanged)
+MAX_HANDS_LABEL = 160
+
+
+def _hands_label(train_hands: list[str]) -> str:
+    """The training hands in a trial id: their folder names (procedural/7 -> procedural_7, the
+    generator's mapping) joined by '+'; a set too long for a file name (tens of procedural hands) as
+    its size and a digest of the names instead (the trial's train_hands keep them all)."""
+    import hashlib
+
+    joined = '+'.join(map(file_name, train_hands))
+    if len(joined) <= MAX_HANDS_LABEL:
+        return joined
+    return f"{len(train_hands)}hands-{hashlib.sha256(joined.encode()).hexdigest()[:12]}"
+
+
+def _sampled_subsets(cfg: SweepConfig) -> list[list[str]]:
+    """The sampled mode's training subsets, one list for every target (learn/sweep/subsets.py)."""
+    from crosshand.learn.sweep.subsets import draw_subsets, subset_pool
+
+    pool = subset_pool(cfg)
+    return [s for x in cfg.subset_sizes for s in draw_subsets(pool, x, cfg.subsets_per_size, cfg.subset_seed)]
+
+
 def enumerate_trials(cfg: SweepConfig) -> list[dict[str, Any]]:
     cfg.validate()
     trials = []
     for task, seed in itertools.product(cfg.tasks, cfg.seeds):
         if cfg.kind == "embodiment_scaling":
             targets = cfg.targets or cfg.hands
-            N = len(cfg.hands)
-            max_x = min(cfg.max_subset_size or N - 1, N - 1)
+            sampled = _sampled_subsets(cfg) if cfg.subset_sizes else None
             for target in targets:
-                others = [h for h in cfg.hands if h != target]
-                plans = [("others", list(s)) for x in range(1, max_x + 1) for s in itertools.combinations(others, x)]
-                plans += [("target_only", [target]), ("all", list(cfg.hands))]
+                if sampled is None:
+                    N = len(cfg.hands)
+                    max_x = min(cfg.max_subset_size or N - 1, N - 1)
+                    others = [h for h in cfg.hands if h != target]
+                    subsets = [list(s) for x in range(1, max_x + 1) for s in itertools.combinations(others, x)]
+                else:
+                    subsets = sampled
+                plans = [("others", s) for s in subsets]
+                plans += [("target_only", [target]), ("all", list(cfg.hands) + list(cfg.train_pool))]
                 for group, train_hands in plans:
-                    # hand uids as folder names (procedural/7 -> procedural_7), the generator's mapping
-                    hands = '+'.join(map(file_name, train_hands))
+                    hands = _hands_label(train_hands)
                     tid = f"emb__{task}__{file_name(target)}__{group}__{hands}__s{seed}"
                     trial = {"id": tid, "kind": cfg.kind, "task": task, "seed": seed, "target": target,
                              "group": group, "x": len(train_hands), "train_hands": train_hands,
@@ -53,7 +85,7 @@ def enumerate_trials(cfg: SweepConfig) -> list[dict[str, Any]]:
                                           "domain": "sim", "name": h} for h in train_hands],
                              "eval": {"path": cfg.data_path.format(task=task, hand=file_name(target)),
                                       "domain": "sim"}}
-                    if cfg.share_training:  # train_hands keep the order of cfg.hands: one set, one name
+                    if cfg.share_training:  # train_hands keep the order of hands + train_pool: one set, one name
                         trial["train_id"] = f"emb__{task}__train__{hands}__s{seed}"
                     trials.append(trial)
         else:
@@ -174,7 +206,8 @@ def load_sweep_config(path: str | None, overrides=()) -> SweepConfig:
 EXECUTION_KEYS = ("backend", "ray_address", "num_cpus", "num_gpus", "resources.")
 # keys added after sweeps were first written, with their defaults: left out of the identity at the
 # default, so a folder written before they existed is still the same sweep
-LATER_KEYS = {"eval_first_frame": 0, "hand_points": 0, "share_training": False, "eval_points": 0}
+LATER_KEYS = {"eval_first_frame": 0, "hand_points": 0, "share_training": False, "eval_points": 0,
+              "subset_sizes": [], "subsets_per_size": 3, "subset_seed": 0, "train_pool": []}
 
 
 def sweep_identity(cfg: SweepConfig) -> dict[str, Any]:
