@@ -41,6 +41,8 @@ class AttributeConfig:
     fitter: str = "gauss_newton"    # gauss_newton | cma
     cma_generations: int = 8
     max_rounds: int = 3
+    kind_gate: bool = True          # gate "no action kind worse" (stats.kind_gains): a fit that trades one
+                                    # kind of action for another is a compensating misfit
     defer_to_unidentifiable: bool = True  # accept nothing in a round whose largest held-out gain fails only
                                           # identifiability (a weaker candidate would be a wrong name)
     screen_scales: tuple[float, ...] = SCREEN_SCALES  # probe sizes of the sensitivity screen (shares of each probe)
@@ -400,7 +402,8 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
             d = stats.decide(name, gain, se, dof, dbic, f.theta, cov, eff_idx, list(range(base.k)), c.off, lo, hi,
                              flagged_excess(loc_cur, flagged), flagged_excess(loc_c, flagged), cfg.gates,
                              lr_off=stats.off_likelihood_ratio(f.loss, fit_cur.loss, neff["n_eff"]),
-                             bound_verdicts=bv, names=[p.name for p in f.parts.params])
+                             bound_verdicts=bv, names=[p.name for p in f.parts.params],
+                             kinds=stats.kind_gains(loss_h, loss_held_cur, strata) if cfg.kind_gate else None)
             d.figures["flagged_cells"] = flagged
             d.figures["line_search"] = line
             d.figures.update({"calibration_loss": f.loss, "calibration_loss_before": fit_cur.loss,

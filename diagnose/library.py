@@ -114,8 +114,14 @@ def library(model: DiagnosisModel) -> list[Candidate]:
         out.append(_scalar("hardening", f"{mat_name}.hardening", "Pa", 0.0, 5e5, 1e3, 0.0, "physical",
                            "near hand", "linear strain hardening of the yield stress", probe=5e3))
     if hasattr(mat, "viscosity") and float(mat.viscosity) == 0.0:
-        out.append(_scalar("rate_dependent_yield", f"{mat_name}.viscosity", "Pa s", 0.0, 5e4, 1e3, 0.0,
-                           "physical", "near hand", "yield stress rising with the plastic strain rate", probe=1e4))
+        # scales from the benchmark's calibration (session 11, reference worlds of repeated press,
+        # push-slide and pinch): 8, 38 and 360 Pa s move particles by 1x, 3x and 10x an 0.8 mm noise
+        # (the viscous overstress is viscosity x plastic strain rate, against a 2 kPa yield). The
+        # probe of 1e4 and step of 1e3 it had lay far past all three: the screen's smallest secant
+        # (625 Pa s) described a saturated material, the line search never reached 360, and the
+        # benchmark's 10x dataset was attributed to floor friction
+        out.append(_scalar("rate_dependent_yield", f"{mat_name}.viscosity", "Pa s", 0.0, 5e4, 20.0, 0.0,
+                           "physical", "near hand", "yield stress rising with the plastic strain rate", probe=400.0))
     if "adhesion" not in eff or float(eff["adhesion"].traction) == 0.0:
         out.append(_scalar("floor_adhesion", "adhesion.traction", "Pa", 0.0, 5e3, 100.0, 0.0, "physical",
                            "near floor", "tensile bond to the table", probe=1000.0))

@@ -172,12 +172,33 @@ def held_out_gain(loss_c: np.ndarray, loss_0: np.ndarray, strata: Sequence[str] 
     return gain, float(np.sqrt(var) / total)
 
 
+def kind_gains(loss_c: np.ndarray, loss_0: np.ndarray, strata: Sequence[str]) -> dict[str, float]:
+    """Held-out gain per action kind: 1 - sum L_c / sum L_0 over the held-out episodes of that kind.
+
+    Why a gate on it (session 11): the model with a missing effect at its true value is the true
+    model, whose held-out error is the noise floor on every kind of action; the base model is
+    nested in it (the effect at off). So a truly missing effect does not make one kind of action
+    systematically worse while it improves another: a fit that trades one kind for another is a
+    compensating misfit. Measured on the benchmark (size small, sessions 10-11): every correct
+    effect accepted improved every kind (its worst kind +0.027 .. +0.85); hand friction on the
+    out-of-library swelling, accepted with a pooled gain of 0.077 (gate 0.067), improved every
+    push-slide by 15-18% and worsened the presses by 6.2% (one by 55%)."""
+    lc, l0 = np.asarray(loss_c, float), np.asarray(loss_0, float)
+    out = {}
+    for s_ in dict.fromkeys(strata):
+        idx = [i for i, x in enumerate(strata) if x == s_]
+        out[s_] = float(1.0 - np.sum(lc[idx]) / max(float(np.sum(l0[idx])), 1e-300))
+    return out
+
+
 @dataclass
 class GateConfig:
     min_gain: float = 0.05        # held-out error must fall by at least this share
     quantile: float = 0.975       # ... and by t_{quantile, dof} standard errors (Student: the gain
                                   # is a mean over few episodes; 1.96 s.e. at many)
     collinearity: float = 0.95    # |correlation| with a base parameter above this: not identifiable
+    kind_worse: float = 0.05      # no action kind's held-out error may rise by more than this share
+                                  # (kind_gains; the same relevance floor as min_gain)
     bound_margin: float = 0.01    # within this share of the range of a bound: stuck at it
     interval_z: float = 2.0       # interval = theta +- z se
     off_level: float = 0.95       # ... or the likelihood-ratio test rejects the off value at this level
@@ -204,7 +225,7 @@ def decide(name: str, gain: float, se: float, dof: int, dbic: float, theta: np.n
            base_index: Sequence[int], off: np.ndarray, lo: np.ndarray, hi: np.ndarray, region_before: float | None,
            region_after: float | None, cfg: GateConfig, lr_off: float | None = None,
            bound_verdicts: Sequence[dict[str, Any] | None] | None = None,
-           names: Sequence[str] | None = None) -> Decision:
+           names: Sequence[str] | None = None, kinds: dict[str, float] | None = None) -> Decision:
     """The gates of one candidate. "Interval excludes off" holds when the linearised (Wald) interval
     theta +- z se excludes the off value, or when `lr_off` = n_eff ln(L_off / L_fit) (the
     likelihood ratio of the model without the effect, its base refitted, against the fit: a profile
@@ -220,7 +241,10 @@ def decide(name: str, gain: float, se: float, dof: int, dbic: float, theta: np.n
 
     `names`: the parameter names of theta (for the record of which base parameter an effect
     parameter is collinear with); figures["identifiability"] holds each of the three arms with its
-    statistics and the reason names the arms that failed (identifiability_arms)."""
+    statistics and the reason names the arms that failed (identifiability_arms).
+
+    `kinds`: the held-out gain per action kind (kind_gains); with two kinds or more, the gate
+    "no_action_kind_worse" fails when one of them falls below -cfg.kind_worse."""
     from scipy.stats import chi2
 
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
@@ -255,6 +279,8 @@ def decide(name: str, gain: float, se: float, dof: int, dbic: float, theta: np.n
              "identifiable": bool(excludes_off and not stuck and corr < cfg.collinearity),
              "flagged_region_improves": bool(region_before is not None and region_after is not None
                                              and region_after < region_before)}
+    if kinds is not None and len(kinds) > 1:
+        gates["no_action_kind_worse"] = bool(min(kinds.values()) >= -cfg.kind_worse)
     failed = [k for k, v in gates.items() if not v]
     figures = {"held_out_gain": gain, "gain_se": se, "gain_dof": dof, "gain_threshold": threshold, "delta_bic": dbic, "theta": th.tolist(),
                "interval": [lo_i.tolist(), hi_i.tolist()], "wald_interval": wald, "off": np.asarray(off).tolist(),
@@ -264,8 +290,16 @@ def decide(name: str, gain: float, se: float, dof: int, dbic: float, theta: np.n
                "bound_verdicts": [v if a else None for v, a in zip(verdicts, at)],
                "one_sided": [v.get("one_sided") if (a and p) else None for v, a, p in zip(verdicts, at, plateau)],
                "region_before": region_before,
-               "region_after": region_after, "identifiability": arms}
-    reasons = [k if k != "identifiable" else f"identifiable ({'; '.join(arms['failed'])})" for k in failed]
+               "region_after": region_after, "identifiability": arms, "kind_gains": kinds}
+    def why(k: str) -> str:
+        if k == "identifiable":
+            return f"identifiable ({'; '.join(arms['failed'])})"
+        if k == "no_action_kind_worse":
+            worst = min(kinds, key=kinds.get)
+            return f"no_action_kind_worse ({worst} {kinds[worst]:+.3f} < -{cfg.kind_worse:g})"
+        return k
+
+    reasons = [why(k) for k in failed]
     return Decision(name, not failed, gates, figures, "accepted" if not failed else "failed: " + ", ".join(reasons))
 
 

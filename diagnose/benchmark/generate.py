@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -131,60 +131,11 @@ def shifted(frames: np.ndarray, offset: float, dt: float) -> np.ndarray:
 RIG_EFFECTS = ("extrinsic_offset", "depth_bias")   # errors of the depth rig, made by the observer
 
 
-def calibrate(model: DiagnosisModel, name: str, worlds: list[dict], frame_dt: float, sigma: float,
-              levels: Sequence[float], base: dict[str, Any], n_grid: int = 10) -> dict[float, float]:
-    """Strength (the candidate's first parameter) moving particles by level x sigma, per level.
-
-    One batched run over a geometric grid of strengths between the candidate's off value and its
-    bound; displacement(strength) is interpolated in log-log. A level the effect cannot reach
-    within its bounds gets the bound (the dataset then says so in its label)."""
+def outside_parameter(name: str) -> str:
+    """The parameter of an out-of-library effect (its off value is 0)."""
     from crosshand.diagnose.benchmark.hidden_effects import OUT_OF_LIBRARY
 
-    if name in RIG_EFFECTS:
-        # they move every measured point by their magnitude (a cloud offset |d|, a depth bias |b|
-        # along the rays): no simulation needed
-        return {level: float(level * sigma) for level in levels}
-    extra = None
-    if name in OUT_OF_LIBRARY:
-        key, pname, lo, hi = OUT_OF_LIBRARY[name]
-        extra = {name: _outside_effect(key)}
-        grid = np.geomspace(lo, hi, n_grid)
-        sets = [dict(base, **{pname: 0.0})] + [dict(base, **{pname: float(s)}) for s in grid]
-    else:
-        cand = {c.name: c for c in lib.library(model)}[name]
-        p0 = cand.params[0]
-        off = float(cand.off[0])
-        span = max(abs(p0.hi - off), abs(p0.lo - off))
-        sign = 1.0 if (p0.hi - off) >= (off - p0.lo) else -1.0
-        grid = np.geomspace(span * 1e-3, span, n_grid)
-        thetas = []
-        for s in grid:
-            th = cand.off.astype(float).copy()
-            th[0] = off + sign * s
-            thetas.append(th)
-        sets = [dict(base, **cand.apply(cand.off.astype(float), {}))]
-        sets += [dict(base, **cand.apply(th, {})) for th in thetas]
-    if name == "time_offset":
-        _, traj = simulate_worlds(model, worlds, frame_dt, [base])
-        d = np.array([displacement([shifted(x, s, frame_dt) for x in traj[0]], traj[0]) for s in grid])
-    else:
-        _, traj = simulate_worlds(model, worlds, frame_dt, sets, extra)
-        d = np.array([displacement(traj[i + 1], traj[0]) for i in range(len(grid))])
-    out = {}
-    dm = np.maximum.accumulate(np.maximum(d, 1e-12))   # monotone for the inversion
-    for level in levels:
-        target = level * sigma
-        if target >= dm[-1]:
-            s = grid[-1]
-        elif target <= dm[0]:
-            s = grid[0]
-        else:
-            s = float(np.exp(np.interp(np.log(target), np.log(dm), np.log(grid))))
-        if name in OUT_OF_LIBRARY:
-            out[level] = float(s)
-        else:
-            out[level] = float(off + sign * s)
-    return out
+    return OUT_OF_LIBRARY[name][1]
 
 
 def _outside_effect(key: str):
@@ -194,10 +145,22 @@ def _outside_effect(key: str):
     return effect_class(key)(rate=0.0)
 
 
-def write_dataset(model: DiagnosisModel, spec: DatasetSpec, strengths: dict[tuple[str, float], float],
+def write_dataset(model: DiagnosisModel, spec: DatasetSpec, strengths: dict[tuple[str, float], Any],
                   out: Path, labels: Path, rig: RigConfig, frame_dt: float, prior: BenchPrior) -> dict[str, Any]:
-    """Simulate, observe and write one dataset; returns its label (also written under `labels`)."""
+    """Simulate, observe and write one dataset; returns its label (also written under `labels`).
+
+    strengths: (effect, level) -> strength.Strength (or a bare value). A hidden library value the
+    diagnosis could not bracket (strength.check_inside) is refused before anything is simulated.
+    The label's `levels` say, per hidden effect, the level asked, the strength, the level it
+    reached on the calibration's reference worlds and why it was capped (if it was), and the level
+    it reaches on this dataset's own episodes (the true model against the same model without the
+    hidden effects, the same displacement measure)."""
     from crosshand.core.io import Episode, EpisodeMeta, write_episode, write_labels
+    from crosshand.diagnose.benchmark.strength import Strength, check_inside
+
+    def strength_of(key: tuple[str, float]) -> Strength:
+        v = strengths[key]
+        return v if isinstance(v, Strength) else Strength(float(v), float(key[1]), None)
 
     rng = np.random.default_rng([spec.seed, 11])
     worlds = episode_worlds(spec, rng)
@@ -207,8 +170,11 @@ def write_dataset(model: DiagnosisModel, spec: DatasetSpec, strengths: dict[tupl
     time_offset = 0.0
     rig_errors: dict[str, Any] = {}   # observe.extrinsic_offset / observe.depth_bias: made by the rig
     hidden_values = {}
+    levels: dict[str, dict[str, Any]] = {}
     for name, level in spec.hidden:
-        s = strengths[(name, level)]
+        st = strength_of((name, level))
+        s = st.value
+        levels[name] = {"asked": float(level), **st.to_json()}
         c = cands[name]
         th = c.off.astype(float).copy()
         th[0] = s
@@ -218,6 +184,7 @@ def write_dataset(model: DiagnosisModel, spec: DatasetSpec, strengths: dict[tupl
         if name == "extrinsic_offset":  # a random direction of the same magnitude
             u = rng.normal(size=3)
             th = s * u / np.linalg.norm(u)
+        check_inside(c, th)
         hidden_values[name] = th.tolist()
         if name == "time_offset":
             time_offset = float(s)
@@ -231,9 +198,21 @@ def write_dataset(model: DiagnosisModel, spec: DatasetSpec, strengths: dict[tupl
 
         key, pname, _, _ = OUT_OF_LIBRARY[spec.outside]
         extra = {spec.outside: _outside_effect(key)}
-        params[pname] = strengths[(spec.outside, spec.outside_level)]
+        st = strength_of((spec.outside, spec.outside_level))
+        params[pname] = st.value
+        levels[spec.outside] = {"asked": float(spec.outside_level), **st.to_json()}
         hidden_values[spec.outside] = [params[pname]]
-    _, traj = simulate_worlds(model, worlds, frame_dt, [params], extra)
+    # the true worlds, and beside them (one batched run) the same worlds without the hidden
+    # effects, for the level this dataset's own episodes reach
+    without = dict(base, **({outside_parameter(spec.outside): 0.0} if spec.outside else {}))
+    moved = params != without
+    _, traj = simulate_worlds(model, worlds, frame_dt, [params, without] if moved else [params], extra)
+    own = displacement(traj[0], traj[1]) if moved else 0.0
+    if time_offset:
+        own = max(own, displacement([shifted(x, time_offset, frame_dt) for x in traj[0]], traj[0]))
+    for v in levels.values():
+        # every hidden effect together (a two-effect dataset: both); a rig error moves the cloud by its magnitude
+        v["reached_own_worlds"] = float(own / rig.sigma) if (moved or time_offset) else None
     observer = rig.observer()
     noise, cam_offsets = None, None
     if "observe.depth_bias" in rig_errors:
@@ -277,7 +256,7 @@ def write_dataset(model: DiagnosisModel, spec: DatasetSpec, strengths: dict[tupl
         files.append(path)
         write_labels(labels, path, {"family": w["family"], "speed": w["speed"]})
     label = {"name": spec.name, "hidden": [[n, lv] for n, lv in spec.hidden], "outside": spec.outside,
-             "values": hidden_values, "base": base, "time_offset": time_offset,
+             "values": hidden_values, "levels": levels, "base": base, "time_offset": time_offset,
              "true_params": {k: (list(v) if isinstance(v, (tuple, list, np.ndarray)) else v)
                              for k, v in {**params, **rig_errors}.items()},
              "families": [w["family"] for w in worlds], "files": [p.name for p in files]}

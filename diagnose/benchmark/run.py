@@ -18,7 +18,9 @@ every row records the commit it ran at (`commit`: a resumed run may mix them). T
 figures' first: small and full run a null and the 10x out-of-library case, then every effect's 10x
 with its 3x right after it, the other nulls, the 3x out-of-library and the two-effect case, and the
 1x datasets last; strengths are calibrated when a dataset first needs them, so a run cut short
-spent nothing on datasets it never reached.
+spent nothing on datasets it never reached. A strength lies inside the candidate's fit range with a
+margin (strength.py); a level out of reach there is capped, and the dataset counts at the level it
+reached (`strength_capped` lists them).
 """
 from __future__ import annotations
 
@@ -31,12 +33,16 @@ import numpy as np
 
 from crosshand.diagnose import library as lib
 from crosshand.diagnose.benchmark import generate as G
+from crosshand.diagnose.benchmark import strength as S
 
 LIBRARY_EFFECTS = ("floor_friction", "damping", "gravity_tilt", "gravity_scale", "hardening",
                    "rate_dependent_yield", "floor_adhesion", "hand_adhesion", "hand_friction", "time_offset", "extrinsic_offset",
                    "depth_bias")
 FRAME_DT = 0.02
 MEASUREMENT_EFFECTS = ("time_offset", "extrinsic_offset", "depth_bias")
+# the calibrated strengths (strength.Strength per effect, level and reference key); until session 11
+# `strengths.json` held bare values clipped to the fit's bounds, which a resumed run must not reuse
+STRENGTH_CACHE = "strengths_inside.json"
 
 
 def specs(size: str) -> list[G.DatasetSpec]:
@@ -144,11 +150,11 @@ def _strengths(model, spec_list: list[G.DatasetSpec], rig: G.RigConfig, cache: P
                     if worlds is None:
                         worlds = G.episode_worlds(G.DatasetSpec("reference", 0, families=list(refs[key].families),
                                                                 n_frames=refs[key].n_frames), np.random.default_rng(0))
-                    got = G.calibrate(model, name, worlds, FRAME_DT, rig.sigma, missing, base)
+                    got = S.calibrate(model, name, worlds, FRAME_DT, rig.sigma, missing, base)
                 except Exception as e:  # noqa: BLE001  (the datasets that need it fail, the others run)
                     failures.update({(name, float(lv), key): f"{type(e).__name__}: {e}" for lv in missing})
                     continue
-                known.update({f"{name}@{lv}@{key}": v for lv, v in got.items()})
+                known.update({f"{name}@{lv}@{key}": v.to_json() for lv, v in got.items()})
                 from crosshand.diagnose.session import write_json
 
                 write_json(cache, known)
@@ -156,7 +162,7 @@ def _strengths(model, spec_list: list[G.DatasetSpec], rig: G.RigConfig, cache: P
     for k, v in known.items():
         parts = k.split("@")
         if len(parts) == 3:       # caches of the four-family reference (name@level) are not used
-            out[(parts[0], float(parts[1]), parts[2])] = v
+            out[(parts[0], float(parts[1]), parts[2])] = S.Strength(**v)
     return out, failures
 
 
@@ -211,7 +217,7 @@ def score(results: list[dict[str, Any]]) -> dict[str, Any]:
         return not r.get("error")
 
     single = [r for r in results if len(r["label"]["hidden"]) == 1 and not r["label"]["outside"]]
-    by_level = {lv: [r for r in single if r["label"]["hidden"][0][1] == lv] for lv in (1.0, 3.0, 10.0)}
+    by_level = {lv: [r for r in single if dataset_level(r) == lv] for lv in S.LEVELS}
     top1 = {lv: [ok(r) and r["top1"] == r["label"]["hidden"][0][0] for r in rs] for lv, rs in by_level.items()}
     lowest = [ok(r) and r["top1_accepted"] in (None, r["label"]["hidden"][0][0]) for r in by_level[1.0]]
     nulls = [ok(r) and not r["accepted"] for r in results if not r["label"]["hidden"] and not r["label"]["outside"]]
@@ -248,7 +254,31 @@ def score(results: list[dict[str, Any]]) -> dict[str, Any]:
         "world_model_error_fall": "not measured inside the benchmark (regenerate + init_from fine-tune + threeway, measured once on its floor-friction dataset: docs/diagnose.md)",
         "datasets_failed": (f"{len(failed)} ({'; '.join(r['label']['name'] + ': ' + r['error'] for r in failed)})"
                             if failed else "0"),
+        "strength_capped": capped_figure(results),
     }
+
+
+def dataset_level(r: dict[str, Any]) -> float:
+    """The level a single-effect dataset counts at in the figures: the level its strength reached
+    on the calibration's reference worlds (strength.level_bin: a 10x asked and capped at 4x counts
+    at 3x), or the level asked where the label does not say (labels before session 11, whose
+    strengths were never capped: clipped ones were regenerated)."""
+    name, asked = r["label"]["hidden"][0]
+    lv = (r["label"].get("levels") or {}).get(name)
+    return S.level_bin(lv["reached"]) if lv and lv.get("reached") is not None else float(asked)
+
+
+def capped_figure(results: list[dict[str, Any]]) -> str:
+    """The datasets whose hidden strength is not the level asked (strength.calibrate capped it
+    inside the fit's range, or the grid's lowest strength moves more), each with what it reached."""
+    rows = []
+    for r in results:
+        for name, lv in (r["label"].get("levels") or {}).items():
+            if lv.get("capped"):
+                single = len(r["label"]["hidden"]) == 1 and not r["label"]["outside"]
+                rows.append(f"{r['label']['name']}: {name} asked {lv['asked']:g}x, reached {lv['reached']:.2g}x "
+                            f"({lv['capped']})" + (f", counted at {dataset_level(r):g}x" if single else ""))
+    return f"{len(rows)} ({'; '.join(rows)})" if rows else "0"
 
 
 def constant_answer_baseline(rows: list[dict[str, Any]]) -> str:
@@ -273,7 +303,11 @@ def _score_one(rp, att, label: dict, sigma: float, model) -> dict[str, Any]:
     out = {"label": label, "answer": att.answer, "accepted": accepted, "top1": top1,
            "top1_accepted": accepted[0] if accepted else None,
            "correct_accepted": bool(hidden) and accepted[:1] == hidden[:1], "error_fall": None,
-           "true_ratio": None, "recovery": None, "localised": None, "cost_s": None}
+           "true_ratio": None, "recovery": None, "localised": None, "cost_s": None,
+           # the levels the hidden strengths reached (asked, reached, capped: strength.calibrate), and
+           # the level a single-effect dataset counts at in the figures
+           "levels": label.get("levels"),
+           "level_counted": dataset_level({"label": label}) if len(hidden) == 1 and not label["outside"] else None}
     from crosshand.diagnose.evaluate import Evaluator
 
     ev = Evaluator(rp, sigma)
@@ -483,7 +517,7 @@ def run_benchmark(size: str, out: Path, model_path: str | None = None) -> Iterat
                 bar.advance(task)
                 continue
             try:                                # a failed one is tried again on resume
-                strengths, strength_failures = _strengths(model, spec_list, rig, labels / "strengths.json", only=sp)
+                strengths, strength_failures = _strengths(model, spec_list, rig, labels / STRENGTH_CACHE, only=sp)
                 r = _run_dataset(model, sp, strengths, data, labels, rig, size, strength_failures)
             except Exception as e:  # noqa: BLE001  (any dataset's failure is its row, not the run's end)
                 r = failed_result(sp, labels, e)
@@ -518,6 +552,11 @@ def dataset_row(r: dict[str, Any]) -> str:
     if not hidden:
         hidden = ", ".join(f"{n} {lv:g}x" for n, lv in lab["hidden"]) or (
             f"{lab['outside']} (outside)" if lab.get("outside") else "nothing hidden")
+    for n, lv in (lab.get("levels") or {}).items():
+        own = lv.get("reached_own_worlds")
+        hidden += (f"; {n} asked {lv['asked']:g}x, reached {lv['reached']:.2g}x" +
+                   (f" (capped: {lv['capped']})" if lv.get("capped") else "") +
+                   (f", {own:.2g}x on its own episodes" if own is not None else ""))
     if r.get("error"):
         return f"| {lab['name']} ({hidden}) | FAILED: {r['error']} (a miss in every figure it enters) | |"
     ans = r["answer"]

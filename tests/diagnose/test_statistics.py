@@ -278,3 +278,23 @@ def test_the_identifiability_log_names_the_arm_that_failed_with_its_statistics()
         "interval holds the off value", "collinear with a base parameter"]
     # other gates keep their plain names in the reason
     assert stats.decide("x", 0.01, 0.0, 4, -10.0, **_identifiability_args()).reason == "failed: held_out_gain"
+
+
+def test_a_fit_that_trades_one_kind_of_action_for_another_is_refused():
+    # the held-out losses of hand friction on the out-of-library swelling (benchmark size small):
+    # every push-slide better, every press worse, the pooled gain 0.077 over its gate 0.067
+    before = np.array([5.82, 6.16, 0.97, 6.77, 5.99, 7.53])
+    after = np.array([5.93, 5.03, 1.51, 5.56, 6.12, 6.53])
+    strata = ["vertical", "horizontal"] * 3
+    g = stats.kind_gains(after, before, strata)
+    assert g["vertical"] == pytest.approx(1 - (5.93 + 1.51 + 6.12) / (5.82 + 0.97 + 5.99), rel=1e-12)
+    assert g["horizontal"] == pytest.approx(1 - (5.03 + 5.56 + 6.53) / (6.16 + 6.77 + 7.53), rel=1e-12)
+    args = _identifiability_args()
+    d = stats.decide("hand_friction", 0.077, 0.024, 4, -7.6, **args, kinds=g)
+    assert not d.accepted and not d.gates["no_action_kind_worse"]
+    assert "no_action_kind_worse (vertical -0.061 < -0.05)" in d.reason
+    assert d.figures["kind_gains"] == g
+    # a kind the effect does not touch may lose a little (less than the relevance floor); one kind
+    # alone is the pooled gate's business
+    assert stats.decide("x", 0.3, 0.05, 4, -10.0, **args, kinds={"a": -0.04, "b": 0.5}).accepted
+    assert "no_action_kind_worse" not in stats.decide("x", 0.3, 0.05, 4, -10.0, **args, kinds={"a": -0.5}).gates
