@@ -65,7 +65,10 @@ class TrainConfig:
     early_stopping_patience: int = 10  # epochs without validation improvement before stopping (0: off)
     min_delta: float = 0.0         # relative improvement that counts
     select_on: str = "auto"        # best checkpoint by: auto (target domain: measured Chamfer [m] when the run
-                                   # has measured validation data, else the loss) | loss | <domain>_<metric>
+                                   # has measured validation data, else the loss) | loss | <domain>_<metric> |
+                                   # [<domain>_]rollout<H>_<mse|chamfer>: the validation episodes' H-step
+                                   # rollout error as the evaluation reports it, after every epoch
+                                   # (learn/train/rollout_selection.py)
     resume: bool = True            # continue from run_dir/checkpoints/last.pt when it exists
     init_from: str = ""            # a checkpoint whose weights (and normalisation) a new run starts from: a
                                    # fine-tune with a fresh optimiser; its model config must be this one

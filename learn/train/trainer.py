@@ -6,7 +6,8 @@
 
 `train` reads as the loop it is; what happens around it lives beside it: the run folder and the
 rule that a re-run is a resume only of the same run (run_dir.py), restoring a resumed run
-(`_restore`), validation and the checkpoint-selection metric (validation.py), the time estimate
+(`_restore`), validation and the checkpoint-selection metric (validation.py; a rollout error:
+rollout_selection.py), the time estimate
 (estimate.py), starting a new run from a checkpoint's weights (warm_start.py, `init_from`), and
 the final plot / evaluation / summary (finish.py).
 
@@ -51,6 +52,8 @@ from crosshand.learn.train.estimate import (PassTimes, device_note, estimate_lin
 from crosshand.learn.train.lr_schedule import factor_at, make_scheduler, per_step
 from crosshand.learn.train.objective import in_one_step_phase, one_step_phase_steps, unrolled_loss
 from crosshand.learn.train.plots import plot_loss_curves, read_metrics
+from crosshand.learn.train.rollout_selection import (RolloutSelection, check_rollout_selection,
+                                                     parse_rollout_selection, rollout_validation)
 from crosshand.learn.train.run_dir import RunPaths, check_same_run
 from crosshand.learn.train.validation import selection_key, validate
 from crosshand.learn.train.warm_start import describe as describe_warm_start
@@ -101,6 +104,7 @@ class _Run:
     bad_epochs: int = 0
     resumed_from: int | None = None
     warm_start: dict | None = None   # the checkpoint a new run started from (warm_start.py)
+    rollout_selection: RolloutSelection | None = None  # select_on a rollout error (rollout_selection.py)
 
 
 def train(cfg: TrainConfig, episodes_by_source: Sequence[Sequence] | None = None,
@@ -122,6 +126,7 @@ def train(cfg: TrainConfig, episodes_by_source: Sequence[Sequence] | None = None
                     run.sched.step()
                 val = validate(run.model, run.mixture, run.val_rows, ctx.device, cfg.loss, cfg.optim.batch_size,
                                _amp_context(ctx.device, cfg.amp), _loader, ctx)
+                val.update(_rollout_validation(run))
                 improved, stop = _early_stopping(run, val, train_loss)
                 if ctx.is_main:
                     _record(run, epoch, {"train_loss": train_loss, **val, "grad_norm": grad_norm,
@@ -198,6 +203,16 @@ class _ScheduledSamples:
         has a clean one-step term."""
         progress = (self.first + j // self.bs) / self.total
         return self.mixture.train_sample(self.rows[j], noise_scale(progress, self.anneal_end), keep_clean=self.keep_clean)
+
+
+def _rollout_validation(run: _Run) -> dict:
+    """The validation episodes' rollout error that select_on names ({} when it names another metric)."""
+    sel, cfg = run.rollout_selection, run.cfg
+    if sel is None:
+        return {}
+    # float32 as the evaluation runs it (no autocast): the value is the one the evaluation would report
+    return rollout_validation(run.model, run.mixture.val_episodes(), sel, run.ctx.device, cfg.eval.contact_distance,
+                              max(cfg.eval.horizons), ctx=run.ctx)
 
 
 def _early_stopping(run: _Run, val: dict, train_loss: float) -> tuple[bool, bool]:
@@ -284,6 +299,10 @@ def _setup(cfg: TrainConfig, ctx: DistContext, episodes_by_source) -> _Run:
     run = _Run(cfg=cfg, ctx=ctx, paths=paths, mixture=mixture, model=model, net=net, opt=opt, sched=sched,
                parallel=parallel, dataset_info=dataset_info, selection=selection_key(cfg.select_on, mixture),
                steps=steps, val_rows=mixture.val_rows()[ctx.rank::ctx.world_size])
+    run.rollout_selection = parse_rollout_selection(cfg.select_on)
+    if run.rollout_selection is not None:
+        check_rollout_selection(run.rollout_selection, mixture.val_episodes(), cfg.model.history,
+                                max(cfg.eval.horizons))
     if payload is not None:
         _restore(run, payload)
     if init is not None:
@@ -363,7 +382,7 @@ def _announce(run: _Run) -> None:
                                                  cfg.optim.batch_size, _amp_context(dev, cfg.amp), _loader),
                                 repeats=1, warmup=False, device=dev)
     times = PassTimes(step_s=step_s, load_s=load_s, val_batch_s=val_batch_s, eval_s=_final_eval_seconds(run),
-                      epoch_s=_checkpoint_seconds(run), one_step_s=one_step_s)
+                      epoch_s=_checkpoint_seconds(run) + _rollout_selection_seconds(run), one_step_s=one_step_s)
     val_batches = -(-len(val_rows) // cfg.optim.batch_size)
     msg, _ = estimate_line(times, epochs_left * run.steps, epochs_left * val_batches, dev, epochs_left,
                            one_step_steps=one_steps if one_step_s is not None else 0)
@@ -385,6 +404,19 @@ def _import_what_the_end_needs(cfg: TrainConfig) -> None:
 
         t_half_width([0.0, 1.0])
         emd_exact(np.zeros((2, 3)), np.ones((2, 3)))
+
+
+def _rollout_selection_seconds(run: _Run) -> float:
+    """The per-epoch rollout validation of a rollout select_on: timed on the first validation
+    episode (initial weights; the work does not depend on them) times the episodes of this rank: an
+    upper bound, since the run rolls several episodes out in one batch."""
+    sel, eps = run.rollout_selection, run.mixture.val_episodes()
+    if sel is None or not eps:
+        return 0.0
+    dev = run.ctx.device
+    s = time_call(lambda: rollout_validation(run.model, eps[:1], sel, dev, run.cfg.eval.contact_distance,
+                                             max(run.cfg.eval.horizons)), repeats=1, warmup=False, device=dev)
+    return s * -(-len(eps) // run.ctx.world_size)
 
 
 def _checkpoint_seconds(run: _Run) -> float:

@@ -9,7 +9,9 @@ Chamfer floor is the observation noise).
 Checkpoint selection (TrainConfig.select_on, "auto"): the best checkpoint is the one with the
 lowest validation error **of the target domain** in its own units: the measured domain's Chamfer
 [m] when the run trains on measured data (co-training: a mixed loss would change scale with the
-ratio), else the overall loss.
+ratio), else the overall loss. `[<domain>_]rollout<H>_<mse|chamfer>` selects on the validation
+episodes' H-step open-loop rollout error instead, computed after every epoch as the evaluation
+reports it (rollout_selection.py).
 
 Under DDP each rank sums its windows' finite values and counts per (domain, metric) in one
 float64 vector; the all_reduce of that vector gives every rank the means over all ranks' windows.
@@ -21,6 +23,7 @@ import torch
 from crosshand.core.errors import ConfigError
 from crosshand.learn.data.mixture import DOMAINS, Mixture
 from crosshand.learn.train.objective import scene_losses
+from crosshand.learn.train.rollout_selection import parse_rollout_selection
 
 _METRICS = ("loss", "mse_m2", "chamfer_m")
 SELECT_CHOICES = ("auto", "loss") + tuple(f"{d}_{m}" for d in DOMAINS for m in _METRICS)
@@ -28,8 +31,11 @@ SELECT_CHOICES = ("auto", "loss") + tuple(f"{d}_{m}" for d in DOMAINS for m in _
 
 def selection_key(select_on: str, mixture: Mixture) -> str:
     """The metrics-line key that picks the best checkpoint (module docstring)."""
+    if (rollout := parse_rollout_selection(select_on)) is not None:
+        return rollout.key
     if select_on not in SELECT_CHOICES:
-        raise ConfigError(f"select_on {select_on!r}; known: {', '.join(SELECT_CHOICES)}")
+        raise ConfigError(f"select_on {select_on!r}; known: {', '.join(SELECT_CHOICES)}, "
+                          f"[<domain>_]rollout<H>_<mse|chamfer> (e.g. rollout10_mse)")
     if select_on == "loss":
         return "val_loss"
     if select_on != "auto":
