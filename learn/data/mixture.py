@@ -188,9 +188,6 @@ class Mixture:
                     raise ConfigError(f"source {src.label!r} is tagged domain={src.domain!r} but {ep.name} says "
                                       f"domain={ep.domain!r}")
             tr, va = split_episodes(eps, cfg.val_fraction, cfg.split_seed)
-            if unroll > 1 and any(not e.has_correspondence for e in tr):
-                raise ConfigError(f"source {src.label!r} has measured episodes (no correspondences): the "
-                                  f"multi-step loss (loss.unroll={unroll}) needs simulated data")
             self.train_sets.append(WindowSet(tr, cfg.history, unroll))
             self.val_sets.append(WindowSet(va, cfg.history))
         self._check_episodes()

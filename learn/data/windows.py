@@ -8,7 +8,9 @@ A window at frame t of an episode is
               correspondences) give every point the displacement of the cloud's centroid
     future    with unroll = K > 1 (multi-step training): the hand displacements dX_{t+1..t+K-1}^(e)
               [K-1, Ne, 3] and the object targets X_{t+2..t+K}^(o) [K-1, No, 3]; the window set
-              then holds only frames t with t + K <= T - 1 (every target exists)
+              then holds only frames t with t + K <= T - 1 (every target exists). Measured clouds
+              with resample_points = n get n points drawn independently in each future frame, as
+              at t and t+1 (the targets are observations, compared by a set distance)
 
 Input noise (GNS-style, Sanchez-Gonzalez et al. 2020), training only, simulated data: the object
 positions of frames t-k .. t get a random walk of k+1 independent Gaussian steps of std
@@ -98,10 +100,11 @@ class WindowSet:
         if opts.unroll > 1:
             if opts.unroll > self.unroll:
                 raise ValueError(f"samples of {opts.unroll} steps from a window set built for {self.unroll}")
-            if not ep.has_correspondence:
-                raise ValueError(f"{ep.name}: multi-step windows need correspondences (simulated data)")
             fut_disp = ep.hand_disp[t + 1:t + opts.unroll]
             fut_obj = ep.obj[t + 2:t + opts.unroll + 1]
+            if not ep.has_correspondence and opts.resample_points > 0:  # an independent draw per future frame
+                n = opts.resample_points
+                fut_obj = np.stack([f[rng.choice(f.shape[0], n, replace=f.shape[0] < n)] for f in fut_obj])
         clean = (obj, hist) if opts.keep_clean else None
         if opts.noise_std > 0 and ep.has_correspondence:
             if rng is None:

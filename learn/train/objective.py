@@ -9,7 +9,9 @@ Multi-step (unrolled) objective, for batches with K-1 future steps (loss.unroll 
 is rolled out K steps from the window's frame under the recorded hand motion, each step fed the
 model's own previous prediction (positions, history, the hand moved by its displacement), and
 the loss is the mean of the K one-step losses, step j scoring the prediction of X_{t+j} against
-the recorded frame. Gradients flow through the fed-back predictions (backpropagation through the
+the recorded frame (measured clouds: the observed cloud of t+j, by the set distance of the
+one-step loss, so the rollout's drift against K observed frames is what is scored; learn/data/windows.py
+draws their points). Gradients flow through the fed-back predictions (backpropagation through the
 K steps), so the network is trained on the states its rollouts reach and is penalised for errors
 that grow along them. With a first-step weight w (loss.first_step_weight) the mean is weighted,
 (w L_0 + L_1 + ... + L_{K-1}) / (w + K - 1): w > 1 keeps more of the one-step accuracy, which the

@@ -156,10 +156,6 @@ def test_noise_is_training_only_and_options_are_checked():
     assert mix.train_sample(mix.sampler.epoch(0)[0]).future_obj.shape[0] == 1
     with pytest.raises(ConfigError, match="noise_std"):
         DataConfig(sources=[SourceConfig(path="mem")], noise_std=-1.0).validate()
-    real = pushing_episodes(2, seed=7, domain="real")
-    with pytest.raises(ConfigError, match="needs simulated data"):
-        Mixture(DataConfig(sources=[SourceConfig(path="mem", domain="real")], val_fraction=0.0),
-                episodes_by_source=[real], unroll=3)
     tc = TrainConfig(data=DataConfig(sources=[SourceConfig(path="mem")]))
     tc.loss.unroll = 0
     with pytest.raises(ConfigError, match="loss.unroll"):
