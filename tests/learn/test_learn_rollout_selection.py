@@ -148,3 +148,30 @@ def test_selection_picks_the_epoch_with_the_lowest_rollout_error(tmp_path, monke
     best = read_checkpoint(res.best_checkpoint)["state_dict"]
     pick = dict(RunPaths(tmp_path / "r").epoch_checkpoints())[int(np.argmin(rescored))]
     assert all(torch.equal(best[k], read_checkpoint(pick)["state_dict"][k]) for k in best)
+
+
+def test_rescoring_kept_epochs_gives_the_values_and_the_pick_of_a_selecting_run(tmp_path):
+    """bench/selection_rescore.py on a run trained with select_on a rollout metric: the same value
+    per epoch as the run's metrics lines (the same code on the same weights and validation
+    episodes, read back from the checkpoint and the run's sources), so the same pick; scored epochs
+    are taken from the cache on a second call."""
+    from crosshand.learn.data.synthetic import write_pushing_dataset
+    from support.bench_script import load_bench_script
+
+    bench = load_bench_script("selection_rescore")
+    write_pushing_dataset(tmp_path / "data", 12, "ball", seed=7, spec=SPEC)
+    cfg = _cfg(tmp_path / "run", epochs=3, steps=3, select_on="rollout5_chamfer", keep_epoch_checkpoints=True)
+    cfg.data.sources = [SourceConfig(path=str(tmp_path / "data" / "ball" / "push"))]
+    train(cfg)
+    rows = _metrics(tmp_path / "run")
+    cache = tmp_path / "cache.json"
+    scores = bench.score_run(tmp_path / "run", ["rollout5_chamfer"], 0, cache)
+    assert scores["epochs"] == [0, 1, 2] and scores["val_episodes"] >= 2
+    assert scores["rollout5_chamfer"] == [r["val_rollout5_chamfer"] for r in rows]
+    assert scores["val_loss"] == [r["val_loss"] for r in rows]
+    picked = min(range(3), key=lambda j: (scores["rollout5_chamfer"][j], j))
+    assert picked == max(r["epoch"] for r in rows if r["best"])  # the trainer's last improvement
+    data = json.loads(cache.read_text())
+    data["rollout5_chamfer/1"]["value"] = -1.0  # a cached value is used as it is
+    cache.write_text(json.dumps(data))
+    assert bench.score_run(tmp_path / "run", ["rollout5_chamfer"], 0, cache)["rollout5_chamfer"][1] == -1.0
