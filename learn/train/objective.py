@@ -62,7 +62,9 @@ def scene_losses(pred_norm: torch.Tensor, b: ParticleBatch, scale: torch.Tensor,
         mse_m2 = torch.where(corr, per.detach() * s * s, mse_m2)
     # Chamfer (Euclidean, metres) on every scene; the no-correspondence loss on those without
     nb = b.next_batch if b.next_batch is not None else b.obj_batch
-    origin = b.obj_pos.detach().float()
+    # not detached: along an unrolled loss obj_pos is the model's own earlier prediction, and the set
+    # distance of step j must reach the steps that led there (data tensors carry no gradient anyway)
+    origin = b.obj_pos.float()
     X, mx = pad_by_batch((origin + pred * s), b.obj_batch, B)
     Y, my = pad_by_batch(b.obj_next.float(), nb, B)
     with torch.no_grad():

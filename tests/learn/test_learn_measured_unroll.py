@@ -105,3 +105,32 @@ def test_mixture_builds_k_step_windows_of_measured_sources():
     mix = Mixture(cfg, episodes_by_source=[eps], unroll=3)
     s = mix.train_sample(mix.sampler.epoch(0)[0])
     assert s.future_obj.shape == (2, 8, 3) and s.future_hand_disp.shape == (2, 5, 3) and not s.has_corr
+
+
+class LearnedDisplacement(torch.nn.Module):
+    """One learned displacement p (units of s) for every point and step."""
+
+    def __init__(self, p: np.ndarray):
+        super().__init__()
+        self.p = torch.nn.Parameter(torch.tensor(p, dtype=torch.float64))
+
+    def forward(self, b):
+        return self.p.expand(b.obj_pos.shape[0], 3)
+
+
+def test_k_step_set_distance_backpropagates_through_the_fed_back_positions():
+    """After k steps the cloud is k (p - V/s) off, so the squared Chamfer of step k is
+    2 k^2 |p - V/s|^2 and its gradient in p is 4 k^2 (p - V/s): k^2, not k, because the step-k
+    position is the sum of the k predictions. A loss that cut the gradient at the fed-back
+    positions would give 4 k (p - V/s)."""
+    K, s = 4, 1e-3
+    b = _batch(K)
+    off = np.array([0.2, 0.0, -0.1])  # units of s
+    net = LearnedDisplacement(V / s + off)
+    unrolled_loss(net, b, torch.tensor(s, dtype=torch.float64), "chamfer").backward()
+    want = np.mean([4 * k ** 2 for k in range(1, K + 1)]) * off
+    truncated = np.mean([4 * k for k in range(1, K + 1)]) * off
+    # float32 loss (objective.scene_losses): offsets of 80 units carry a few roundings (as above)
+    err = rounding_atol(np.float32, 0.08 / s, 4)
+    np.testing.assert_allclose(net.p.grad.numpy(), want, rtol=0, atol=8 * K * err)
+    assert np.abs(want - truncated).max() > 100 * 8 * K * err
