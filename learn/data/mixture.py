@@ -173,10 +173,13 @@ class Mixture:
     """Loaded sources, their train/val windows and the sampler."""
 
     def __init__(self, cfg: DataConfig, n_clusters: int = 0, seed: int = 0,
-                 episodes_by_source: Sequence[Sequence[Episode]] | None = None, unroll: int = 1):
-        """unroll: training windows of that many steps (multi-step loss); validation stays one-step."""
+                 episodes_by_source: Sequence[Sequence[Episode]] | None = None, unroll: int = 1,
+                 reference: bool = False):
+        """unroll: training windows of that many steps (multi-step loss); validation stays one-step.
+        reference: training windows of measured clouds carry a second draw of frame t (SampleOptions)."""
         cfg.validate()
         self.cfg = cfg
+        self.reference = reference
         self.sources = list(cfg.sources)
         if episodes_by_source is None:
             episodes_by_source = [load_source(s, i) for i, s in enumerate(self.sources)]
@@ -198,7 +201,7 @@ class Mixture:
         self.sampler = MixtureSampler(sizes, self.probs, self.epoch_size, seed)
         self.train_opts = SampleOptions(history=cfg.history, rotate_z=cfg.rotate_z,
                                         resample_points=cfg.resample_points, n_clusters=n_clusters, unroll=unroll,
-                                        noise_std=cfg.noise_std)
+                                        noise_std=cfg.noise_std, reference=reference)
         self.eval_opts = SampleOptions(history=cfg.history, rotate_z=False, resample_points=cfg.resample_points,
                                        n_clusters=n_clusters)
 
@@ -206,6 +209,13 @@ class Mixture:
         """Resampling more measured points than an episode has is refused; mixed time steps are warned about."""
         eps = self.train_episodes() + self.val_episodes()
         n = self.cfg.resample_points
+        if self.reference and any(not e.has_correspondence for e in eps):
+            few = [(e.name, e.obj.shape[1]) for e in eps if not e.has_correspondence and e.obj.shape[1] < 2 * n]
+            if n <= 0 or few:
+                raise ConfigError(f"loss.sampling_debias draws a second set of data.resample_points={n} points from "
+                                  f"each measured frame, disjoint from the input's: it needs resample_points > 0 and "
+                                  f"at least twice as many points per frame"
+                                  + (f" ({few[0][0]} has {few[0][1]})" if few else ""))
         if n > 0:
             short = [(e.name, e.obj.shape[1]) for e in eps if not e.has_correspondence and e.obj.shape[1] < n]
             if short:

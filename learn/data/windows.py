@@ -41,6 +41,9 @@ class SampleOptions:
     unroll: int = 1               # >1: the sample carries K-1 future steps (multi-step training)
     noise_std: float = 0.0        # m per coordinate: random-walk input noise on X_t^(o) (module docstring)
     keep_clean: bool = False      # also return the noise-free X_t^(o) and history (Sample.obj_pos_clean)
+    reference: bool = False       # measured windows also carry a second draw of frame t's cloud, disjoint from
+                                  # the input's points (Sample.obj_ref: the sampling-bias control variate of
+                                  # learn/train/objective.py); needs resample_points > 0
 
 
 @dataclass
@@ -56,6 +59,8 @@ class Sample:
     future_obj: np.ndarray | None = None        # [K-1, No, 3]
     obj_pos_clean: np.ndarray | None = None     # [No, 3] keep_clean: X_t^(o) without the input noise (rotated alike)
     obj_hist_clean: np.ndarray | None = None    # [No, k, 3] keep_clean: the history without the input noise
+    obj_ref: np.ndarray | None = None           # [No, 3] reference: another draw of frame t (measured; a copy of
+                                                # obj_pos where there are correspondences)
     meta: dict[str, Any] = field(default_factory=dict)
 
 
@@ -93,9 +98,20 @@ class WindowSet:
             n = opts.resample_points
             ia = rng.choice(obj.shape[0], n, replace=obj.shape[0] < n)
             ib = rng.choice(nxt.shape[0], n, replace=nxt.shape[0] < n)
+            ref = None
+            if opts.reference:  # from the points the input did not take, as a second camera frame would give
+                rest = np.setdiff1d(np.arange(obj.shape[0]), ia)
+                if rest.shape[0] < n:
+                    raise ValueError(f"{ep.name}: a reference draw of {n} points needs {2 * n} per frame, "
+                                     f"the frame has {obj.shape[0]}")
+                ref = obj[rng.choice(rest, n, replace=False)]
             obj, nxt = obj[ia], nxt[ib]
             if hist is not None:
                 hist = hist[ia]
+        elif opts.reference and not ep.has_correspondence:
+            raise ValueError(f"{ep.name}: a reference draw of a measured frame needs resample_points > 0")
+        if ep.has_correspondence or not opts.reference:
+            ref = obj if opts.reference else None
         fut_disp = fut_obj = None
         if opts.unroll > 1:
             if opts.unroll > self.unroll:
@@ -123,6 +139,8 @@ class WindowSet:
             R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=obj.dtype)
             centre = obj.mean(0)
             obj, nxt, hand = (obj - centre) @ R.T + centre, (nxt - centre) @ R.T + centre, (hand - centre) @ R.T + centre
+            if ref is not None:
+                ref = (ref - centre) @ R.T + centre
             disp = disp @ R.T
             if hist is not None:
                 hist = hist @ R.T
@@ -139,7 +157,8 @@ class WindowSet:
                       future_hand_disp=None if fut_disp is None else np.ascontiguousarray(fut_disp, dtype=np.float32),
                       future_obj=None if fut_obj is None else np.ascontiguousarray(fut_obj, dtype=np.float32),
                       obj_pos_clean=None if clean is None else np.ascontiguousarray(clean[0], dtype=np.float32),
-                      obj_hist_clean=None if clean is None or clean[1] is None else clean[1].astype(np.float32))
+                      obj_hist_clean=None if clean is None or clean[1] is None else clean[1].astype(np.float32),
+                      obj_ref=None if ref is None else np.ascontiguousarray(ref, dtype=np.float32))
 
 
 def collate(samples: Sequence[Sample]):
@@ -175,9 +194,10 @@ def collate(samples: Sequence[Sample]):
         clean_pos = cat("obj_pos_clean")
         if all(s.obj_hist_clean is not None for s in samples):
             clean_hist = cat("obj_hist_clean")
+    ref = cat("obj_ref") if all(s.obj_ref is not None for s in samples) else None
     return ParticleBatch(obj_pos=cat("obj_pos"), obj_batch=batch_vec("obj_pos"), hand_pos=cat("hand_pos"),
                          hand_disp=cat("hand_disp"), hand_batch=batch_vec("hand_pos"), num_graphs=len(samples),
                          obj_hist=hist, obj_cluster=cl, obj_next=cat("obj_next"), next_batch=batch_vec("obj_next"),
                          future_hand_disp=fut_disp, future_obj=fut_obj, obj_pos_clean=clean_pos,
-                         obj_hist_clean=clean_hist,
+                         obj_hist_clean=clean_hist, obj_ref=ref,
                          has_corr=torch.tensor([s.has_corr for s in samples]), meta=[s.meta for s in samples])

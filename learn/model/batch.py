@@ -31,6 +31,8 @@ class ParticleBatch:
     obj_prior [No, 3k] m       optional: displacements of the model's prior_inputs predictors, set by the model
     obj_pos_clean [No, 3] m    optional (training with input noise): obj_pos without the noise
     obj_hist_clean [No, k, 3] m  optional: obj_hist without the noise
+    obj_ref [No, 3] m          optional (training on measured clouds): a second draw of frame t's cloud,
+                               the sampling-bias control variate of learn/train/objective.py
     meta                       per scene dicts (embodiment, domain, episode, t) for evaluation
     """
 
@@ -51,6 +53,7 @@ class ParticleBatch:
     obj_prior: torch.Tensor | None = None
     obj_pos_clean: torch.Tensor | None = None
     obj_hist_clean: torch.Tensor | None = None
+    obj_ref: torch.Tensor | None = None
     meta: list[dict[str, Any]] = field(default_factory=list)
 
     def to(self, device: torch.device | str, non_blocking: bool = False) -> "ParticleBatch":

@@ -17,6 +17,21 @@ that grow along them. With a first-step weight w (loss.first_step_weight) the me
 (w L_0 + L_1 + ... + L_{K-1}) / (w + K - 1): w > 1 keeps more of the one-step accuracy, which the
 plain mean trades for the later steps (w = 1: the plain mean).
 
+Sampling-bias control variate (loss.sampling_debias), measured clouds: the set distance D between
+a sparse draw of frame t's cloud and an independent draw of a later frame is not smallest at the
+true motion. The nearest points of a sparse sampling of a convex surface lie inward of it (the
+chord), and the lowest observed points have nothing below them, so the gradient at "nothing
+moves" pulls the cloud inward and its bottom up (docs/results.md, Fig. 4); a model fitted to it
+contracts a little every step, which its rollouts compound. With the batch's second draw R of frame
+t, disjoint from the input X (b.obj_ref, learn/data/windows.py), g = dD(X, R)/dX estimates that
+pull at the input (nothing moved between X and R, so g's expectation is the pull alone), and the
+loss of a measured scene at every step j becomes
+
+    D(X'_j, Y_{t+j}) - <g, X'_j - X>      (units of s; g held fixed, no gradient)
+
+whose expected gradient at X'_j = X is the motion's pull less the sampling's, to first order in
+the displacement. Without obj_ref (validation, loss.sampling_debias off) the loss is D alone.
+
 Two further terms of the objective (loss config):
 - curriculum (loss.unroll_after): while the run is in its first fraction, the loss is the one-step
   loss alone (one_step_only), the futures of the batch unused; the unrolled loss after it. The
@@ -72,12 +87,36 @@ def scene_losses(pred_norm: torch.Tensor, b: ParticleBatch, scale: torch.Tensor,
     if not bool(corr.all()):
         nc = ~corr
         Xn, Yn = X[nc] / s, Y[nc] / s
-        if no_corr == "chamfer":
-            lc = chamfer(Xn, Yn, mx[nc], my[nc], squared=True)
-        else:
-            lc = sinkhorn_emd(Xn, Yn, mx[nc], my[nc], squared=True, eps=sinkhorn_eps or None)
+        lc = _set_distance(Xn, Yn, mx[nc], my[nc], no_corr, sinkhorn_eps)
         loss = loss.index_put((torch.nonzero(nc, as_tuple=True)[0],), lc)
     return loss, {"mse_m2": mse_m2, "chamfer_m": cd_m}
+
+
+def _set_distance(X, Y, mx, my, no_corr: str, sinkhorn_eps: float) -> torch.Tensor:
+    if no_corr == "chamfer":
+        return chamfer(X, Y, mx, my, squared=True)
+    return sinkhorn_emd(X, Y, mx, my, squared=True, eps=sinkhorn_eps or None)
+
+
+def sampling_bias_gradient(b: ParticleBatch, scale: torch.Tensor, no_corr: str = "sinkhorn",
+                           sinkhorn_eps: float = 0.0) -> torch.Tensor:
+    """g [No, 3] (units of s; no gradient): dD(X, R)/dX of the loss's set distance between the input
+    cloud X and the batch's second draw R of the same frame (b.obj_ref), on the scenes without
+    correspondences; zero on the others (module docstring)."""
+    if b.obj_ref is None:
+        raise ValueError("the sampling-bias gradient needs batches with obj_ref (loss.sampling_debias)")
+    B = b.num_graphs
+    s = scale.float()
+    corr = b.has_corr if b.has_corr is not None else torch.ones(B, dtype=torch.bool)
+    nc = ~corr.to(b.obj_pos.device)
+    if not bool(nc.any()):
+        return torch.zeros(b.obj_pos.shape, dtype=torch.float32, device=b.obj_pos.device)
+    with torch.enable_grad():
+        X = (b.obj_pos.detach().float() / s).requires_grad_(True)
+        Xp, mx = pad_by_batch(X, b.obj_batch, B)
+        R, mr = pad_by_batch(b.obj_ref.detach().float() / s, b.obj_batch, B)
+        (g,) = torch.autograd.grad(_set_distance(Xp[nc], R[nc], mx[nc], mr[nc], no_corr, sinkhorn_eps).sum(), X)
+    return g * nc[b.obj_batch][:, None].to(g.dtype)
 
 
 def in_one_step_phase(step: int, total_steps: int, unroll_after: float) -> bool:
@@ -108,15 +147,27 @@ def unrolled_loss(net, b: ParticleBatch, scale: torch.Tensor, no_corr: str = "si
             raise ValueError("clean_weight > 0 needs batches with obj_pos_clean (samples drawn with keep_clean)")
         clean = b.replace(obj_pos=b.obj_pos_clean, obj_hist=b.obj_hist_clean if b.obj_hist is not None else None,
                           future_obj=None, future_hand_disp=None, obj_base=None, obj_prior=None,
-                          obj_pos_clean=None, obj_hist_clean=None)
+                          obj_pos_clean=None, obj_hist_clean=None, obj_ref=None)
         total = total + clean_weight * scene_losses(net(clean), clean, scale, no_corr, sinkhorn_eps)[0].mean()
     return total
 
 
 def _multi_step_loss(net, b: ParticleBatch, scale: torch.Tensor, no_corr: str, sinkhorn_eps: float,
                      first_step_weight: float, one_step_only: bool) -> torch.Tensor:
+    s = scale.float()
+    g = sampling_bias_gradient(b, scale, no_corr, sinkhorn_eps) if b.obj_ref is not None else None
+    start = b.obj_pos.float()
+
+    def losses(pred: torch.Tensor, cur: ParticleBatch) -> torch.Tensor:
+        """Batch mean of the scene losses of one step, less <g, X'_j - X> with a reference draw."""
+        per = scene_losses(pred, cur, scale, no_corr, sinkhorn_eps)[0]
+        if g is not None:
+            moved = (cur.obj_pos.float() + pred.float() * s - start) / s  # X'_j - X, units of s
+            per = per - torch.zeros_like(per).index_add_(0, b.obj_batch, (g * moved).sum(1))
+        return per.mean()
+
     pred = net(b)
-    first = scene_losses(pred, b, scale, no_corr, sinkhorn_eps)[0].mean()
+    first = losses(pred, b)
     if b.future_obj is None or one_step_only:
         return first
     total = first * first_step_weight
@@ -130,7 +181,7 @@ def _multi_step_loss(net, b: ParticleBatch, scale: torch.Tensor, no_corr: str, s
         cur = cur.replace(obj_pos=cur.obj_pos + disp.to(cur.obj_pos.dtype), hand_pos=cur.hand_pos + cur.hand_disp,
                           hand_disp=b.future_hand_disp[j], obj_hist=hist, obj_next=b.future_obj[j], next_batch=None,
                           future_obj=None, future_hand_disp=None, obj_base=None,
-                          obj_prior=None, obj_pos_clean=None, obj_hist_clean=None)
+                          obj_prior=None, obj_pos_clean=None, obj_hist_clean=None, obj_ref=None)
         pred = net(cur)
-        total = total + scene_losses(pred, cur, scale, no_corr, sinkhorn_eps)[0].mean()
+        total = total + losses(pred, cur)
     return total / (steps + first_step_weight)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from crosshand.core.errors import ConfigError
 from crosshand.learn.data.episodes import Episode
 from crosshand.learn.data.mixture import DataConfig, Mixture, SourceConfig
 from crosshand.learn.data.windows import SampleOptions, WindowSet, collate
@@ -134,3 +135,99 @@ def test_k_step_set_distance_backpropagates_through_the_fed_back_positions():
     err = rounding_atol(np.float32, 0.08 / s, 4)
     np.testing.assert_allclose(net.p.grad.numpy(), want, rtol=0, atol=8 * K * err)
     assert np.abs(want - truncated).max() > 100 * 8 * K * err
+
+
+def _static_sphere(n_points: int = 2000, T: int = 6) -> Episode:
+    """A measured episode of a cloud that never moves: n_points on a sphere of radius 18 mm."""
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=(n_points, 3))
+    pts = (0.018 * u / np.linalg.norm(u, axis=1, keepdims=True) + [0.0, 0.0, 0.02]).astype(np.float32)
+    hand = np.stack([np.full((5, 3), 1.0) + t * 1e-3 for t in range(T)]).astype(np.float32)
+    return Episode(hand=hand, obj=np.stack([pts] * T), hand_disp=np.diff(hand, axis=0), domain="real",
+                   embodiment="human", task="plasticine", has_correspondence=False, name="sphere.h5")
+
+
+def test_reference_draw_is_a_disjoint_second_sample_of_frame_t():
+    ep = _static_sphere()
+    ws = WindowSet([ep], history=1, unroll=3)
+    s = ws.sample(1, SampleOptions(history=1, unroll=3, resample_points=100, reference=True, rotate_z=True),
+                  np.random.default_rng(3))
+    assert s.obj_ref.shape == (100, 3)
+    # rotated with the input (about z through the input's centroid): on the input's sphere, whose
+    # centre a linear least-squares fit to the input finds (|x|^2 = 2 c.x + r^2 - |c|^2)
+    x = s.obj_pos.astype(np.float64)
+    sol = np.linalg.lstsq(np.c_[2 * x, np.ones(len(x))], (x ** 2).sum(1), rcond=None)[0]
+    np.testing.assert_allclose(np.linalg.norm(s.obj_ref - sol[:3], axis=1), 0.018, rtol=0, atol=1e-5)
+    assert abs(sol[2] - 0.02) < 1e-5 and np.abs(sol[:2]).max() > 1e-4  # moved in x, y: it was rotated
+    d = np.linalg.norm(s.obj_pos[:, None] - s.obj_ref[None], axis=2)
+    assert d.min() > 0
+    plain = ws.sample(1, SampleOptions(history=1, unroll=3, resample_points=100), np.random.default_rng(3))
+    assert plain.obj_ref is None
+    np.testing.assert_array_equal(plain.obj_pos, ws.sample(1, SampleOptions(
+        history=1, unroll=3, resample_points=100, reference=True), np.random.default_rng(3)).obj_pos)
+    with pytest.raises(ValueError, match="needs 2002 per frame"):
+        ws.sample(0, SampleOptions(history=1, resample_points=1001, reference=True), np.random.default_rng(0))
+    with pytest.raises(ValueError, match="resample_points > 0"):
+        ws.sample(0, SampleOptions(history=1, reference=True), np.random.default_rng(0))
+    with pytest.raises(ConfigError, match="sampling_debias"):
+        Mixture(DataConfig(sources=[SourceConfig(path="mem", domain="real")], val_fraction=0.0, resample_points=1500),
+                episodes_by_source=[[ep]], reference=True)
+
+
+class PerPointDisplacement(torch.nn.Module):
+    def __init__(self, n: int):
+        super().__init__()
+        self.p = torch.nn.Parameter(torch.zeros(n, 3))
+
+    def forward(self, b):
+        return self.p
+
+
+def _radial_pull(reference: bool, draws: int = 200) -> np.ndarray:
+    """Per draw: the mean radial component of the loss's descent direction at 'nothing moves' on the
+    static sphere (100 points drawn per frame), over the mean length of that direction; all draws
+    are the scenes of one batch (the loss is their mean, so each scene's gradient is its own)."""
+    ws = WindowSet([_static_sphere()], history=0)
+    samples = [ws.sample(i % len(ws), SampleOptions(resample_points=100, reference=reference), np.random.default_rng(i))
+               for i in range(draws)]
+    net = PerPointDisplacement(100 * draws)
+    unrolled_loss(net, collate(samples), torch.tensor(1e-3), "chamfer").backward()
+    d = -net.p.grad.numpy().reshape(draws, 100, 3)
+    x = np.stack([s.obj_pos for s in samples])
+    r = x - x.mean(1, keepdims=True)
+    radial = (d * r / np.linalg.norm(r, axis=2, keepdims=True)).sum(2).mean(1)
+    return radial / np.linalg.norm(d, axis=2).mean(1)
+
+
+def test_sampling_debias_removes_the_inward_pull_of_sparse_draws():
+    """Nothing moves, so the true displacement is 0; the plain squared Chamfer between two draws of
+    100 of the sphere's 2000 points still pulls 'nothing moves' inward (measured: -0.133 of the
+    direction's length, standard error 0.0007 over 200 draws); the control variate leaves a pull
+    of less than a sixth of it (measured +0.007, standard error 0.001)."""
+    plain, debiased = _radial_pull(False), _radial_pull(True)
+    se = debiased.std() / np.sqrt(debiased.size)
+    assert plain.mean() < -0.1 and plain.mean() + 4 * plain.std() / np.sqrt(plain.size) < -0.1
+    assert abs(debiased.mean()) < abs(plain.mean()) / 6 and se < 0.005
+
+
+def test_sampling_debias_subtracts_the_linear_term_of_the_accumulated_displacement():
+    """loss_debiased - loss_plain = -(1/K) sum_k <g, k p> (batch mean) for a constant displacement p:
+    the correction uses the displacement accumulated since frame t at every step, not the last one."""
+    from crosshand.learn.train.objective import sampling_bias_gradient
+
+    K, s = 3, 1e-3
+    ws = WindowSet([_static_sphere()], history=1, unroll=K)
+    opts = SampleOptions(history=1, unroll=K, resample_points=100, reference=True)
+    b = collate([ws.sample(i, opts, np.random.default_rng(i)) for i in (0, 1)])
+    scale = torch.tensor(s)
+    p = np.array([0.3, -0.2, 0.1])
+    net = ConstantDisplacement(p * s, s)
+    debiased = float(unrolled_loss(net, b, scale, "chamfer"))
+    plain = float(unrolled_loss(net, b.replace(obj_ref=None), scale, "chamfer"))
+    g = sampling_bias_gradient(b, scale, "chamfer").double().numpy()
+    per_scene = [(g[b.obj_batch.numpy() == k] @ p).sum() for k in range(2)]
+    want = -np.mean([k * np.mean(per_scene) for k in range(1, K + 1)])
+    assert abs(want) > 1e-3
+    # float32 sums of 200 terms of size |g| |p| (rounding ~ 200 eps |terms|), plus the float32 plain losses
+    tol = rounding_atol(np.float32, float(np.abs(g).sum(1).max() * np.abs(p).sum()) * 200, 8) + 1e-5 * abs(plain)
+    assert abs((debiased - plain) - want) <= tol
