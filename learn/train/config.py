@@ -31,7 +31,8 @@ class LossConfig:
     no_correspondence: str = "sinkhorn"  # measured data: chamfer | sinkhorn (squared distances, normalised units)
     sinkhorn_eps: float = 0.0            # entropic blur in normalised squared units; 0: automatic
     unroll: int = 1                      # K > 1: multi-step loss, the mean of K one-step losses along the
-                                         # model's own K-step rollout (learn/train/objective.py); simulated data
+                                         # model's own K-step rollout (learn/train/objective.py); simulated and
+                                         # measured data (measured: the observed clouds of t+1..t+K)
     first_step_weight: float = 1.0       # unroll > 1: weight of the first (one-step) loss against each later
                                          # step's (1: the plain mean; learn/train/objective.py)
     unroll_after: float = 0.0            # unroll > 1: curriculum, the first fraction of the run's optimiser
@@ -40,6 +41,10 @@ class LossConfig:
     clean_one_step_weight: float = 0.0   # > 0: adds this weight x the one-step loss of the window without
                                          # input noise to the (unrolled) loss: DPI-Net's plain objective
                                          # alongside ours (learn/train/objective.py)
+    sampling_debias: bool = False        # measured clouds: subtract the pull of the sparse sampling itself from
+                                         # the set-distance loss, estimated on a second, disjoint draw of frame t
+                                         # (a control variate; learn/train/objective.py); needs
+                                         # data.resample_points > 0 and twice that many points per frame
 
 
 @dataclass

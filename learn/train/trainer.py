@@ -264,7 +264,7 @@ def _setup(cfg: TrainConfig, ctx: DistContext, episodes_by_source) -> _Run:
         raise ConfigError("loss.unroll > 1 runs on one process only (data-parallel training of the unrolled "
                           "loss is not built): set loss.unroll=1 or train without torchrun")
     mixture = Mixture(cfg.data, n_clusters=cfg.model.n_clusters if cfg.model.hierarchical else 0, seed=cfg.seed,
-                      episodes_by_source=episodes_by_source, unroll=cfg.loss.unroll)
+                      episodes_by_source=episodes_by_source, unroll=cfg.loss.unroll, reference=cfg.loss.sampling_debias)
     dataset_info = {"schema_versions": sorted({e.schema_version for e in mixture.train_episodes()}),
                     "sources": mixture.summary(), "cotrain_ratio": cfg.data.cotrain_ratio,
                     "epoch_size": mixture.epoch_size, "fingerprint": mixture.fingerprint(),
