@@ -65,8 +65,14 @@ SCALES: dict[str, dict[str, Any]] = {
             # measured clouds: Chamfer loss (Sinkhorn took ~100 s per step on this CPU), 100 of the
             # ~1000 camera points per frame in training (a measured-only step costs ~0.5 s at 100, ~4x
             # a simulated one), scored over 25-step rollouts on every point (the whole episode moves
-            # 2.5 noise floors; one frame 0.15)
-            "fig4_train": ["data.resample_points=100", "loss.no_correspondence=chamfer"],
+            # 2.5 noise floors; one frame 0.15). The one-step loss on sparse draws pulls the cloud
+            # inward and its bottom up, and the measured models' rollouts contracted to half their
+            # size (docs/results.md, Fig. 4 reading): the sampling's pull is subtracted
+            # (loss.sampling_debias) and the second half of the run trains 5-step rollouts against 5
+            # observed frames (loss.unroll, unroll_after), every ratio alike; one epoch of 600 steps,
+            # so the checkpoint is the last (the one-step validation Chamfer prefers the contraction)
+            "fig4_train": ["data.resample_points=100", "loss.no_correspondence=chamfer", "loss.sampling_debias=true",
+                           "loss.unroll=5", "loss.unroll_after=0.5", "optim.epochs=1", "optim.steps_per_epoch=600"],
             # scored on 300 of each measured frame's points: at 1000 the evaluation of 8 held-out episodes
             # took longer than the trial's training on this CPU (>10 min wall at load 10)
             "fig4_sweep": ["metric=rollout25_chamfer", "eval_points=300"], "eval_horizons_fig4": [10, 25],
