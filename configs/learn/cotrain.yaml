@@ -20,6 +20,16 @@ model:
   floor_feature: true
 loss:
   no_correspondence: sinkhorn
+  # Measured clouds (docs/results.md, Fig. 4 reading): the set distance between sparse, independent
+  # draws of consecutive frames pulls a "nothing moves" prediction inward and its bottom up, and a
+  # model fitted to it contracts a little every step, which its rollouts compound (to half the
+  # cloud's size in 25 steps at 100 points per frame).
+  # sampling_debias: true subtracts that pull, estimated per window on a second draw of frame t
+  #   disjoint from the input (needs data.resample_points > 0 and twice that many points per frame).
+  # unroll: K > 1 trains K-step rollouts against the K observed frames (both domains), so the
+  #   motion accumulated over K frames rises above the sampling noise; unroll_after: 0.5 keeps the
+  #   first half of the run one-step (K times cheaper).
+  # The cpu-scale Fig. 4 (bench/reproduce.py) uses sampling_debias, unroll 5, unroll_after 0.5.
 optim:
   lr: 0.001
   batch_size: 32
