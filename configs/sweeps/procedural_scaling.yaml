@@ -16,9 +16,11 @@ tasks: [plasticine]
 seeds: [0]
 hands: [ability, xhand, allegro, leap]
 targets: [ability, xhand]
-train_pool: [procedural/0, procedural/1, procedural/2, procedural/3, procedural/4, procedural/5, procedural/6,
-             procedural/7, procedural/8, procedural/9, procedural/10, procedural/11, procedural/12,
-             procedural/13, procedural/14, procedural/15]
+# procedural/4 and /15 left out: 14 of their 16 episodes each leave the dough still (largest particle
+# motion over an episode, median 0.12 and 0.04 mm against 4.7-26 mm for the other hands); /16 and /17 instead
+train_pool: [procedural/0, procedural/1, procedural/2, procedural/3, procedural/5, procedural/6, procedural/7,
+             procedural/8, procedural/9, procedural/10, procedural/11, procedural/12, procedural/13,
+             procedural/14, procedural/16, procedural/17]
 subset_sizes: [1, 2, 4, 8, 16]
 subsets_per_size: 3
 subset_seed: 0
