@@ -3,8 +3,10 @@
 # own held-out episodes; the training subsets are sampled (3 per size x) from the other robot hands
 # and 16 procedural hands that only train, the same subsets for both targets (learn/sweep/subsets.py).
 # 2 targets x (5 sizes x 3 subsets + target-only + all) = 34 trials; share_training: 18 trainings.
-# Data: runs/reproduce_cpu/data/sim/<hand>/plasticine, 16 episodes per hand of the settled-dough tiny
-# scene (the procedural hands generated with runs/acceptance/data_settled/generate_config.yaml).
+# Data: 16 episodes per hand of the settled-dough tiny scene (the procedural hands generated with
+# runs/acceptance/data_settled/generate_config.yaml into a root of their own), every hand linked into
+# runs/reproduce_cpu/data/sim_procedural/<hand>: not into .../data/sim, whose sim/*/{task} glob is the
+# simulated source of the cpu-scale Fig. 4 (its co-training data would grow by 16 hands).
 # The CPU scale of the cpu-scale Fig. 2 (the training budget is fixed in optimiser steps):
 #   crosshand sweep --config configs/sweeps/procedural_scaling.yaml
 kind: embodiment_scaling
@@ -24,7 +26,7 @@ train_pool: [procedural/0, procedural/1, procedural/2, procedural/3, procedural/
 subset_sizes: [1, 2, 4, 8, 16]
 subsets_per_size: 3
 subset_seed: 0
-data_path: runs/reproduce_cpu/data/sim/{hand}/{task}
+data_path: runs/reproduce_cpu/data/sim_procedural/{hand}/{task}
 metric: one_step_mse
 eval_horizons: [5, 10]
 eval_emd: true
