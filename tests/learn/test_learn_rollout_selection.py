@@ -175,3 +175,15 @@ def test_rescoring_kept_epochs_gives_the_values_and_the_pick_of_a_selecting_run(
     data["rollout5_chamfer/1"]["value"] = -1.0  # a cached value is used as it is
     cache.write_text(json.dumps(data))
     assert bench.score_run(tmp_path / "run", ["rollout5_chamfer"], 0, cache)["rollout5_chamfer"][1] == -1.0
+
+
+def test_the_rollout_selection_leaves_the_training_as_it_is(tmp_path):
+    """Scoring rollouts after every epoch draws no random numbers and touches no weights: a run
+    selecting on a rollout error ends with the same weights, bit for bit, as one selecting on the
+    loss (so a re-score of kept epochs says what a selecting run would have picked)."""
+    eps = pushing_episodes(12, seed=8, embodiment="ball", spec=SPEC)
+    a = train(_cfg(tmp_path / "a", epochs=3, steps=2, select_on="loss"), episodes_by_source=[eps])
+    b = train(_cfg(tmp_path / "b", epochs=3, steps=2, select_on="rollout5_mse"), episodes_by_source=[eps])
+    wa, wb = read_checkpoint(a.last_checkpoint)["state_dict"], read_checkpoint(b.last_checkpoint)["state_dict"]
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+    assert [r["train_loss"] for r in _metrics(tmp_path / "a")] == [r["train_loss"] for r in _metrics(tmp_path / "b")]
