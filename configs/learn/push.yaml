@@ -39,11 +39,21 @@ optim:
   lr: 0.001
   batch_size: 32
   epochs: 100
-  # per epoch; lr_schedule: cosine (over the run's steps, lr_decay 1) lowered the 1500-step held-out 10-step
-  # Chamfer 1.52 -> 1.24 and 1.46 -> 1.20 cm at two seeds of a 5-epoch CPU run, but 10-step MSE stayed above
-  # follows-the-hand: not adopted (docs/results.md, CPU ablations, sixth round)
-  lr_decay: 0.98
+  # cosine from lr at the first step to 0 after the run's last (learn/train/lr_schedule.py; was exponential,
+  # 0.98 per epoch): with 256 episodes per hand and the rollout selection below, the checkpoint picked
+  # beat all three baselines on all five held-out columns at both training seeds of a 5-epoch CPU run (seeds
+  # 0 / 1: 10-step MSE 2.65e-4 / 2.78e-4 against follows-the-hand's 2.82e-4, 10-step Chamfer 1.21 / 1.21
+  # against 1.22 cm, EMD 8.1 / 8.2 against 8.9 mm, one-step MSE 1.00e-5 / 0.89e-5 and Chamfer 1.47 / 1.46 mm
+  # against constant velocity's 1.05e-5 and 1.50 mm; the margins n.s. but one-step MSE at seed 1) where the
+  # exponential decay on 16 per hand lost 10-step Chamfer by 2.4-3.0 mm (docs/results.md, seventh round)
+  lr_schedule: cosine
+  lr_decay: 1.0
 eval:
   horizons: [5, 10]
 run_dir: runs/push
 early_stopping_patience: 15
+# the best checkpoint is the one with the lowest 10-step rollout MSE on the training hands' validation
+# episodes (learn/train/rollout_selection.py), not the one-step validation loss: on the runs above the loss
+# picked the last epoch (10-step MSE 2.75e-4 / 3.07e-4 held out), the rollout error the fourth, 1200 of 1500
+# steps (2.65e-4 / 2.78e-4) (docs/results.md, seventh round)
+select_on: rollout10_mse
