@@ -17,7 +17,8 @@ multiplied by how often the run does it:
 * validation batch: one batch of the validation pass as `validate` runs it (forward, the losses of
   the model and of the "nothing moves" reference), once per epoch over all validation windows;
 * epoch: the checkpoints written after every epoch (last.pt, and best.pt when it improved:
-  counted every epoch, an upper bound);
+  counted every epoch, an upper bound), and with a rollout select_on the rollout validation
+  (rollout_selection.py: one episode timed, times the validation episodes, an upper bound);
 * final evaluation: the evaluation of the best checkpoint on the validation episodes (one-step
   windows, rollouts and exact EMD of the model and the three baselines), timed on the first
   episode and scaled by the frames of all of them; and the loss plot.
@@ -81,7 +82,7 @@ class PassTimes:
     load_s: float           # building one training batch from its windows
     val_batch_s: float      # one validation batch
     eval_s: float = 0.0     # the whole final evaluation and the loss plot (0: none)
-    epoch_s: float = 0.0    # the checkpoint writes after each epoch
+    epoch_s: float = 0.0    # the work after each epoch: checkpoint writes (and a rollout selection's rollouts)
     one_step_s: float | None = None  # forward + backward of the one-step loss alone (the curriculum's first
                                      # part); None: the run has no such steps
 
@@ -125,7 +126,7 @@ def estimate_line(t: PassTimes, train_steps: int, val_batches: int, device: torc
              f"one-step steps (curriculum) at {t.one_step_s + t.load_s:.3g} s ({t.load_s:.2g} s of each loading)")
     msg = (f"estimated training time {format_duration(total)} on {device}: {steps}, {val_batches} validation "
            f"batches at "
-           f"{t.val_batch_s:.3g} s, checkpoints {t.epoch_s:.2g} s per epoch"
+           f"{t.val_batch_s:.3g} s, checkpoints (and rollout selection) {t.epoch_s:.2g} s per epoch"
            + (f", final evaluation {format_duration(t.eval_s)}" if t.eval_s else ""))
     if total > HOUR_S:
         msg += ("; more than an hour: consider a GPU (device=cuda), fewer epochs (optim.epochs) or steps "
