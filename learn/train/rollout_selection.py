@@ -123,7 +123,7 @@ def rollout_validation(model, episodes: Sequence[Episode], sel: RolloutSelection
 def _chunk_values(model, chunk: Sequence[Episode], sel: RolloutSelection, opts: SampleOptions, first: int,
                   longest: int, contact_distance: float, device) -> list[float | None]:
     """Per episode of `chunk`: the mean over its start frames of the H-step error (None: no start fits)."""
-    samples, disps, owners, frames = [], [], [], []
+    samples, owners, frames = [], [], []
     for j, ep in enumerate(chunk):
         if not _fits(ep, first, sel.horizon):
             continue  # as in the evaluation: no start frame has H frames after it
