@@ -76,7 +76,8 @@ SCALES: dict[str, dict[str, Any]] = {
             # scored on 300 of each measured frame's points: at 1000 the evaluation of 8 held-out episodes
             # took longer than the trial's training on this CPU (>10 min wall at load 10)
             "fig4_sweep": ["metric=rollout25_chamfer", "eval_points=300"], "eval_horizons_fig4": [10, 25],
-            "seeds": [0], "ratios": [0.0, 1.0], "table1": None,
+            # every ratio of the paper (session 12; 0, 1 and sim-only ran first, and a re-run reuses them)
+            "seeds": [0], "ratios": [0.0, 0.25, 0.5, 1.0, 2.0, 4.0], "table1": None,
             "base_fig2": "configs/learn/plasticine.yaml", "base_fig4": "configs/learn/plasticine.yaml",
             "data_real": ["envs.plasticine.preset=configs/envs/plasticine_tiny.yaml", "domain.observe.noise.sigma_b=7e-4",
                           "backend=local", "progress=false"],

@@ -210,15 +210,22 @@ LATER_KEYS = {"eval_first_frame": 0, "hand_points": 0, "share_training": False, 
               "subset_sizes": [], "subsets_per_size": 3, "subset_seed": 0, "train_pool": []}
 
 
+# sweep keys that only list which trials to run: a trial of seed s (or ratio r, or the sim-only row)
+# is trained and scored alike whatever else the lists hold (its id names them), so a re-run may add
+# seeds or ratios to a folder and its finished trials are reused (the tables read every result there)
+GROWABLE_KEYS = ("seeds", "ratios", "include_sim_only")
+
+
 def sweep_identity(cfg: SweepConfig) -> dict[str, Any]:
-    """What a sweep's results depend on: its config (less EXECUTION_KEYS) and the base preset's text."""
+    """What a sweep's results depend on: its config (less EXECUTION_KEYS and GROWABLE_KEYS) and the
+    base preset's text."""
     import hashlib
 
     from crosshand.learn.train.run_dir import flatten
 
     keys = {k: v for k, v in flatten(config_to_dict(cfg)).items()
             if not any(k == e or (e.endswith(".") and k.startswith(e)) for e in EXECUTION_KEYS)
-            and not (k in LATER_KEYS and v == LATER_KEYS[k])}
+            and not (k in LATER_KEYS and v == LATER_KEYS[k]) and k not in GROWABLE_KEYS}
     base = Path(cfg.base_config)
     keys["base_config_sha256"] = hashlib.sha256(base.read_bytes()).hexdigest() if base.is_file() else ""
     return keys
@@ -232,7 +239,8 @@ def check_same_sweep(cfg: SweepConfig) -> None:
     path = Path(cfg.out_dir) / "sweep_identity.json"
     mine = sweep_identity(cfg)
     if path.is_file():
-        old = json.loads(path.read_text())
+        # folders written before GROWABLE_KEYS left the identity still carry them: not compared
+        old = {k: v for k, v in json.loads(path.read_text()).items() if k not in GROWABLE_KEYS}
         diff = sorted(k for k in set(old) | set(mine) if old.get(k) != mine.get(k))
         if diff:
             raise ConfigError(f"{cfg.out_dir} holds a sweep with another config (differs in {', '.join(diff[:8])}): "

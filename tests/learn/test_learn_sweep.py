@@ -208,3 +208,25 @@ def test_a_changed_sweep_into_the_same_folder_is_refused(tmp_path):
     base.write_text("optim: {epochs: 3}\n")
     with pytest.raises(ConfigError, match="base_config_sha256"):
         check_same_sweep(cfg)
+
+
+def test_a_sweep_may_grow_its_seeds_and_ratios_in_the_same_folder(tmp_path):
+    """More seeds or ratios add trials (each is trained and scored alike whatever the lists hold); any
+    other change is still refused, and a folder whose identity still lists them is accepted."""
+    from crosshand.core.errors import ConfigError
+    from crosshand.learn.sweep.trials import check_same_sweep
+
+    def cot(**kw):
+        return SweepConfig(kind="cotrain_ratio", base_config="", out_dir=str(tmp_path / "sw"), **kw)
+
+    check_same_sweep(cot(ratios=[0.0, 1.0], seeds=[0]))
+    ident = tmp_path / "sw" / "sweep_identity.json"
+    assert not {"seeds", "ratios", "include_sim_only"} & set(json.loads(ident.read_text()))
+    check_same_sweep(cot(ratios=[0.0, 0.25, 0.5, 1.0, 2.0, 4.0], seeds=[0, 1], include_sim_only=False))
+    with pytest.raises(ConfigError, match="differs in metric"):
+        check_same_sweep(cot(ratios=[0.0, 1.0], metric="rollout10_chamfer"))
+    old = json.loads(ident.read_text())
+    ident.write_text(json.dumps(dict(old, ratios=[0.0, 1.0], seeds=[0], include_sim_only=True)))  # as written before
+    check_same_sweep(cot(ratios=[0.5], seeds=[1]))
+    with pytest.raises(ConfigError, match="differs in base_overrides"):
+        check_same_sweep(cot(ratios=[0.5], base_overrides=["optim.lr=0.1"]))
