@@ -111,32 +111,51 @@ def trial_config(preset: str, overrides: list[str], out: Path):
 
 def noise_floor(preset: str, overrides: list[str], letters: list[str]) -> dict[str, float]:
     """Chamfer [m] between two FPS samplings (seeds 0 and 1) of the same letter, mean over the
-    letters, and between different letters (seed 0), at the preset's target settings."""
+    letters, between different letters (seed 0), and between each letter and the same slab
+    unpressed (depth 0, seed 1: where a planner starts), at the preset's target settings.
+    A plan can gain at most about flat - same."""
     from crosshand.plan.costs import chamfer_np
     from crosshand.plan.targets import make_target
 
     cfg = trial_config(preset, overrides, Path("unused"))
     t = cfg.target
 
-    def pts(letter: str, seed: int) -> np.ndarray:
+    def pts(letter: str, seed: int, depth: Optional[float] = None) -> np.ndarray:
         import dataclasses
 
-        return make_target(dataclasses.replace(t, letter=letter, seed=seed)).points
+        return make_target(dataclasses.replace(t, letter=letter, seed=seed,
+                                               depth=t.depth if depth is None else depth)).points
 
     same = [chamfer_np(pts(x, 0), pts(x, 1)) for x in letters]
     other = [chamfer_np(pts(x, 0), pts(y, 0)) for i, x in enumerate(letters) for y in letters[i + 1:]]
+    flat = [chamfer_np(pts(x, 0), pts(x, 1, depth=0.0)) for x in letters]
     return {"same_letter_resampled": float(np.mean(same)), "other_letters": float(np.mean(other)) if other else
-            float("nan"), "n_points": int(t.n_points)}
+            float("nan"), "flat_slab": float(np.mean(flat)), "n_points": int(t.n_points)}
 
 
-def run_trials(a: argparse.Namespace, methods: list[tuple[str, str]]) -> list[dict]:
+def paired_difference(trials: dict[tuple[str, str], dict[tuple[str, int], dict]], first: str, second: str,
+                      hand: str, key: str = "cd") -> Optional[dict]:
+    """`first` minus `second` on one hand, trial by trial: the final `key` of the two methods' runs of
+    the same letter and trial seed (the same dough and planner seed), mean +- 95 % half-width over the
+    pairs, and how many pairs the first is lower in. None when no (letter, trial) ran with both."""
+    a, b = trials.get((first, hand), {}), trials.get((second, hand), {})
+    both = sorted(set(a) & set(b))
+    if not both:
+        return None
+    d = [a[k]["final"][key] - b[k]["final"][key] for k in both]
+    mean, half = ci95(d)
+    return {"hand": hand, "first": first, "second": second, "key": key, "n": len(d), "mean": mean, "half": half,
+            "first_lower": int(sum(x < 0 for x in d))}
+
+
+def run_trials(a: argparse.Namespace, methods: list[tuple[str, str]]) -> tuple[list[dict], dict]:
     from crosshand.plan.closed_loop import build_env, run
     from crosshand.plan.dynamics import SimulatorDynamics, WorldModelDynamics
     from crosshand.sim import backend
 
     backend.init("cpu")
     out = Path(a.out)
-    results: dict[tuple[str, str], list[dict]] = {}
+    results: dict[tuple[str, str], dict[tuple[str, int], dict]] = {}  # (method, hand) -> (letter, trial) -> metrics
     for hand in a.hands:
         env: Optional[Any] = None
         dyn: dict[str, Any] = {}
@@ -161,11 +180,12 @@ def run_trials(a: argparse.Namespace, methods: list[tuple[str, str]]) -> list[di
                             if method not in dyn:
                                 dyn[method] = (SimulatorDynamics(build_env(cfg, cfg.sim_batch)) if source == "simulator"
                                                else WorldModelDynamics.from_checkpoint(source, cfg.device,
-                                                                                       chunk=cfg.planner.samples))
+                                                                                       chunk=cfg.planner.samples,
+                                                                                       hand_points=cfg.hand_points))
                             t0 = time.perf_counter()
                             m = run(cfg, progress=False, dynamics=dyn[method], env=env)
                             m["seconds"] = time.perf_counter() - t0
-                        results.setdefault((method, hand), []).append(m)
+                        results.setdefault((method, hand), {})[(letter, trial)] = m
                         print(f"{tag}: CD {m['initial']['cd'] * 1e3:.2f} -> {m['final']['cd'] * 1e3:.2f}, EMD "
                               f"{m['initial']['emd'] * 1e3:.2f} -> {m['final']['emd'] * 1e3:.2f} (x1e-3 m)"
                               + (f", {m['seconds']:.0f} s" if "seconds" in m else ""), flush=True)
@@ -178,14 +198,14 @@ def run_trials(a: argparse.Namespace, methods: list[tuple[str, str]]) -> list[di
     rows = []
     for method, _ in methods:
         for hand in a.hands:
-            ms = results.get((method, hand), [])
+            ms = list(results.get((method, hand), {}).values())
             if not ms:
                 continue
             rows.append({"hand": hand, "method": method, "n": len(ms),
                          "cd": ci95([m["final"]["cd"] for m in ms]), "emd": ci95([m["final"]["emd"] for m in ms]),
                          "initial_cd": ci95([m["initial"]["cd"] for m in ms]),
                          "initial_emd": ci95([m["initial"]["emd"] for m in ms])})
-    return rows
+    return rows, results
 
 
 def table_markdown(rows: list[dict]) -> str:
@@ -195,6 +215,12 @@ def table_markdown(rows: list[dict]) -> str:
         lines.append(f"| {r['hand']} | {r['method']} | {r['n']} | {f(r['cd'])} | {f(r['emd'])} | "
                      f"{f(r['initial_cd'])} | {f(r['initial_emd'])} |")
     return "\n".join(lines)
+
+
+def paired_markdown(p: dict) -> str:
+    return (f"{p['hand']}: {p['first']} minus {p['second']}, final {p['key'].upper()} per trial: "
+            f"{p['mean'] * 1e3:+.3f} +- {p['half'] * 1e3:.3f} x1e-3 m (n = {p['n']} pairs, "
+            f"{p['first']} lower in {p['first_lower']})")
 
 
 def main(argv: list[str]) -> int:
@@ -253,14 +279,20 @@ def main(argv: list[str]) -> int:
     if not methods:
         print("nothing to run: give --cotrain / --human checkpoints, --train, or leave the oracle on", file=sys.stderr)
         return 1
-    rows = run_trials(a, methods)
+    rows, trials = run_trials(a, methods)
     floor = noise_floor(a.preset, a.overrides, a.letters)
     table = table_markdown(rows)
     note = (f"target sampling noise ({floor['n_points']} points): CD between two samplings of the same letter "
             f"{floor['same_letter_resampled'] * 1e3:.2f}e-3 m, between different letters "
-            f"{floor['other_letters'] * 1e3:.2f}e-3 m")
+            f"{floor['other_letters'] * 1e3:.2f}e-3 m, letter against the unpressed slab "
+            f"{floor['flat_slab'] * 1e3:.2f}e-3 m")
+    pairs = [p for hand in a.hands for key in ("cd", "emd")
+             if (p := paired_difference(trials, "co-train", "human only", hand, key)) is not None]
+    paired = "\n".join(paired_markdown(p) for p in pairs)
     print(table)
     print(note)
+    if paired:
+        print(paired)
     print(f"training {trained_s:.0f} s, all {time.perf_counter() - t0:.0f} s")
     from crosshand.core.atomic import write_bytes_atomic
 
@@ -268,8 +300,14 @@ def main(argv: list[str]) -> int:
     write_bytes_atomic(out / "table1.json", (json.dumps({"rows": rows, "preset": a.preset, "overrides": a.overrides,
                                                           "oracle_overrides": a.oracle_overrides,
                                                           "checkpoints": {"co-train": a.cotrain, "human only": a.human},
-                                                          "noise_floor": floor}, indent=1) + "\n").encode())
-    write_bytes_atomic(out / "table1.md", (table + "\n\n" + note + "\n").encode())
+                                                          "noise_floor": floor, "paired": pairs,
+                                                          "trials": [{"method": mt, "hand": h, "letter": lt,
+                                                                      "trial": k, "initial": m["initial"],
+                                                                      "final": m["final"]}
+                                                                     for (mt, h), runs in trials.items()
+                                                                     for (lt, k), m in sorted(runs.items())]},
+                                                         indent=1) + "\n").encode())
+    write_bytes_atomic(out / "table1.md", (table + "\n\n" + note + "\n" + (f"\n{paired}\n" if paired else "")).encode())
     return 0
 
 

@@ -41,6 +41,8 @@ class PlanRunConfig:
     dynamics: str = "simulator"        # simulator | a world-model checkpoint (.pt)
     device: str = "cpu"                # world model and FK device
     sim_batch: int = 4                 # scenes of the oracle's env (candidates simulated together)
+    hand_points: int = 0               # world-model dynamics: hand particles kept (FPS), as the model
+                                       # was trained (a sweep's hand_points); 0: all of the hand's
     cost: str = "chamfer"              # chamfer | emd (geomloss Sinkhorn) while planning
     table_penalty: float = 10.0        # per metre of hand below the table
     action: ActionSpaceConfig = field(default_factory=ActionSpaceConfig)
@@ -67,6 +69,8 @@ class PlanRunConfig:
             raise ConfigError("hold_margin_adaptive needs hold_if_worse: true (it sets the margin of the hold rule)")
         if self.cost not in COSTS:
             raise ConfigError(f"cost {self.cost!r}: choose one of {', '.join(COSTS)}")
+        if self.hand_points < 0:
+            raise ConfigError(f"hand_points must be >= 0 (0: every hand particle), got {self.hand_points}")
         if self.replans < 1 or not 1 <= self.execute <= self.action.horizon or self.sim_batch < 1:
             raise ConfigError(f"replans >= 1, 1 <= execute <= action.horizon ({self.action.horizon}) and "
                               f"sim_batch >= 1 needed, got {self.replans}, {self.execute}, {self.sim_batch}")
@@ -130,7 +134,8 @@ def build_mpc(cfg: PlanRunConfig, env: Any, target: Any, dynamics: Any = None):
         if cfg.dynamics == "simulator":
             dynamics = SimulatorDynamics(build_env(cfg, cfg.sim_batch))
         else:
-            dynamics = WorldModelDynamics.from_checkpoint(cfg.dynamics, cfg.device, chunk=cfg.planner.samples)
+            dynamics = WorldModelDynamics.from_checkpoint(cfg.dynamics, cfg.device, chunk=cfg.planner.samples,
+                                                          hand_points=cfg.hand_points)
     if env.spec.task == "push":
         cost = BoxPoseCost()
     else:

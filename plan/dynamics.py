@@ -63,21 +63,40 @@ class WorldModelDynamics:
     is within radius_hand of an object particle. Kept: the particles of a sample that come within
     radius_hand + prune_margin of the observed object's bounding box at some step of the motion,
     so the prediction is unchanged while the object moves less than prune_margin (most of a
-    hand's 600 particles are its back and far fingers; None keeps every particle)."""
+    hand's 600 particles are its back and far fingers; None keeps every particle).
+
+    `hand_points` > 0 keeps that many of the hand's particles, chosen by farthest point sampling on
+    the motion's first frame and the same ones in every frame, as a model trained on episodes
+    reduced that way saw them (learn/sweep/reduce.py keep_hand_points; a sweep's `hand_points`).
+    The model sums messages over its relations, so a hand ten times denser than in training pushes
+    harder than any hand it learned from; 0 keeps every particle."""
 
     def __init__(self, model: "ParticleWorldModel", device: str | torch.device = "cpu", chunk: int = 300,
-                 prune_margin: Optional[float] = 0.03):
+                 prune_margin: Optional[float] = 0.03, hand_points: int = 0):
+        if hand_points < 0:
+            raise ConfigError(f"hand_points must be >= 0 (0: every hand particle), got {hand_points}")
         self.model = model.to(device).eval()
         self.device = torch.device(device)
         self.chunk = int(chunk)
         self.prune_margin = prune_margin
+        self.hand_points = int(hand_points)
 
     @staticmethod
     def from_checkpoint(path: str, device: str = "cpu", chunk: int = 300,
-                        prune_margin: Optional[float] = 0.03) -> "WorldModelDynamics":
+                        prune_margin: Optional[float] = 0.03, hand_points: int = 0) -> "WorldModelDynamics":
         from crosshand.learn.checkpoint import load_world_model
 
-        return WorldModelDynamics(load_world_model(path, device), device, chunk, prune_margin)
+        return WorldModelDynamics(load_world_model(path, device), device, chunk, prune_margin, hand_points)
+
+    def reduced_hand(self, hand: torch.Tensor) -> torch.Tensor:
+        """Hand particles [S, N + 1, Ne, 3] -> [S, N + 1, hand_points, 3] (class doc). Every sample
+        starts from the same joints and wrist, so one FPS of sample 0's first frame serves all."""
+        if not self.hand_points or hand.shape[2] <= self.hand_points:
+            return hand
+        from crosshand.learn.model.clusters import fps_numpy
+
+        keep = np.sort(fps_numpy(hand[0, 0].cpu().numpy(), self.hand_points))
+        return hand[:, :, torch.as_tensor(keep, device=hand.device)]
 
     def kept_hand_particles(self, obj: torch.Tensor, hand: torch.Tensor) -> torch.Tensor:
         """[S, Ne] bool: the hand particles that can touch the object during the motion (class doc)."""
@@ -105,7 +124,7 @@ class WorldModelDynamics:
             if state.object_history is not None:
                 h = torch.as_tensor(np.asarray(state.object_history), dtype=torch.float32, device=self.device)
                 hist[:, :min(cfg.history, h.shape[1])] = h[:, :cfg.history]
-        hand_all = motion.hand_particles.to(self.device, torch.float32)  # [S, N + 1, Ne, 3]
+        hand_all = self.reduced_hand(motion.hand_particles.to(self.device, torch.float32))  # [S, N + 1, Ne, 3]
         if self.prune_margin is None:  # the model's own batched candidate rollout
             return torch.cat([self.model.rollout_samples(obj, hand_all[s0, 0], _steps(hand_all[s0:s0 + self.chunk]),
                                                          hist)[:, -1]

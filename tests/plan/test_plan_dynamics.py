@@ -123,3 +123,29 @@ def test_replan_on_cuda_stays_on_the_device_and_matches_the_cpu(setup):
                                              space.active), space, target, [TablePenalty()])
     plan = mpc.replan(state)
     assert np.isfinite(plan.cost) and plan.motion.hand_particles.is_cuda and plan.predicted.shape == (60, 3)
+
+
+def test_hand_points_keep_the_particles_a_reduced_training_episode_keeps(setup):
+    # planning with hand_points = n must feed the model the hand particles that
+    # learn/sweep/reduce.keep_hand_points leaves in an episode of the same frames (the training side)
+    from crosshand.core.errors import ConfigError
+    from crosshand.learn.data.episodes import Episode
+    from crosshand.learn.sweep.reduce import keep_hand_points
+
+    model, state, motion = setup
+    n = 40
+    s = 2
+    hand = motion.hand_particles[s].numpy()  # [N + 1, Ne, 3]
+    ep = Episode(hand=hand, obj=np.repeat(state.object_particles[None], len(hand), 0), hand_disp=np.diff(hand, axis=0),
+                 domain="sim", embodiment="ability", task="plasticine", has_correspondence=True, name="e")
+    kept = keep_hand_points([ep], n)[0].hand
+    assert kept.shape[1] == n < hand.shape[1]
+    one = dataclasses.replace(motion.select([s]), hand_particles=torch.as_tensor(kept)[None])
+    full = WorldModelDynamics(model, prune_margin=None)
+    reduced = WorldModelDynamics(model, prune_margin=None, hand_points=n)
+    # the same graph both ways (identical particles, one scene): equal to float32 rounding of the same sums
+    np.testing.assert_allclose(reduced(state, motion.select([s])).numpy(), full(state, one).numpy(), atol=1e-7)
+    # and the reduction changes the prediction (fewer hand relations), so the comparison above tests something
+    assert float((reduced(state, motion) - full(state, motion)).abs().max()) > 1e-6
+    with pytest.raises(ConfigError, match="hand_points"):
+        WorldModelDynamics(model, hand_points=-1)

@@ -1,0 +1,40 @@
+"""bench/table1.py's statistics: the paired co-train minus human-only difference matches trials by
+(letter, trial seed), and the sampling floors are ordered as the target's geometry says."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from support.bench_script import load_bench_script
+
+
+def _m(cd: float, emd: float = 0.0) -> dict:
+    return {"final": {"cd": cd, "emd": emd}, "initial": {"cd": 1.0, "emd": 1.0}}
+
+
+def test_paired_difference_matches_letter_and_trial():
+    t1 = load_bench_script("table1")
+    trials = {("co-train", "xhand"): {("X", 0): _m(5.0), ("X", 1): _m(7.0), ("R", 0): _m(4.0), ("T", 0): _m(9.0)},
+              ("human only", "xhand"): {("X", 0): _m(6.0), ("X", 1): _m(7.5), ("R", 0): _m(7.0)}}
+    p = t1.paired_difference(trials, "co-train", "human only", "xhand")
+    # pairs X0, X1, R0 (T0 has no partner): differences -1, -0.5, -3; mean -1.5, sd sqrt(1.75)
+    assert p["n"] == 3 and p["first_lower"] == 3
+    assert p["mean"] == pytest.approx(-1.5, abs=1e-12)
+    assert p["half"] == pytest.approx(4.302652729911275 * math.sqrt(1.75 / 3), rel=1e-9)  # t(0.975, 2 dof)
+    # pairing is by key, not by the order the runs were stored in
+    rev = {k: dict(reversed(list(v.items()))) for k, v in trials.items()}
+    assert t1.paired_difference(rev, "co-train", "human only", "xhand")["mean"] == pytest.approx(-1.5, abs=1e-12)
+    assert t1.paired_difference(trials, "co-train", "human only", "ability") is None
+
+
+def test_noise_floor_orders_same_below_flat_for_carvable_strokes():
+    # session 6: 300 points, strokes 12 mm wide and 1.5 cm deep in the 4 cm slab: a second sampling
+    # of the letter is ~1e-3 m closer to it than the unpressed slab; at 50 points it is not
+    t1 = load_bench_script("table1")
+    big = ["target.n_points=300", "target.stroke_width=0.3", "target.depth=0.015"]
+    f = t1.noise_floor("configs/plan/tiny.yaml", big, ["X", "T"])
+    assert f["n_points"] == 300
+    assert f["flat_slab"] - f["same_letter_resampled"] > 5e-4
+    small = t1.noise_floor("configs/plan/tiny.yaml", ["target.n_points=50"], ["X", "T"])
+    assert small["flat_slab"] - small["same_letter_resampled"] < 2e-4
