@@ -110,27 +110,30 @@ def trial_config(preset: str, overrides: list[str], out: Path):
 
 
 def noise_floor(preset: str, overrides: list[str], letters: list[str]) -> dict[str, float]:
-    """Chamfer [m] between two FPS samplings (seeds 0 and 1) of the same letter, mean over the
-    letters, between different letters (seed 0), and between each letter and the same slab
-    unpressed (depth 0, seed 1: where a planner starts), at the preset's target settings.
-    A plan can gain at most about flat - same."""
+    """Chamfer [m] between the target (seed 0) and a second FPS sampling (seed 1) of: the same
+    letter (mean over the letters), the other letters, and the same slab unpressed (depth 0: where
+    a planner starts). The second sampling has as many points as the env observes (its
+    n_object_particles), as the dough a run is scored on. A plan can gain at most about flat - same."""
+    import dataclasses
+
     from crosshand.plan.costs import chamfer_np
     from crosshand.plan.targets import make_target
+    from crosshand.sim.envs import load_env_config
 
     cfg = trial_config(preset, overrides, Path("unused"))
     t = cfg.target
+    observed = int(load_env_config(cfg.env, list(cfg.env_overrides)).n_object_particles)
 
-    def pts(letter: str, seed: int, depth: Optional[float] = None) -> np.ndarray:
-        import dataclasses
-
-        return make_target(dataclasses.replace(t, letter=letter, seed=seed,
+    def pts(letter: str, seed: int, n: int, depth: Optional[float] = None) -> np.ndarray:
+        return make_target(dataclasses.replace(t, letter=letter, seed=seed, n_points=n,
                                                depth=t.depth if depth is None else depth)).points
 
-    same = [chamfer_np(pts(x, 0), pts(x, 1)) for x in letters]
-    other = [chamfer_np(pts(x, 0), pts(y, 0)) for i, x in enumerate(letters) for y in letters[i + 1:]]
-    flat = [chamfer_np(pts(x, 0), pts(x, 1, depth=0.0)) for x in letters]
+    target = {x: pts(x, 0, t.n_points) for x in letters}
+    same = [chamfer_np(pts(x, 1, observed), target[x]) for x in letters]
+    other = [chamfer_np(pts(y, 1, observed), target[x]) for x in letters for y in letters if y != x]
+    flat = [chamfer_np(pts(x, 1, observed, depth=0.0), target[x]) for x in letters]
     return {"same_letter_resampled": float(np.mean(same)), "other_letters": float(np.mean(other)) if other else
-            float("nan"), "flat_slab": float(np.mean(flat)), "n_points": int(t.n_points)}
+            float("nan"), "flat_slab": float(np.mean(flat)), "n_points": int(t.n_points), "observed_points": observed}
 
 
 def paired_difference(trials: dict[tuple[str, str], dict[tuple[str, int], dict]], first: str, second: str,
@@ -282,7 +285,8 @@ def main(argv: list[str]) -> int:
     rows, trials = run_trials(a, methods)
     floor = noise_floor(a.preset, a.overrides, a.letters)
     table = table_markdown(rows)
-    note = (f"target sampling noise ({floor['n_points']} points): CD between two samplings of the same letter "
+    note = (f"target sampling noise ({floor['n_points']} target points, {floor['observed_points']} observed): CD "
+            f"between the target and another sampling of the same letter "
             f"{floor['same_letter_resampled'] * 1e3:.2f}e-3 m, between different letters "
             f"{floor['other_letters'] * 1e3:.2f}e-3 m, letter against the unpressed slab "
             f"{floor['flat_slab'] * 1e3:.2f}e-3 m")

@@ -30,11 +30,12 @@ def test_paired_difference_matches_letter_and_trial():
 
 def test_noise_floor_orders_same_below_flat_for_carvable_strokes():
     # session 6: 300 points, strokes 12 mm wide and 1.5 cm deep in the 4 cm slab: a second sampling
-    # of the letter is ~1e-3 m closer to it than the unpressed slab; at 50 points it is not
+    # of the letter (here of the env's 100 observed points) is ~1e-3 m closer to it than the
+    # unpressed slab; at Table I's old 50 points and 8 mm strokes it is not
     t1 = load_bench_script("table1")
-    big = ["target.n_points=300", "target.stroke_width=0.3", "target.depth=0.015"]
-    f = t1.noise_floor("configs/plan/tiny.yaml", big, ["X", "T"])
-    assert f["n_points"] == 300
+    f = t1.noise_floor("configs/plan/table1_cpu.yaml", [], ["X", "T"])
+    assert f["n_points"] == 300 and f["observed_points"] == 100
     assert f["flat_slab"] - f["same_letter_resampled"] > 5e-4
+    assert f["same_letter_resampled"] < f["other_letters"]
     small = t1.noise_floor("configs/plan/tiny.yaml", ["target.n_points=50"], ["X", "T"])
     assert small["flat_slab"] - small["same_letter_resampled"] < 2e-4
