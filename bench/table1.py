@@ -198,25 +198,35 @@ def run_trials(a: argparse.Namespace, methods: list[tuple[str, str]]) -> tuple[l
                     d.env.close()
             if env is not None:
                 env.close()
-    rows = []
-    for method, _ in methods:
-        for hand in a.hands:
-            ms = list(results.get((method, hand), {}).values())
-            if not ms:
-                continue
-            rows.append({"hand": hand, "method": method, "n": len(ms),
-                         "cd": ci95([m["final"]["cd"] for m in ms]), "emd": ci95([m["final"]["emd"] for m in ms]),
-                         "initial_cd": ci95([m["initial"]["cd"] for m in ms]),
-                         "initial_emd": ci95([m["initial"]["emd"] for m in ms])})
+    rows = [summary_row(method, hand, list(results[(method, hand)].values()))
+            for method, _ in methods for hand in a.hands if results.get((method, hand))]
     return rows, results
 
 
+def summary_row(method: str, hand: str, ms: list[dict]) -> dict:
+    """One row of the table from the runs' metrics: final and initial CD / EMD, and final - initial
+    run by run (each run's own start: the observed particles are an FPS subset drawn by the seed),
+    each as (mean, 95 % half-width); how many replans held of how many."""
+    def stat(get) -> tuple[float, float]:
+        return ci95([get(m) for m in ms])
+
+    return {"hand": hand, "method": method, "n": len(ms),
+            "cd": stat(lambda m: m["final"]["cd"]), "emd": stat(lambda m: m["final"]["emd"]),
+            "initial_cd": stat(lambda m: m["initial"]["cd"]), "initial_emd": stat(lambda m: m["initial"]["emd"]),
+            "cd_change": stat(lambda m: m["final"]["cd"] - m["initial"]["cd"]),
+            "emd_change": stat(lambda m: m["final"]["emd"] - m["initial"]["emd"]),
+            "held": sum(bool(s.get("held")) for m in ms for s in m["steps"][1:]),
+            "replans": sum(len(m["steps"]) - 1 for m in ms)}
+
+
 def table_markdown(rows: list[dict]) -> str:
-    lines = ["| hand | method | n | CD x1e-3 | EMD x1e-3 | initial CD | initial EMD |", "|---|---|---|---|---|---|---|"]
+    lines = ["| hand | method | n | CD x1e-3 | EMD x1e-3 | initial CD | initial EMD | CD - initial | EMD - initial "
+             "| held |", "|---|---|---|---|---|---|---|---|---|---|"]
     f = lambda mh: f"{mh[0] * 1e3:.2f} +- {mh[1] * 1e3:.2f}"  # noqa: E731
     for r in rows:
         lines.append(f"| {r['hand']} | {r['method']} | {r['n']} | {f(r['cd'])} | {f(r['emd'])} | "
-                     f"{f(r['initial_cd'])} | {f(r['initial_emd'])} |")
+                     f"{f(r['initial_cd'])} | {f(r['initial_emd'])} | {f(r['cd_change'])} | {f(r['emd_change'])} | "
+                     f"{r['held']} of {r['replans']} |")
     return "\n".join(lines)
 
 

@@ -39,3 +39,19 @@ def test_noise_floor_orders_same_below_flat_for_carvable_strokes():
     assert f["same_letter_resampled"] < f["other_letters"]
     small = t1.noise_floor("configs/plan/tiny.yaml", ["target.n_points=50"], ["X", "T"])
     assert small["flat_slab"] - small["same_letter_resampled"] < 2e-4
+
+
+def test_summary_row_takes_the_change_run_by_run():
+    t1 = load_bench_script("table1")
+
+    def run(initial: float, final: float, held: list[bool]) -> dict:
+        steps = [{"step": 0}] + [{"step": k + 1, "held": h} for k, h in enumerate(held)]
+        return {"initial": {"cd": initial, "emd": 2 * initial}, "final": {"cd": final, "emd": 2 * final}, "steps": steps}
+
+    # starts 7 and 8, each lowered by exactly 0.5: the change has zero spread, the finals do not
+    r = t1.summary_row("oracle", "xhand", [run(7.0, 6.5, [False, True]), run(8.0, 7.5, [True, True])])
+    assert r["n"] == 2 and r["held"] == 3 and r["replans"] == 4
+    assert r["cd_change"][0] == pytest.approx(-0.5, abs=1e-12) and r["cd_change"][1] == pytest.approx(0.0, abs=1e-12)
+    assert r["emd_change"][0] == pytest.approx(-1.0, abs=1e-12)
+    assert r["cd"][0] == pytest.approx(7.0, abs=1e-12) and r["cd"][1] > 1.0  # t(0.975, 1) * 0.5 = 6.35
+    assert r["initial_cd"][0] == pytest.approx(7.5, abs=1e-12)
