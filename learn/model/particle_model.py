@@ -83,6 +83,10 @@ class WorldModelConfig:
                                   # one unit of output moves the prediction by residual_scale x s_o (below
                                   # 1: a finer correction of a base that is already close; with_prior)
     rigid_projection: bool = False  # project the prediction onto a rigid motion (rigid objects)
+    rigid_projection_at_inference: bool = False  # the same projection in eval mode only: training fits the
+                                  # per-particle field, every prediction used (validation, selection, evaluation,
+                                  # planning) is rigid; push: lower on the validation episodes in every column
+                                  # at both seeds (docs/results.md, eighth round)
     prior_inputs: list[str] = field(default_factory=list)  # further simple-physics predictors whose
                                   # displacements are node inputs only (not added to the output), e.g.
                                   # [follows_hand_rigid] under base=constant_velocity: the network
@@ -113,6 +117,9 @@ class WorldModelConfig:
                 raise ValueError(f"model.prior_inputs: {name!r} is already the base (its displacement is an input)")
             if name in NEEDS_HISTORY and self.history < 1:
                 raise ValueError(f"model.prior_inputs=[{name}] needs model.history >= 1")
+        if self.rigid_projection and self.rigid_projection_at_inference:
+            raise ValueError("model.rigid_projection already projects in training and at inference: "
+                             "set model.rigid_projection_at_inference only without it")
         if len(set(self.prior_inputs)) != len(self.prior_inputs):
             raise ValueError(f"model.prior_inputs names a predictor twice: {self.prior_inputs}")
 
@@ -135,12 +142,15 @@ def feature_spec(cfg: WorldModelConfig) -> dict:
             + (["gate_logit (sigmoid: weight of the velocity candidate)"] if cfg.base in GATED else []),
             "relations": {"object_object": "radius_object, no self loops",
                           "hand_object": "radius_hand from the hand's next position"}}
-    if cfg.base != "none" or cfg.rigid_projection or cfg.prior_inputs:  # only then: earlier specs stay equal
+    if cfg.base != "none" or cfg.rigid_projection or cfg.rigid_projection_at_inference or cfg.prior_inputs:
+        # only then: earlier specs stay equal
         spec["prior"] = {"base": cfg.base, "base_contact_distance_m": cfg.base_contact_distance,
                          "rigid_projection": cfg.rigid_projection,
                          "output": "(base displacement + s_o f) projected onto a rigid motion if rigid_projection"}
         if cfg.prior_inputs:
             spec["prior"]["inputs"] = list(cfg.prior_inputs)
+        if cfg.rigid_projection_at_inference:  # only then: earlier specs stay equal
+            spec["prior"]["rigid_projection_at_inference"] = True
         if cfg.residual_scale != 1.0:  # only then: earlier specs stay equal
             spec["prior"]["output"] = (f"(base displacement + {cfg.residual_scale:g} s_o f) projected onto a "
                                        "rigid motion if rigid_projection")
@@ -283,9 +293,11 @@ class ParticleWorldModel(nn.Module):
     def with_prior(self, b: ParticleBatch, raw: torch.Tensor) -> torch.Tensor:
         """The network's output [No, 3] (normalised; [No, 4] with a gated base, the last column the
         gate's logit) with the base displacement added and the rigid projection applied
-        (physics_prior.py); unchanged when neither is configured."""
+        (physics_prior.py; rigid_projection_at_inference: only in eval mode); unchanged when neither
+        is configured."""
         cfg = self.cfg
-        if cfg.base == "none" and not cfg.rigid_projection:
+        project = cfg.rigid_projection or (cfg.rigid_projection_at_inference and not self.training)
+        if cfg.base == "none" and not project:
             return raw
         dt = torch.promote_types(raw.dtype, torch.float32)  # bfloat16 under AMP is summed in float32
         s = self.obj_disp_scale.to(dt)
@@ -295,7 +307,7 @@ class ParticleWorldModel(nn.Module):
         d = raw.to(dt) * (s * cfg.residual_scale if base is not None else s)
         if base is not None:
             d = d + base.to(dt)
-        if cfg.rigid_projection:
+        if project:
             d = rigid_projection(b.obj_pos.to(dt), d, b.obj_batch, b.num_graphs)
         return d / s
 

@@ -181,6 +181,45 @@ def test_rigid_model_rollout_keeps_the_object_rigid():
                                    atol=rounding_atol(np.float32, step, 2 * 2 * 6))
 
 
+def test_rigid_projection_at_inference_projects_in_eval_mode_only():
+    """Training mode: the per-particle field, as without the option (the same weights); eval mode: that
+    field projected onto a rigid motion, so a one-step prediction keeps the box's pairwise distances."""
+    plain = _model(base="follows_hand_rigid")
+    m = _model(base="follows_hand_rigid", rigid_projection_at_inference=True)
+    for net in (plain, m):
+        torch.manual_seed(5)
+        torch.nn.init.normal_(net.net.decoder[-1].weight, std=0.1)
+    b, _ = _contact_batch()
+    s = float(m.obj_disp_scale)
+    with torch.no_grad():
+        field = m.train()(b)
+        np.testing.assert_array_equal(field.numpy(), plain.train()(b).numpy())
+        np.testing.assert_array_equal(plain.eval()(b).numpy(), field.numpy())  # no option: eval unchanged
+        rigid = m.eval()(b)
+    want = rigid_projection(b.obj_pos, field * s, b.obj_batch, b.num_graphs) / s
+    # the reference re-scales the field (x s, then / s after the projection): 2 float64 roundings of the
+    # normalised field (|f| <= ~10), carried through the projection's 3x3 solve and rotation (~8 more)
+    mag = float(field.abs().max())
+    np.testing.assert_allclose(rigid.numpy(), want.numpy(), rtol=0, atol=rounding_atol(np.float64, mag, 16))
+    assert float((rigid - field).abs().max()) > 1e-3 * mag  # the projection changed the field
+    for k in range(b.num_graphs):
+        sel = (b.obj_batch == k).numpy()
+        p = b.obj_pos.numpy()[sel]
+        # positions of ~0.1 m plus displacements of s * mag: the projection's rounding (as above)
+        np.testing.assert_allclose(_pairwise(p + rigid.numpy()[sel] * s), _pairwise(p), rtol=0,
+                                   atol=rounding_atol(np.float64, 0.1, 16))
+
+
+def test_rigid_projection_at_inference_configuration():
+    with pytest.raises(ValueError, match="rigid_projection_at_inference only without"):
+        WorldModelConfig(rigid_projection=True, rigid_projection_at_inference=True).validate()
+    from crosshand.learn.model.particle_model import feature_spec
+
+    # the option is named in the feature spec (a checkpoint says how its predictions were made)
+    assert feature_spec(WorldModelConfig(rigid_projection_at_inference=True))["prior"]["rigid_projection_at_inference"]
+    assert "prior" not in feature_spec(WorldModelConfig())  # older specs unchanged
+
+
 def test_the_base_is_a_node_input_of_the_object_particles():
     m = _model(base="follows_hand_rigid")
     b, _ = _contact_batch()
