@@ -28,6 +28,9 @@ class LinkProxy:
     half_length: float           # capsule [m] (local z)
     centre0: np.ndarray          # [3] world position at frame 0 [m]
     rotation0: np.ndarray        # [3, 3] local -> world at frame 0
+    reference: np.ndarray | None = None  # [n, 3] the link's particles it was fitted to (frame 0 of
+                                         # the episode it was fitted on): every episode's poses are
+                                         # the rigid transforms from these (link_poses)
 
 
 def kabsch(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -54,6 +57,7 @@ def fit_link(name: str, points: np.ndarray) -> LinkProxy:
     """A box or capsule around one link's frame-0 particles [n, 3]: both are fitted, the one whose
     surface the particles lie closer to (mean |signed distance|) is kept."""
     best = min(_fit_both(name, points), key=lambda pr: float(np.mean(np.abs(proxy_sdf(pr, points)))))
+    best.reference = np.array(points, np.float64)
     return best
 
 
@@ -96,13 +100,26 @@ def fit_hand(particles0: np.ndarray, link_ids: np.ndarray, link_names: list[str]
 
 def link_poses(proxies: list[LinkProxy], particles: np.ndarray, link_ids: np.ndarray,
                link_names: list[str]) -> tuple[np.ndarray, np.ndarray]:
-    """Per frame and proxy: positions [T, S, 3] and quaternions wxyz [T, S, 4] (Kabsch from frame 0)."""
+    """Per frame and proxy: positions [T, S, 3] and quaternions wxyz [T, S, 4]: the rigid transform
+    (Kabsch) from the particles the proxy was fitted to (its `reference`) to the link's particles
+    at frame t, applied to the proxy's frame-0 pose.
+
+    The reference, not this episode's own frame 0: the proxies of a replay are fitted once, on its
+    first episode, and an episode whose hand starts elsewhere must have its proxies start there
+    too. Until session 12 the transform was taken from each episode's own frame 0, which put every
+    episode's hand where the first episode's hand began (moved by its own motion): in the
+    benchmark, whose first episode is a press over the dough's middle, every pinch, push-slide and
+    lift-and-release came down onto the dough from above (a lift-and-release world pressed the
+    dough's centroid from 8.2 to 1.8 mm; alone in its replay it stayed at 8.2)."""
     T = len(particles)
     pos = np.zeros((T, len(proxies), 3))
     quat = np.zeros((T, len(proxies), 4))
     for s, pr in enumerate(proxies):
         sel = link_ids == link_names.index(pr.name)
-        p0 = particles[0, sel].astype(np.float64)
+        p0 = (particles[0, sel] if pr.reference is None else pr.reference).astype(np.float64)
+        if len(p0) != int(sel.sum()):
+            raise SchemaError(f"hand link {pr.name!r}: {int(sel.sum())} particles in this episode, {len(p0)} in the "
+                              f"episode its proxy was fitted on: the episodes must share the hand's particle set")
         for t in range(T):
             R, tr = kabsch(p0, particles[t, sel].astype(np.float64))
             pos[t, s] = R @ pr.centre0 + tr

@@ -41,8 +41,10 @@ LIBRARY_EFFECTS = ("floor_friction", "damping", "gravity_tilt", "gravity_scale",
 FRAME_DT = 0.02
 MEASUREMENT_EFFECTS = ("time_offset", "extrinsic_offset", "depth_bias")
 # the calibrated strengths (strength.Strength per effect, level and reference key); until session 11
-# `strengths.json` held bare values clipped to the fit's bounds, which a resumed run must not reuse
-STRENGTH_CACHE = "strengths_inside.json"
+# `strengths.json` held bare values clipped to the fit's bounds, and until session 12
+# `strengths_inside.json` was calibrated on worlds whose hands all started where the first
+# world's did (hand_proxy.link_poses): a resumed run must reuse neither
+STRENGTH_CACHE = "strengths_hands_placed.json"
 
 
 def specs(size: str) -> list[G.DatasetSpec]:

@@ -48,6 +48,31 @@ def test_link_poses_follow_a_rigid_motion_exactly():
     assert np.allclose(quat_to_matrix(quat[1, 0]), R @ proxies[0].rotation0, atol=1e-9)
 
 
+def test_an_episode_whose_hand_starts_elsewhere_gets_its_proxy_where_its_hand_is():
+    # the proxies are fitted on the first episode; a second episode starting 3 cm away and rotated
+    # must have them there at its frame 0, not where the first episode's hand began (the bug until
+    # session 12: each episode's motion was taken from its own frame 0 and applied to the first
+    # episode's pose)
+    cap = hp.LinkProxy("f", "capsule", (0, 0, 0), 0.006, 0.012, np.zeros(3), np.eye(3))
+    pts0 = hp.proxy_surface_points(cap, 0.002) + np.array([0.0, 0.0, 0.05])
+    ids = np.zeros(len(pts0), int)
+    proxies = hp.fit_hand(pts0, ids, ["f"])
+    R, t = _rot(0.3, [1, 0, 0]), np.array([0.03, -0.01, 0.0])
+    other0 = pts0 @ R.T + t
+    moved = other0 + np.array([0.0, 0.0, -0.02])                    # frame 1: 2 cm down
+    pos, quat = hp.link_poses(proxies, np.stack([other0, moved]), ids, ["f"])
+    assert np.allclose(pos[0, 0], R @ proxies[0].centre0 + t, atol=1e-12)
+    assert np.allclose(pos[1, 0], pos[0, 0] + [0.0, 0.0, -0.02], atol=1e-12)
+    assert np.allclose(quat_to_matrix(quat[0, 0]), R @ proxies[0].rotation0, atol=1e-9)
+    # the proxy's surface lies on the episode's own particles (signed distance 0 to rounding)
+    placed = hp.LinkProxy("f", proxies[0].kind, proxies[0].half_extents, proxies[0].radius, proxies[0].half_length,
+                          pos[0, 0], quat_to_matrix(quat[0, 0]))
+    assert np.abs(hp.proxy_sdf(placed, other0)).max() < 1e-9
+    # another hand (a different particle set) cannot be followed by these proxies
+    with pytest.raises(SchemaError, match="must share the hand's particle set"):
+        hp.link_poses(proxies, np.stack([other0[:-3]]), ids[:-3], ["f"])
+
+
 def test_link_without_particles_is_a_clear_error():
     with pytest.raises(SchemaError, match="at least 4"):
         hp.fit_link("x", np.zeros((2, 3)))
