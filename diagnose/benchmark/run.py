@@ -231,6 +231,8 @@ def score(results: list[dict[str, Any]]) -> dict[str, Any]:
     ratio = [r["true_ratio"] for r in with_ratio if ok(r)]
     rec3 = [ok(r) and r["recovery"] <= 0.10 for r in by_level[3.0] if not ok(r) or r["recovery"] is not None]
     rec10 = [ok(r) and r["recovery"] <= 0.05 for r in by_level[10.0] if not ok(r) or r["recovery"] is not None]
+    covered = [truth_in_interval(r) for r in single if ok(r) and r["recovery"] is not None]
+    covered = [c for c in covered if c is not None]
     moves = [r for r in single if r["label"]["hidden"][0][0] not in MEASUREMENT_EFFECTS]
     loc = [ok(r) and bool(r["localised"]) for r in moves if not ok(r) or r["localised"] is not None]
     baseline = constant_answer_baseline([r for r in moves if ok(r) and r["localised"] is not None])
@@ -251,6 +253,10 @@ def score(results: list[dict[str, Any]]) -> dict[str, Any]:
         "error_vs_true_model_ratio_median": f"{np.median(ratio):.3f} (n={len(ratio)})" if ratio else "n/a",
         "error_within_1.25x_true": frac([ok(r) and r["true_ratio"] <= 1.25 for r in with_ratio]),
         "parameter_within_10pct_3x": frac(rec3), "parameter_within_5pct_10x": frac(rec10),
+        # does the interval the answer reports hold the truth? (95% intervals: about 0.95 if they
+        # are honest; session 12 measured 1/9 on the stored rows: a bias common to all episodes,
+        # from the sensor noise, that a jackknife over episodes cannot see: docs/diagnose.md)
+        "parameter_truth_in_reported_interval": frac(covered),
         "localisation_top_region_overlaps": frac(loc),
         "localisation_constant_answer_baseline": baseline,
         "world_model_error_fall": "not measured inside the benchmark (regenerate + init_from fine-tune + threeway, measured once on its floor-friction dataset: docs/diagnose.md)",
@@ -258,6 +264,19 @@ def score(results: list[dict[str, Any]]) -> dict[str, Any]:
                             if failed else "0"),
         "strength_capped": capped_figure(results),
     }
+
+
+def truth_in_interval(r: dict[str, Any]) -> bool | None:
+    """Whether every true parameter of a single hidden effect lies inside the all-episode interval
+    the answer reported for it (its row's `all_episodes`: base parameters first, the effect's last);
+    None where the row has no all-episode estimate."""
+    a = r.get("all_episodes")
+    if not a or not r["label"].get("values"):
+        return None
+    truth = np.ravel(np.asarray(r["label"]["values"][r["label"]["hidden"][0][0]], float))
+    k = len(truth)
+    lo, hi = np.asarray(a["interval"][0], float)[-k:], np.asarray(a["interval"][1], float)[-k:]
+    return bool(np.all((truth >= lo) & (truth <= hi)))
 
 
 def dataset_level(r: dict[str, Any]) -> float:

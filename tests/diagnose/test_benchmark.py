@@ -217,3 +217,23 @@ def test_a_wrong_effect_accepted_after_the_right_one_is_counted():
     # c named a wrong effect first: attribution's miss, not this figure's
     assert fig["single_effect_nothing_else_accepted"] == "0.50 (1/2)"
     assert fig["attribution_top1_10x"] == "1.00 (3/3)"
+
+
+def test_the_coverage_figure_counts_a_truth_outside_its_reported_interval():
+    from crosshand.diagnose.benchmark.run import score, truth_in_interval
+
+    def found(name, truth, lo, hi):
+        # base parameters first in the all-episode estimate, the effect's (two for a tilt) last
+        k = len(truth)
+        return dict(_null_row(name), label={"name": name, "hidden": [["gravity_tilt", 10.0]], "outside": None,
+                                            "values": {"gravity_tilt": truth}},
+                    accepted=["gravity_tilt"], top1="gravity_tilt", top1_accepted="gravity_tilt",
+                    correct_accepted=True, recovery=0.07,
+                    all_episodes={"theta": [10.0, 7.0] + [0.0] * k, "interval": [[9.0, 6.0] + lo, [11.0, 8.0] + hi]})
+
+    inside = found("a", [0.02, -0.01], [0.01, -0.02], [0.03, 0.0])
+    one_out = found("b", [0.02, -0.01], [0.01, -0.005], [0.03, 0.0])   # the second component misses
+    assert truth_in_interval(inside) is True and truth_in_interval(one_out) is False
+    assert truth_in_interval(_null_row("c")) is None
+    fig = score([inside, one_out, _null_row("c")])
+    assert fig["parameter_truth_in_reported_interval"] == "0.50 (1/2)"
