@@ -30,6 +30,12 @@ model:
   # ablations); the rigid projection on top made 10-step errors worse there (7.2e-4 -> 9.5e-4), so off
   base: follows_hand_rigid
   base_contact_distance: 0.01
+  # the prediction projected onto the closest rigid motion in eval mode only (training fits the per-particle
+  # field; model.rigid_projection, which trains through it, made 10-step errors worse above): on the 93
+  # validation episodes of the training hands lower on every column at both seeds and at both of the last two
+  # checkpoints (10-step Chamfer -0.43 to -0.60 mm, significant); held out, at the pick: one-step MSE -0.5%,
+  # 10-step Chamfer -0.1 mm, EMD -0.12 / -0.19 mm (docs/results.md, eighth round)
+  rigid_projection_at_inference: true
 loss:
   # multi-step loss along the model's own 3-step rollout (learn/train/objective.py): with the base,
   # held-out hand 10-step MSE 7.18e-4 -> 4.54e-4 m^2, Chamfer 2.13 -> 1.46 cm, EMD 1.61 -> 1.06 cm,
