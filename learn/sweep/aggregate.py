@@ -176,6 +176,20 @@ def plot_scaling(rows: list[dict], out_dir: str | Path, suffix: str = "") -> lis
     return paths
 
 
+def outlier_top(values: list[float], factor: float = 3.0) -> float | None:
+    """The y limit that keeps a chart readable when some bars are more than `factor` x the median
+    of all values (a run-away row: Fig. 4's sim-only model at 83 mm beside the others' 6.4 mm
+    flattened every other bar): 1.25 x the largest of the rest; None when nothing stands out."""
+    v = np.asarray([x for x in values if np.isfinite(x)], dtype=float)
+    if len(v) < 2:
+        return None
+    med = float(np.median(v))
+    rest = v[v <= factor * med]
+    if len(rest) == len(v) or not len(rest) or med <= 0:
+        return None
+    return 1.25 * float(rest.max())
+
+
 def plot_cotrain(rows: list[dict], out_dir: str | Path, suffix: str = "") -> list[Path]:
     import matplotlib
 
@@ -193,6 +207,12 @@ def plot_cotrain(rows: list[dict], out_dir: str | Path, suffix: str = "") -> lis
             ax.axhline(b["mean"], ls=":", lw=1, color=f"C{4 + j}", label=b["ratio"][len(BASELINE_PREFIX):])
         if any(is_baseline(r) for r in rows if r["task"] == task):
             ax.legend(fontsize=7)
+        top = outlier_top([r["mean"] for r in rows if r["task"] == task])
+        if top is not None:  # clip the run-away bars and print their value at the top edge
+            ax.set_ylim(0, top)
+            for j, r in enumerate(rs):
+                if r["mean"] > top:
+                    ax.annotate(f"{r['mean']:.3g} (clipped)", (j, top), ha="center", va="top", fontsize=7)
         ax.set_xticks(range(len(rs)), labels)
         ax.set_xlabel("simulated data relative to real")
         ax.set_ylabel(f"held-out real {rs[0]['metric']}")
