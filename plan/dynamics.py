@@ -93,9 +93,9 @@ class WorldModelDynamics:
         starts from the same joints and wrist, so one FPS of sample 0's first frame serves all."""
         if not self.hand_points or hand.shape[2] <= self.hand_points:
             return hand
-        from crosshand.learn.model.clusters import fps_numpy
+        from crosshand.learn.sweep.reduce import hand_point_indices
 
-        keep = np.sort(fps_numpy(hand[0, 0].cpu().numpy(), self.hand_points))
+        keep = hand_point_indices(hand[0, 0].cpu().numpy(), self.hand_points)
         return hand[:, :, torch.as_tensor(keep, device=hand.device)]
 
     def kept_hand_particles(self, obj: torch.Tensor, hand: torch.Tensor) -> torch.Tensor:

@@ -16,20 +16,27 @@ import numpy as np
 from crosshand.learn.data.episodes import Episode
 
 
+def hand_point_indices(first_frame: np.ndarray, n: int) -> np.ndarray:
+    """The n hand particles kept of a motion, as sorted indices into its [Ne, 3] first frame (farthest
+    point sampling there; the same particles in every frame). One rule for training episodes
+    (keep_hand_points) and for planning with a model trained on them (plan/dynamics.py hand_points)."""
+    from crosshand.learn.model.clusters import fps_numpy
+
+    return np.sort(fps_numpy(first_frame, n))
+
+
 def keep_hand_points(episodes: Sequence[Episode], n: int) -> list[Episode]:
     """Each episode with n of its hand particles (all of them where it has n or fewer); n = 0: unchanged."""
     if n < 0:
         raise ValueError(f"hand points must be >= 0, got {n}")
     if n == 0:
         return list(episodes)
-    from crosshand.learn.model.clusters import fps_numpy
-
     out = []
     for e in episodes:
         if e.hand.shape[1] <= n:
             out.append(e)
             continue
-        keep = np.sort(fps_numpy(e.hand[0], n))
+        keep = hand_point_indices(e.hand[0], n)
         out.append(dataclasses.replace(e, hand=e.hand[:, keep], hand_disp=e.hand_disp[:, keep]))
     return out
 
