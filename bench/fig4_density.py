@@ -59,11 +59,12 @@ def main(argv: list[str] | None = None) -> int:
     sim_files, real_files = expand_paths(args.sim), expand_paths(args.real)
     if not sim_files or not real_files:
         raise SystemExit(f"fig4_density: no episodes under {args.sim if not sim_files else args.real}")
-    radius, cap = 0.015, 16  # the plasticine preset's model.radius_object and max_neighbors
-    if args.checkpoints:
-        from crosshand.learn.checkpoint import load_world_model
+    from crosshand.learn.checkpoint import load_world_model
 
-        first = load_world_model(args.checkpoints[0], "cpu").cfg
+    models = {ck: load_world_model(ck, "cpu") for ck in args.checkpoints}
+    radius, cap = 0.015, 16  # the plasticine preset's model.radius_object and max_neighbors
+    if models:
+        first = next(iter(models.values())).cfg
         radius, cap = first.radius_object, first.max_neighbors
     sim = [load_episode(f) for f in sim_files]
     _, held = split_episodes(keep_hand_points([load_episode(f) for f in real_files], args.hand_points), 0.2, 0)
@@ -79,9 +80,8 @@ def main(argv: list[str] | None = None) -> int:
 
     scored = subsample_measured(held, args.eval_points)
     keys = ("one_step_chamfer", "rollout10_chamfer", "rollout25_chamfer")
-    for ck in args.checkpoints:
+    for ck, model in models.items():
         for c in args.caps:
-            model = load_world_model(ck, "cpu")
             model.cfg.max_neighbors = c  # read when each step's graph is built (build_graph)
             ev = evaluate_episodes(model, scored, [10, 25], "cpu", emd=False, first_frame=max(3, model.cfg.history))
             mean = {p: [1e3 * np.mean([r["values"][p][k] for r in ev["episodes"]]) for k in keys]
