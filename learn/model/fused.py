@@ -52,7 +52,7 @@ class SlotGraph:
 def fused_supported(model, b: ParticleBatch) -> bool:
     """Whether the fused step applies: CUDA (or the Triton interpreter), float32 parameters and
     positions, no gradients wanted, dense neighbour search, no LayerNorm in the edge encoder,
-    hidden size a power of two in [16, 128], and the in-degree cap within the kernel's limit."""
+    hidden size a power of two in [16, 128], the in-degree cap within the kernel's limit, sum aggregation."""
     cfg = model.cfg
     dev = b.obj_pos.device
     H = cfg.hidden
@@ -61,7 +61,8 @@ def fused_supported(model, b: ParticleBatch) -> bool:
             and b.obj_pos.dtype == torch.float32 and model.hand_disp_scale.dtype == torch.float32
             and model.net.decoder[0].weight.dtype == torch.float32
             and cfg.neighbor_backend in ("auto", "dense") and not cfg.layer_norm
-            and H in (16, 32, 64, 128) and cfg.max_neighbors <= tk.KNN_MAX_K)
+            and H in (16, 32, 64, 128) and cfg.max_neighbors <= tk.KNN_MAX_K
+            and cfg.aggregation == "sum")  # the kernels sum a receiver's slots; mean runs the flat graph
 
 
 def _storage_dtype(dev: torch.device) -> torch.dtype:

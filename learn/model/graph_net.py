@@ -9,7 +9,11 @@ Propagation follows DPI-Net (Li et al., ICLR 2019). With node encodings h_i, rel
 e_ij (sender j -> receiver i) and node effects p_i (initially h_i), one step is
 
     m_ij = f_R(e_ij, p_j, p_i)                    relation effect            [E, H]
-    p_i <- p_i + f_P(h_i, sum_j m_ij, p_i)        residual node update       [N, H]
+    p_i <- p_i + f_P(h_i, sum_j w_ij m_ij, p_i)   residual node update       [N, H]
+
+with w_ij = 1 (DPI-Net's sum) unless the graph carries edge weights: the particle wrapper's
+degree-normalised aggregation sets w_ij = 1 / (receiver i's in-degree within the relation's type),
+a mean per relation type, so the aggregate does not grow with the point density of the input.
 
 with f_R and f_P shared across the steps of a stage. Nodes that no relation points to (the
 driven hand) skip f_P: they only send, and their effect stays their encoding. The first linear layer of f_R is split,
@@ -56,7 +60,9 @@ class Graph:
     node_feat [N, Fn]; edge_index [2, E] long (row 0 sender, row 1 receiver); edge_feat [E, Fe];
     output_nodes [M] long (nodes whose outputs are decoded); hierarchy or None; num_receivers: the
     nodes that relations point to are the first num_receivers (None: any node). The others (driven
-    nodes, e.g. a hand) only send: they skip the node update.
+    nodes, e.g. a hand) only send: they skip the node update. edge_weight [E] or None: each
+    relation effect is multiplied by its weight before the sum over a receiver's relations (None:
+    weight 1, the plain sum).
     """
 
     node_feat: torch.Tensor
@@ -65,6 +71,7 @@ class Graph:
     output_nodes: torch.Tensor
     hierarchy: Hierarchy | None = None
     num_receivers: int | None = None
+    edge_weight: torch.Tensor | None = None
 
 
 @dataclass
@@ -118,15 +125,20 @@ class Propagator(nn.Module):
         self.node = mlp([3 * hidden, hidden, hidden], layer_norm=layer_norm)
 
     def forward(self, h: torch.Tensor, p: torch.Tensor, e: torch.Tensor, edge_index: torch.Tensor,
-                steps: int, num_receivers: int | None = None) -> torch.Tensor:
-        # h, p [N, H]; e [E, H]; edge_index [2, E]; receivers are the first num_receivers nodes
+                steps: int, num_receivers: int | None = None,
+                edge_weight: torch.Tensor | None = None) -> torch.Tensor:
+        # h, p [N, H]; e [E, H]; edge_index [2, E]; receivers are the first num_receivers nodes;
+        # edge_weight [E] or None (see Graph)
         if steps == 0:
             return p
         send, recv = edge_index[0], edge_index[1]
         e_proj = self.w_edge(e)  # [E, H], constant over the steps of this stage
         n = p.shape[0] if num_receivers is None else num_receivers
+        w = None if edge_weight is None else edge_weight.to(e_proj.dtype)[:, None]  # [E, 1]
         for _ in range(steps):
             m = self.rel_out(e_proj + self.w_send(p)[send] + self.w_recv(p[:n])[recv])  # [E, H]
+            if w is not None:
+                m = m * w
             agg = scatter_sum(m, recv, n).to(p.dtype)  # [n, H]
             # nodes that receive nothing keep their effect: f_P of (h, 0, p) would only be a
             # function of the node's own input, which the encoder already is
@@ -160,13 +172,13 @@ class PropagationNetwork(nn.Module):
         h = self.node_enc(g.node_feat)  # [N, H]
         e = self.edge_enc(g.edge_feat)  # [E, H]
         n = g.num_receivers
-        p = self.pre(h, h, e, g.edge_index, cfg.pre_steps, n)
+        p = self.pre(h, h, e, g.edge_index, cfg.pre_steps, n, g.edge_weight)
         if cfg.hierarchical:
             if g.hierarchy is None:
                 raise ValueError("this network is hierarchical: the graph needs a hierarchy (clusters)")
             p = p + self._cluster_stage(p, g.hierarchy)
         if self.post is not None:
-            p = self.post(h, p, e, g.edge_index, cfg.post_steps, n)
+            p = self.post(h, p, e, g.edge_index, cfg.post_steps, n, g.edge_weight)
         return self.decoder(p[g.output_nodes])  # [M, out_dim]
 
     def _cluster_stage(self, p: torch.Tensor, hier: Hierarchy) -> torch.Tensor:

@@ -32,7 +32,9 @@ and skip the node update (DPI-Net updates every particle); (4) clusters are FPS 
 an input by default (history: 1; DPI-Net's particle state is position and velocity, plus 3 earlier
 frames for its deformable task); (6) rigid objects: DPI-Net predicts one rigid transform per rigid
 body, here optional as a projection of the per-particle prediction (rigid_projection); (7) an
-optional simple-physics base the network corrects (base; DPI-Net has none).
+optional simple-physics base the network corrects (base; DPI-Net has none); (8) optionally the
+relation effects are averaged per relation type instead of summed (aggregation=mean), so that a
+model trained on sparse simulated particles is not driven harder by the denser camera clouds.
 configs/learn/dpi_net_<task>.yaml sets this network up as DPI-Net does (every pair within ~2.7
 particle spacings, 2 steps per stage, 200 hidden units, lr 1e-4, velocity input, rigid output), the
 comparison of docs/results.md.
@@ -56,6 +58,7 @@ from crosshand.learn.model.physics_prior import (BASES, GATED, NEEDS_HISTORY, ba
                                                  rigid_projection)
 
 FEATURE_SPEC_VERSION = 2  # 2: hand nodes skip the node update
+AGGREGATIONS = ("sum", "mean")
 
 
 @dataclass
@@ -63,6 +66,11 @@ class WorldModelConfig:
     radius_object: float = 0.03   # m, object-object relation radius
     radius_hand: float = 0.03     # m, hand-object relation radius
     max_neighbors: int = 16       # in-degree cap per relation type (nearest first)
+    aggregation: str = "sum"      # how a particle combines its relations' effects: sum (DPI-Net; grows with
+                                  # the in-degree, so with the point density) | mean (per relation type:
+                                  # the object-object and the hand-object effects each averaged over
+                                  # that type's relations, then added; invariant to duplicating points).
+                                  # sum stays the default so that earlier checkpoints predict the same
     n_clusters: int = 8           # FPS clusters per object for the hierarchical stage
     hierarchical: bool = True
     hidden: int = 64
@@ -98,6 +106,8 @@ class WorldModelConfig:
                 raise ValueError(f"model.{name} must be > 0 m, got {getattr(self, name)}")
         if self.max_neighbors < 1 or self.n_clusters < 1 or self.hidden < 1 or self.history < 0:
             raise ValueError("model.max_neighbors, n_clusters, hidden must be >= 1 and history >= 0")
+        if self.aggregation not in AGGREGATIONS:
+            raise ValueError(f"model.aggregation {self.aggregation!r}; known: {', '.join(AGGREGATIONS)}")
         if self.neighbor_backend not in ("auto", "kdtree", "dense"):
             raise ValueError(f"model.neighbor_backend {self.neighbor_backend!r}; known: auto, kdtree, dense")
         if self.base not in BASES:
@@ -142,6 +152,8 @@ def feature_spec(cfg: WorldModelConfig) -> dict:
             + (["gate_logit (sigmoid: weight of the velocity candidate)"] if cfg.base in GATED else []),
             "relations": {"object_object": "radius_object, no self loops",
                           "hand_object": "radius_hand from the hand's next position"}}
+    if cfg.aggregation != "sum":  # only then: earlier specs stay equal
+        spec["relations"]["aggregation"] = f"{cfg.aggregation} per relation type"
     if cfg.base != "none" or cfg.rigid_projection or cfg.rigid_projection_at_inference or cfg.prior_inputs:
         # only then: earlier specs stay equal
         spec["prior"] = {"base": cfg.base, "base_contact_distance_m": cfg.base_contact_distance,
@@ -155,6 +167,13 @@ def feature_spec(cfg: WorldModelConfig) -> dict:
             spec["prior"]["output"] = (f"(base displacement + {cfg.residual_scale:g} s_o f) projected onto a "
                                        "rigid motion if rigid_projection")
     return spec
+
+
+def inverse_in_degree(recv: torch.Tensor, n: int, dtype: torch.dtype) -> torch.Tensor:
+    """[E]: 1 / (number of these relations that point to each relation's receiver); the weights
+    that make the sum over a receiver's relations of one type their mean."""
+    deg = torch.zeros(n, dtype=dtype, device=recv.device).index_add_(0, recv, torch.ones(recv.shape[0], dtype=dtype, device=recv.device))
+    return 1.0 / deg[recv]  # every receiver of an edge has degree >= 1
 
 
 class ParticleWorldModel(nn.Module):
@@ -209,10 +228,14 @@ class ParticleWorldModel(nn.Module):
         edge_feat = torch.cat([f_oo, f_ho], 0)  # [E, 9]
 
         node_feat = self.node_features(b)
+        weight = None
+        if cfg.aggregation == "mean":
+            weight = torch.cat([inverse_in_degree(r_oo, No, dt), inverse_in_degree(r_ho, No, dt)])  # [E]
 
         hierarchy = self._hierarchy(b) if cfg.hierarchical else None
         return Graph(node_feat=node_feat, edge_index=edge_index, edge_feat=edge_feat,
-                     output_nodes=torch.arange(No, device=dev), hierarchy=hierarchy, num_receivers=No)
+                     output_nodes=torch.arange(No, device=dev), hierarchy=hierarchy, num_receivers=No,
+                     edge_weight=weight)
 
     def node_features(self, b: ParticleBatch) -> torch.Tensor:
         """[No + Nh, Fn]: type one-hot, normalised hand displacement, history, floor height."""
