@@ -7,9 +7,12 @@ The graph network sums its relation messages (learn/model/graph_net.py), so a no
 its neighbour count. The cpu-scale simulated episodes carry 50 dough particles (in-degree ~6 within the
 15 mm radius); 300 camera points of the same dough give ~16, the cap. Lowering the cap at inference is
 the causal test: the points, the model and its weights stay, only the neighbour count changes.
+Scoring at several point counts (--eval-points 50 100 300) shows the other side: a model whose
+relations are averaged (model.aggregation=mean) should not depend on the density it is fed.
 
     python bench/fig4_density.py --checkpoints runs/reproduce_cpu/fig4/trials/cot__plasticine__rsim_only__s0/checkpoints/best.pt \
         --caps 16 8 6 4          # prints the in-degree table, then one line per checkpoint and cap
+    python bench/fig4_density.py --checkpoints A.pt B.pt --caps 16 --eval-points 50 100 300
 """
 from __future__ import annotations
 
@@ -44,7 +47,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--points", type=int, nargs="+", default=[50, 100, 300], help="measured points per frame")
     ap.add_argument("--checkpoints", nargs="*", default=[])
     ap.add_argument("--caps", type=int, nargs="+", default=[16, 8])
-    ap.add_argument("--eval-points", type=int, default=300, help="points per frame of the rollouts (the sweep's eval_points)")
+    ap.add_argument("--eval-points", type=int, nargs="+", default=[300],
+                    help="points per frame of the rollouts (the sweep's eval_points: 300); several: one line each")
     ap.add_argument("--hand-points", type=int, default=64, help="the sweep's hand_points")
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args(argv)
@@ -78,16 +82,20 @@ def main(argv: list[str] | None = None) -> int:
 
     from crosshand.learn.evaluate import evaluate_episodes
 
-    scored = subsample_measured(held, args.eval_points)
     keys = ("one_step_chamfer", "rollout10_chamfer", "rollout25_chamfer")
-    for ck, model in models.items():
-        for c in args.caps:
-            model.cfg.max_neighbors = c  # read when each step's graph is built (build_graph)
-            ev = evaluate_episodes(model, scored, [10, 25], "cpu", emd=False, first_frame=max(3, model.cfg.history))
-            mean = {p: [1e3 * np.mean([r["values"][p][k] for r in ev["episodes"]]) for k in keys]
-                    for p in ("model", "nothing_moves")}
-            print(f"{ck} cap {c}: 1/10/25-step Chamfer model " + " / ".join(f"{v:.2f}" for v in mean["model"])
-                  + " mm, nothing moves " + " / ".join(f"{v:.2f}" for v in mean["nothing_moves"]), flush=True)
+    for n in args.eval_points:
+        scored = subsample_measured(held, n)
+        for ck, model in models.items():
+            trained_cap = model.cfg.max_neighbors
+            for c in args.caps:
+                model.cfg.max_neighbors = c  # read when each step's graph is built (build_graph)
+                ev = evaluate_episodes(model, scored, [10, 25], "cpu", emd=False, first_frame=max(3, model.cfg.history))
+                mean = {p: [1e3 * np.mean([r["values"][p][k] for r in ev["episodes"]]) for k in keys]
+                        for p in ("model", "nothing_moves")}
+                print(f"{ck} ({model.cfg.aggregation}) {n} points, cap {c}: 1/10/25-step Chamfer model "
+                      + " / ".join(f"{v:.2f}" for v in mean["model"])
+                      + " mm, nothing moves " + " / ".join(f"{v:.2f}" for v in mean["nothing_moves"]), flush=True)
+            model.cfg.max_neighbors = trained_cap
     return 0
 
 

@@ -13,6 +13,11 @@ model:
   radius_object: 0.015
   radius_hand: 0.02
   max_neighbors: 16
+  # relation effects averaged per relation type instead of summed (learn/model/particle_model.py):
+  # the sum grows with the in-degree, and the camera clouds of the measured domain give a dough
+  # particle ~16 object neighbours against 6.45 in the 50-particle simulated episodes; the summed
+  # sim-only Fig. 4 model ran away on them (25-step Chamfer 83 mm; docs/results.md, Fig. 4 session 12/13)
+  aggregation: mean
   n_clusters: 8
   hidden: 128
   pre_steps: 3
@@ -30,7 +35,12 @@ optim:
   lr: 0.001
   batch_size: 32
   epochs: 100
-  lr_decay: 0.98
+  # cosine from lr to 0 over the run's steps (learn/train/lr_schedule.py): held-out allegro, 1500
+  # steps, seeds 0-2, every column below the exponential 0.98/epoch by the seed means, one-step MSE
+  # significantly (docs/results.md, eighth round). A one-epoch run (Fig. 4) ends at lr 0, so its last
+  # checkpoint, the one kept, is the annealed one
+  lr_schedule: cosine
+  lr_decay: 1.0
 eval:
   horizons: [5, 10]
 run_dir: runs/plasticine
