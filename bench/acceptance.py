@@ -104,7 +104,7 @@ def train_one(task: str, label: str, train_hands: list[str], a, work: Path, seed
                  f"keep_epoch_checkpoints={str(bool(getattr(a, 'curve', False))).lower()}", *extra]
     cfg = load_config(TrainConfig, str(REPO_ROOT / preset.format(task=task)), overrides)
     t0 = time.perf_counter()
-    res = train(cfg, episodes_by_source=[load_episodes(a, h, task) for h in train_hands])
+    res = train(cfg, episodes_by_source=[load_episodes(a, h, task) for h in train_hands], hand_points=a.hand_points or 0)
     return res, time.perf_counter() - t0, cfg
 
 

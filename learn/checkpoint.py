@@ -23,7 +23,9 @@ reads it without executing code):
     stats                         normalisation statistics (also inside state_dict as buffers)
     state_dict                    weights
     train_config                  the resolved training config (a dict; no file needed)
-    dataset                       schema version(s) of the episode files, sources and proportions
+    dataset                       schema version(s) of the episode files, sources and proportions;
+                                  hand_points: hand particles kept per episode (0: all; absent in
+                                  checkpoints written before it was recorded)
     code_version                  crosshand version and git commit (if known)
     training_state (last.pt only) epoch, optimiser/scaler state, best metric, early-stopping count
     parallel (optional)           world size, backend, effective batch and learning rate of the run

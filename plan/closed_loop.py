@@ -7,7 +7,8 @@ execute the first `execute` primitives of the plan in the env, and score the obs
 against the target (Chamfer; exact EMD by assignment). Writes into `out`:
 
     config.yaml     the resolved config
-    metrics.json    per step: CD, EMD (m), the plan (primitives, predicted cost), replan seconds
+    metrics.json    per step: CD, EMD (m), the plan (primitives, predicted cost), replan seconds; the
+                    world model's kept hand particles (hand_points)
     step_<k>.png    top and side view of the object (blue) against the target (red)
     run.gif         the steps as frames
 Each file is written atomically; a rerun overwrites the directory's files.
@@ -41,8 +42,10 @@ class PlanRunConfig:
     dynamics: str = "simulator"        # simulator | a world-model checkpoint (.pt)
     device: str = "cpu"                # world model and FK device
     sim_batch: int = 4                 # scenes of the oracle's env (candidates simulated together)
-    hand_points: int = 0               # world-model dynamics: hand particles kept (FPS), as the model
-                                       # was trained (a sweep's hand_points); 0: all of the hand's
+    hand_points: Optional[int] = None  # world-model dynamics: hand particles kept (FPS), as the model was
+                                       # trained (a sweep's hand_points); None: the checkpoint's record
+                                       # (0, all of the hand's, for checkpoints older than the record); a
+                                       # value that contradicts the record is refused
     cost: str = "chamfer"              # chamfer | emd (geomloss Sinkhorn) while planning
     table_penalty: float = 10.0        # per metre of hand below the table
     action: ActionSpaceConfig = field(default_factory=ActionSpaceConfig)
@@ -69,13 +72,19 @@ class PlanRunConfig:
             raise ConfigError("hold_margin_adaptive needs hold_if_worse: true (it sets the margin of the hold rule)")
         if self.cost not in COSTS:
             raise ConfigError(f"cost {self.cost!r}: choose one of {', '.join(COSTS)}")
-        if self.hand_points < 0:
+        if self.hand_points is not None and self.hand_points < 0:
             raise ConfigError(f"hand_points must be >= 0 (0: every hand particle), got {self.hand_points}")
         if self.replans < 1 or not 1 <= self.execute <= self.action.horizon or self.sim_batch < 1:
             raise ConfigError(f"replans >= 1, 1 <= execute <= action.horizon ({self.action.horizon}) and "
                               f"sim_batch >= 1 needed, got {self.replans}, {self.execute}, {self.sim_batch}")
-        if self.dynamics != "simulator" and not Path(self.dynamics).is_file():
-            raise ConfigError(f"dynamics {self.dynamics!r}: give `simulator` or an existing checkpoint file")
+        if self.dynamics != "simulator":
+            if not Path(self.dynamics).is_file():
+                raise ConfigError(f"dynamics {self.dynamics!r}: give `simulator` or an existing checkpoint file")
+            from crosshand.learn.checkpoint import read_checkpoint
+            from crosshand.plan.dynamics import checkpoint_hand_points
+
+            # a hand_points that contradicts the checkpoint's record is refused here, before any env is built
+            checkpoint_hand_points(read_checkpoint(self.dynamics), self.hand_points, self.dynamics)
 
 
 def check_hold_settings(reference: str, margin: float, where: str = "") -> None:
@@ -213,7 +222,7 @@ def run(cfg: PlanRunConfig, progress: bool = True, dynamics: Any = None,
         if bar is not None:
             bar.stop()
     metrics = {"hand": cfg.hand, "task": env.spec.task, "target": getattr(target, "name", ""),
-               "dynamics": cfg.dynamics, "steps": steps,
+               "dynamics": cfg.dynamics, "hand_points": getattr(mpc.dynamics, "hand_points", None), "steps": steps,
                "initial": {"cd": steps[0]["cd"], "emd": steps[0]["emd"]},
                "final": {"cd": steps[-1]["cd"], "emd": steps[-1]["emd"]}}
     _write_json(out / "metrics.json", metrics)

@@ -69,7 +69,8 @@ class WorldModelDynamics:
     the motion's first frame and the same ones in every frame, as a model trained on episodes
     reduced that way saw them (learn/sweep/reduce.py keep_hand_points; a sweep's `hand_points`).
     The model sums messages over its relations, so a hand ten times denser than in training pushes
-    harder than any hand it learned from; 0 keeps every particle."""
+    harder than any hand it learned from; 0 keeps every particle. `from_checkpoint` takes the count
+    the checkpoint recorded at training time (its dataset's `hand_points`; checkpoint_hand_points)."""
 
     def __init__(self, model: "ParticleWorldModel", device: str | torch.device = "cpu", chunk: int = 300,
                  prune_margin: Optional[float] = 0.03, hand_points: int = 0):
@@ -83,10 +84,16 @@ class WorldModelDynamics:
 
     @staticmethod
     def from_checkpoint(path: str, device: str = "cpu", chunk: int = 300,
-                        prune_margin: Optional[float] = 0.03, hand_points: int = 0) -> "WorldModelDynamics":
-        from crosshand.learn.checkpoint import load_world_model
+                        prune_margin: Optional[float] = 0.03, hand_points: Optional[int] = None) -> "WorldModelDynamics":
+        """The checkpoint's model with the hand particles it was trained on: `hand_points` None takes
+        the checkpoint's record (0 for a checkpoint older than the record); a value is checked
+        against the record (checkpoint_hand_points)."""
+        from crosshand.learn.checkpoint import model_from_payload, read_checkpoint, resolve_device
 
-        return WorldModelDynamics(load_world_model(path, device), device, chunk, prune_margin, hand_points)
+        payload = read_checkpoint(path)
+        n = checkpoint_hand_points(payload, hand_points, str(path))
+        model = model_from_payload(payload, str(path)).to(resolve_device(device)).eval()
+        return WorldModelDynamics(model, device, chunk, prune_margin, n)
 
     def reduced_hand(self, hand: torch.Tensor) -> torch.Tensor:
         """Hand particles [S, N + 1, Ne, 3] -> [S, N + 1, hand_points, 3] (class doc). Every sample
@@ -153,6 +160,22 @@ class WorldModelDynamics:
             pred = self.model.rollout(b, disps)  # [N, S No, 3]
             out.append(pred[-1].reshape(S, No, 3))
         return torch.cat(out)
+
+
+def checkpoint_hand_points(payload: dict, configured: Optional[int] = None, source: str = "checkpoint") -> int:
+    """The hand particles to keep when planning with a checkpoint (its payload): the count its training
+    recorded (dataset["hand_points"], 0: every particle), which a configured value must equal, or,
+    for a checkpoint written before the record existed, the configured value (None: 0)."""
+    recorded = (payload.get("dataset") or {}).get("hand_points")
+    if recorded is None:
+        return int(configured or 0)
+    recorded = int(recorded)
+    if configured is not None and int(configured) != recorded:
+        said = f"{recorded} of each hand's particles" if recorded else "every hand particle (no reduction)"
+        raise ConfigError(f"hand_points={configured} but {source} was trained on {said} (its recorded "
+                          f"hand_points={recorded}): leave hand_points out of the plan config (the checkpoint's "
+                          f"value is used) or set it to {recorded}")
+    return recorded
 
 
 def _steps(hand: torch.Tensor) -> torch.Tensor:

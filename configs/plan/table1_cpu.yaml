@@ -6,7 +6,8 @@
 # samples): 100 of the unpressed slab lie 7.04e-3 m from the 300-point letter, 100 of the letter
 # itself 5.77e-3 m, so 1.27e-3 m is the range a plan can gain in (docs/results.md, Table I, session 12).
 # The models of the Fig. 4 sweep saw 64 hand particles per frame (its hand_points): the world-model
-# dynamics keep 64.
+# dynamics keep 64. Checkpoints record their count (dataset.hand_points) and planning takes it from there;
+# the value stays here for checkpoints written before that record, and is checked against the record.
 env: configs/envs/plasticine_tiny.yaml
 env_overrides: [n_object_particles=100]
 hand: ability

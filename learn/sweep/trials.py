@@ -152,7 +152,7 @@ def run_trial(trial: dict[str, Any], sweep: dict[str, Any]) -> dict[str, Any]:
         from crosshand.learn.data.mixture import load_source
 
         res = train(tc, episodes_by_source=[keep_hand_points(load_source(s, i), cfg.hand_points)
-                                            for i, s in enumerate(tc.data.sources)])
+                                            for i, s in enumerate(tc.data.sources)], hand_points=cfg.hand_points)
     else:
         res = train(tc)
     files = expand_paths(trial["eval"]["path"])

@@ -108,13 +108,16 @@ class _Run:
 
 
 def train(cfg: TrainConfig, episodes_by_source: Sequence[Sequence] | None = None,
-          ctx: DistContext | None = None) -> TrainResult:
-    """Train (or resume) the run in cfg.run_dir; returns where its checkpoints are and how it went."""
+          ctx: DistContext | None = None, hand_points: int = 0) -> TrainResult:
+    """Train (or resume) the run in cfg.run_dir; returns where its checkpoints are and how it went.
+    hand_points: how many hand particles per episode the caller kept in episodes_by_source
+    (learn/sweep/reduce.keep_hand_points; 0: all), recorded in every checkpoint's dataset so a planner
+    feeds the model the same count (plan/dynamics.checkpoint_hand_points)."""
     from crosshand.learn.train.finish import finish
 
     cfg.validate()
     ctx = ctx or DistContext(device=resolve_device(cfg.device))
-    run = _setup(cfg, ctx, episodes_by_source)
+    run = _setup(cfg, ctx, episodes_by_source, hand_points)
     stopped_early, epoch = False, run.start_epoch - 1
     with _progress(run) as bar:
         try:
@@ -251,7 +254,7 @@ def _record(run: _Run, epoch: int, metrics: dict, improved: bool, stop: bool) ->
 
 # ---- before the loop ---------------------------------------------------------------------------
 
-def _setup(cfg: TrainConfig, ctx: DistContext, episodes_by_source) -> _Run:
+def _setup(cfg: TrainConfig, ctx: DistContext, episodes_by_source, hand_points: int = 0) -> _Run:
     """Data, model, optimiser and resume state; refuses a foreign run folder before touching it."""
     main = ctx.is_main
     paths = RunPaths(Path(cfg.run_dir))
@@ -269,7 +272,8 @@ def _setup(cfg: TrainConfig, ctx: DistContext, episodes_by_source) -> _Run:
                     "sources": mixture.summary(), "cotrain_ratio": cfg.data.cotrain_ratio,
                     "epoch_size": mixture.epoch_size, "fingerprint": mixture.fingerprint(),
                     "train_episode_names": [e.name for e in mixture.train_episodes()],
-                    "val_episode_names": [e.name for e in mixture.val_episodes()]}
+                    "val_episode_names": [e.name for e in mixture.val_episodes()],
+                    "hand_points": int(hand_points)}
     payload = read_checkpoint(paths.last) if (cfg.resume and paths.last.is_file()) else None
     if cfg.resume:
         check_same_run(paths, config_to_dict(cfg), dataset_info["fingerprint"], payload,

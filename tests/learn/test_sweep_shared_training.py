@@ -164,6 +164,10 @@ def test_a_shared_sweep_trains_once_per_hand_set_and_evaluates_every_target(tmp_
         ["eval__ball.md", "eval__fork.md"]
     # every training read the reduced episodes: 5 hand particles, not 24
     assert seen and all(n == 5 for n in seen)
+    # and every checkpoint says so, for the planner (plan/dynamics.checkpoint_hand_points)
+    from crosshand.learn.checkpoint import read_checkpoint
+
+    assert {read_checkpoint(r["checkpoint"])["dataset"]["hand_points"] for r in res.values()} == {5}
 
 
 def test_the_gpu_device_check_applies_to_ray_trials_only(tmp_path):
