@@ -1,10 +1,11 @@
-"""Reproduce the paper's Fig. 2, Fig. 4 and Table I on our own simulator's data, at a chosen scale,
-and write the sections of docs/results.md.
+"""Reproduce the paper's Fig. 2, Fig. 4 and Table I on our own simulator's data, and the scaling curve
+continued with procedural hands, at a chosen scale, and write the sections of docs/results.md.
 
     python bench/reproduce.py --scale small --out runs/reproduce                 # every figure, small scale
     python bench/reproduce.py --scale paper --only fig2 --ray-address auto      # one figure on a cluster
     python bench/reproduce.py --scale small --results docs/results.md           # and rewrite those sections
     python bench/reproduce.py --scale cpu --out runs/reproduce_cpu --only fig2 fig4 --results docs/results.md
+    python bench/reproduce.py --scale cpu --out runs/reproduce_cpu --only procedural --dry-run   # its commands
 
 Each figure is the project's own commands, run in order and resumable (each skips what is done):
     data    `crosshand generate` (configs/data/paper.yaml: simulated robot hands, plasticine and push;
@@ -15,6 +16,13 @@ Each figure is the project's own commands, run in order and resumable (each skip
             evaluated on held-out measured episodes
     table1  `bench/table1.py` with the fig4 sweep's ratio-1 (co-trained) and ratio-0 (measured only)
             checkpoints, plus the simulator-oracle row
+    procedural  beyond the paper: `crosshand generate` of the scale's procedural hands (procedural/<seed>)
+            into <out>/data/procedural, every hand linked into <out>/data/sim_procedural (not into
+            data/sim, whose sim/*/{task} glob is Fig. 4's simulated source), then `crosshand sweep
+            --config configs/sweeps/embodiment_scaling.yaml` with Fig. 2's recipe at the scale and the
+            sampled subsets (train_pool, subset_sizes): the targets scored on their own held-out episodes,
+            trained on subsets of the other robot hands and the procedural ones (at `cpu` the settings of
+            configs/sweeps/procedural_scaling.yaml, docs/results.md "Beyond the paper")
 A scale is a set of dotted overrides (SCALES below; `--set key=value` adds more). `toy` runs the
 sweeps on the synthetic pushing episodes of crosshand.learn.data.synthetic in seconds: it checks
 the driving, not physics, and its section says so. `cpu` is the largest that fits a 2-core CPU in
@@ -39,20 +47,29 @@ import time
 from pathlib import Path
 from typing import Any
 
-FIGURES = ("fig2", "fig4", "table1")
+FIGURES = ("fig2", "fig4", "table1", "procedural")
+# procedural hands left out of every pool: procedural/4 and /15 (one finger and a thumb) left the dough
+# still in 14 of 16 episodes each at the cpu scale (docs/results.md, "Beyond the paper"); the next seeds
+# take their places
+PROCEDURAL_SKIP = (4, 15)
 SCALES: dict[str, dict[str, Any]] = {
     # synthetic toy pushing data (seconds): the driving logic only
     "toy": {"synthetic": True, "hands": ["ball", "bar"], "tasks": ["push"], "sim_episodes": 6,
             "real_episodes": 6, "train": ["optim.epochs=1", "optim.steps_per_epoch=2"], "seeds": [0],
             "ratios": [0.0, 1.0], "table1": None, "base_fig2": "configs/learn/tiny.yaml",
-            "base_fig4": "configs/learn/tiny.yaml", "eval_horizons": [2]},
+            "base_fig4": "configs/learn/tiny.yaml", "eval_horizons": [2],
+            # the other toy shapes stand in for procedural hands (the driving only, as everything at toy)
+            "procedural": {"pool": ["fork", "pad"], "targets": ["ball", "bar"], "tasks": ["push"],
+                           "subset_sizes": [1, 2], "subsets_per_size": 1}},
     # the project's simulator at CPU-hour size
     "small": {"synthetic": False, "hands": ["ability", "allegro", "xhand"], "tasks": ["push", "plasticine"],
               "fig2_tasks": ["push"], "sim_episodes": 20,
               "real_episodes": 20, "train": ["optim.epochs=10", "optim.steps_per_epoch=30", "model.hidden=64"],
               "seeds": [0], "ratios": [0.0, 0.5, 1.0, 2.0], "table1": ["--trials", "2"],
               "data_sim": ["envs.push.preset=configs/envs/push_tiny.yaml", "envs.plasticine.preset=configs/envs/plasticine_tiny.yaml"],
-              "data_real": ["envs.plasticine.preset=configs/envs/plasticine_tiny.yaml"], "eval_horizons": [5]},
+              "data_real": ["envs.plasticine.preset=configs/envs/plasticine_tiny.yaml"], "eval_horizons": [5],
+              "procedural": {"count": 8, "targets": ["ability", "xhand"], "tasks": ["plasticine"],
+                             "subset_sizes": [1, 2, 4, 8], "subsets_per_size": 2}},
     # 2-core CPU, ~1.5 h: the acceptance recipe on plasticine (the task whose model beats the baselines)
     "cpu": {"synthetic": False, "hands": ["ability", "xhand", "allegro", "leap"], "tasks": ["plasticine"],
             "sim_episodes": 16, "real_episodes": 40, "reuse_sim": "runs/acceptance/data_settled",
@@ -83,12 +100,18 @@ SCALES: dict[str, dict[str, Any]] = {
                           "backend=local", "progress=false"],
             "eval_horizons": [5, 10],
             "table_metrics": ["one_step_mse", "rollout10_mse", "one_step_chamfer", "rollout10_chamfer", "rollout10_emd"],
-            "table_metrics_fig4": ["one_step_chamfer", "rollout10_chamfer", "rollout25_chamfer"]},
+            "table_metrics_fig4": ["one_step_chamfer", "rollout10_chamfer", "rollout25_chamfer"],
+            # session 11's run (configs/sweeps/procedural_scaling.yaml): 16 procedural hands, 3 subsets per size
+            "procedural": {"count": 16, "targets": ["ability", "xhand"], "tasks": ["plasticine"],
+                           "subset_sizes": [1, 2, 4, 8, 16], "subsets_per_size": 3}},
     # the paper's sizes (GPU hours: one trial per GPU)
     "paper": {"synthetic": False, "hands": ["ability", "allegro", "xhand", "leap", "shadow", "shadow_no_forearm"],
               "tasks": ["push", "plasticine"], "sim_episodes": 100, "real_episodes": 100, "train": [],
               "seeds": [0, 1, 2], "ratios": [0.0, 0.25, 0.5, 1.0, 2.0, 4.0], "table1": ["--trials", "5"],
-              "eval_horizons": [5, 10], "gpus": 1},
+              "eval_horizons": [5, 10], "gpus": 1,
+              # tens of embodiments: 32 procedural hands beside the 4 non-target robot hands
+              "procedural": {"count": 32, "targets": ["ability", "xhand"], "tasks": ["plasticine"],
+                             "subset_sizes": [1, 2, 4, 8, 16, 32], "subsets_per_size": 3}},
 }
 
 
@@ -116,22 +139,65 @@ def reused_hands(scale: dict) -> list[str]:
     return [h for h in scale["hands"] if all((Path(root) / h / t).is_dir() for t in scale["tasks"])]
 
 
-def link_reused(scale: dict, work: Path) -> list[str]:
-    """Link each reused hand's folder into <work>/data/sim (relative links); returns what was done."""
+def link(src: Path, dst: Path) -> list[str]:
+    """A relative link dst -> src (src need not exist yet); [] when dst is that link already, the
+    command otherwise; SystemExit when dst is something else."""
     import os
 
-    done = []
+    if dst.is_symlink() or dst.exists():
+        if not dst.resolve() == src.resolve():
+            raise SystemExit(f"reproduce: {dst} exists and is not a link to {src}: move it away or use another --out")
+        return []
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    dst.symlink_to(os.path.relpath(src.resolve(), dst.parent.resolve()))
+    return [f"ln -s {src} {dst}"]
+
+
+def link_reused(scale: dict, work: Path) -> list[str]:
+    """Link each reused hand's folder into <work>/data/sim (relative links); returns what was done."""
     sim = work / "data" / "sim"
-    for h in reused_hands(scale):
-        src, dst = Path(scale["reuse_sim"]) / h, sim / h
-        if dst.is_symlink() or dst.exists():
-            if not dst.resolve() == src.resolve():
-                raise SystemExit(f"reproduce: {dst} exists and is not a link to {src}: move it away or use another --out")
-            continue
-        sim.mkdir(parents=True, exist_ok=True)
-        dst.symlink_to(os.path.relpath(src.resolve(), sim.resolve()))
-        done.append(f"ln -s {src} {dst}")
-    return done
+    return [c for h in reused_hands(scale) for c in link(Path(scale["reuse_sim"]) / h, sim / h)]
+
+
+# ---- beyond the paper: the scaling curve continued with procedural hands --------------------------
+def procedural_pool(scale: dict) -> list[str]:
+    """The training-only hands of the procedural curve: procedural/<seed> for the first `count` seeds
+    not in PROCEDURAL_SKIP (or the scale's own `pool`)."""
+    p = scale["procedural"]
+    if "pool" in p:
+        return list(p["pool"])
+    seeds = [s for s in range(p["count"] + len(PROCEDURAL_SKIP)) if s not in PROCEDURAL_SKIP][:p["count"]]
+    return [f"procedural/{s}" for s in seeds]
+
+
+def procedural_root(scale: dict, work: Path) -> Path:
+    """Where the procedural hands' data is generated (the synthetic writer adds its sim/ level)."""
+    root = work / "data" / "procedural"
+    return root / "sim" if scale["synthetic"] else root
+
+
+def procedural_data_command(scale: dict, work: Path) -> list[str]:
+    """The procedural hands' episodes, generated as the robot hands' are (the reused folder's own
+    generator config, else the scale's): the same scenes for every hand of the curve."""
+    pool = procedural_pool(scale)
+    if scale["synthetic"]:
+        return [sys.executable, "-m", "crosshand.learn.data.synthetic", "--out", str(work / "data" / "procedural"),
+                "--episodes", str(scale["sim_episodes"]), "--embodiments", *pool]
+    config = str(Path(scale["reuse_sim"]) / "generate_config.yaml") if scale.get("reuse_sim") else "configs/data/paper.yaml"
+    return crosshand("generate", "--config", config, f"out={work / 'data' / 'procedural'}", f"hands=[{', '.join(pool)}]",
+                     f"tasks=[{', '.join(scale['procedural']['tasks'])}]", f"episodes={scale['sim_episodes']}",
+                     *scale.get("data_sim", []))
+
+
+def link_procedural(scale: dict, work: Path) -> list[str]:
+    """<work>/data/sim_procedural/<hand>: a link to each robot hand's <work>/data/sim/<hand> and to
+    each procedural hand's folder of procedural_root (folder names as generate writes them)."""
+    from crosshand.sim.generate.config import file_name
+
+    into = work / "data" / "sim_procedural"
+    out = [c for h in scale["hands"] for c in link(work / "data" / "sim" / file_name(h), into / file_name(h))]
+    return out + [c for h in procedural_pool(scale)
+                  for c in link(procedural_root(scale, work) / file_name(h), into / file_name(h))]
 
 
 def data_commands(scale: dict, work: Path, figures: list[str] = list(FIGURES)) -> list[list[str]]:
@@ -160,15 +226,28 @@ def _flow(items: list[Any]) -> str:
 
 def sweep_command(fig: str, scale: dict, work: Path, extra: list[str], ray_address: str | None) -> list[str]:
     data = work / "data"
-    train = scale["train"] + scale.get(f"{fig}_train", [])
+    recipe = "fig2" if fig == "procedural" else fig  # the procedural curve trains and scores as Fig. 2
+    train = scale["train"] + scale.get(f"{recipe}_train", [])
     if not any(o.startswith("device=") for o in train):
         train = train + ["device=auto"]
-    horizons = scale.get(f"eval_horizons_{fig}", scale["eval_horizons"])
+    horizons = scale.get(f"eval_horizons_{recipe}", scale["eval_horizons"])
     common = [f"out_dir={work / fig}", f"seeds={_flow(scale['seeds'])}", f"eval_horizons={_flow(horizons)}",
-              f"base_overrides={_flow(train)}", *scale.get("sweep", []), *scale.get(f"{fig}_sweep", [])]
+              f"base_overrides={_flow(train)}", *scale.get("sweep", [])]
+    if fig != "procedural":
+        common += scale.get(f"{fig}_sweep", [])
     if scale.get("gpus"):
         common.append(f"resources.gpus={scale['gpus']}")
-    if fig == "fig2":
+    if fig == "procedural":  # Fig. 2's recipe at this scale, the sampled subsets of the curve
+        p = scale["procedural"]
+        cmd = crosshand("sweep", "--config", "configs/sweeps/embodiment_scaling.yaml", *common,
+                        *scale.get("fig2_sweep", []), f"hands={_flow(scale['hands'])}",
+                        f"targets={_flow(p['targets'])}", f"train_pool={_flow(procedural_pool(scale))}",
+                        f"subset_sizes={_flow(p['subset_sizes'])}", f"subsets_per_size={p['subsets_per_size']}",
+                        "subset_seed=0", f"tasks={_flow(p['tasks'])}",
+                        f"data_path={data / 'sim_procedural' / '{hand}' / '{task}'}")
+        if scale.get("base_fig2"):
+            cmd.append(f"base_config={scale['base_fig2']}")
+    elif fig == "fig2":
         cmd = crosshand("sweep", "--config", "configs/sweeps/embodiment_scaling.yaml", *common,
                         f"hands={_flow(scale['hands'])}", f"tasks={_flow(scale.get('fig2_tasks', scale['tasks']))}",
                         f"data_path={data / 'sim' / '{hand}' / '{task}'}")
@@ -214,9 +293,11 @@ def section(fig: str, scale_name: str, scale: dict, commands: list[str], seconds
     """The markdown of one figure's section (the sweep's own table inline, the plots linked; with
     `results`, the plotted metric's plots are copied beside it, so the document shows them)."""
     title = {"fig2": "Fig. 2: embodiment scaling", "fig4": "Fig. 4: co-training ratio",
-             "table1": "Table I: planning with co-trained vs measured-only models"}[fig]
-    train = scale["train"] + scale.get(f"{fig}_train", [])
-    sweep = scale.get("sweep", []) + scale.get(f"{fig}_sweep", [])
+             "table1": "Table I: planning with co-trained vs measured-only models",
+             "procedural": "Beyond the paper: scaling with procedural hands (`bench/reproduce.py`)"}[fig]
+    recipe = "fig2" if fig == "procedural" else fig
+    train = scale["train"] + scale.get(f"{recipe}_train", [])
+    sweep = scale.get("sweep", []) + scale.get(f"{recipe}_sweep", [])
     spent, n = trial_seconds(work / fig)
     lines = [f"## {title}", "",
              f"Scale `{scale_name}`: hands {', '.join(scale['hands'])}; tasks {', '.join(scale['tasks'])}; "
@@ -226,6 +307,12 @@ def section(fig: str, scale_name: str, scale: dict, commands: list[str], seconds
              + f"; seeds {scale['seeds']}; {seconds:.0f} s wall for this invocation"
              + (f", {spent:.0f} s wall in the {n} trials' runs (over every invocation that ran them)" if n else "")
              + ".", ""]
+    if fig == "procedural":
+        p, pool = scale["procedural"], procedural_pool(scale)
+        lines += [f"Targets {', '.join(p['targets'])}, each on its own held-out episodes; training subsets of "
+                  f"x = {', '.join(map(str, p['subset_sizes']))} hands, {p['subsets_per_size']} per size (subset seed 0), "
+                  f"from the other robot hands and {len(pool)} training-only hands ({', '.join(pool)}), the same "
+                  f"subsets for every target; plus target-only and all hands; task {', '.join(p['tasks'])}.", ""]
     if reused_hands(scale):
         lines += [f"Simulated data of {', '.join(reused_hands(scale))} reused from `{scale['reuse_sim']}` (linked into "
                   f"`{work / 'data' / 'sim'}`); the other hands generated with its generate_config.yaml.", ""]
@@ -233,12 +320,12 @@ def section(fig: str, scale_name: str, scale: dict, commands: list[str], seconds
         lines += ["This is the synthetic toy data of `crosshand.learn.data.synthetic`: it checks that the commands run "
                   "and the tables are made; its numbers say nothing about embodiments or co-training.", ""]
     lines += ["```bash", *commands, "```", ""]
-    stem = {"fig2": "scaling.md", "fig4": "cotrain.md"}.get(fig)
-    metrics = scale.get(f"table_metrics_{fig}", scale.get("table_metrics"))
+    stem = {"fig2": "scaling.md", "fig4": "cotrain.md", "procedural": "scaling.md"}.get(fig)
+    metrics = scale.get(f"table_metrics_{recipe}", scale.get("table_metrics"))
     if stem and metrics and (work / fig / "results").is_dir():
         from crosshand.learn.sweep.aggregate import aggregate, wide_markdown
 
-        kind = "embodiment_scaling" if fig == "fig2" else "cotrain_ratio"
+        kind = "cotrain_ratio" if fig == "fig4" else "embodiment_scaling"
         for m in metrics:  # a table and plot per metric (the sweep wrote its plotted metric's)
             aggregate(work / fig, kind, m, suffix=f"__{m}")
         lines += ["Held-out episodes of the target; mean ± 95% interval over the trials of a row (over subsets "
@@ -304,6 +391,8 @@ def main(argv: list[str] | None = None) -> int:
     log: list[str] = []
     plan: list[tuple[str, list[str]]] = [("data", c) for c in data_commands(scale, work, args.only)]
     for fig in args.only:
+        if fig == "procedural":
+            plan.append((fig, procedural_data_command(scale, work)))
         cmd = table1_command(scale, work) if fig == "table1" else sweep_command(fig, scale, work, args.set, args.ray_address)
         if cmd is not None:
             plan.append((fig, cmd))
@@ -313,6 +402,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     secs: dict[str, float] = {}
     cmds: dict[str, list[str]] = {"data": link_reused(scale, work)}
+    if "procedural" in args.only:
+        cmds["procedural"] = link_procedural(scale, work)
     for name, cmd in plan:
         secs[name] = secs.get(name, 0.0) + run(cmd, log)
         cmds.setdefault(name, []).append(log[-1])

@@ -98,3 +98,77 @@ def test_plots_are_copied_beside_the_results_document_and_embedded(tmp_path):
     assert any("scaling_push__rollout10_mse.png" in x and "![" not in x for x in lines)
     # without a results document: every plot listed by its path, nothing copied
     assert all(x.startswith("Plots: ") for x in rp.plot_lines("fig2", "cpu", work, None) if x)
+
+
+def _sweep_args(cmd: list[str]) -> list[str]:
+    """The arguments of a `python -m crosshand.cli sweep ...` command after the verb."""
+    return cmd[cmd.index("sweep") + 1:]
+
+
+@pytest.mark.parametrize("scale_name", ["toy", "small", "cpu", "paper"])
+def test_the_procedural_curve_is_planned_at_every_scale(tmp_path, scale_name, capsys):
+    # plan mode only (the sweep's own --dry-run lists the trials; nothing is generated or trained)
+    from crosshand.commands.sweep import main as sweep_main
+
+    rp = load_bench_script("reproduce")
+    scale, work = rp.SCALES[scale_name], tmp_path / "work"
+    for only in (["--only", "procedural"], []):  # asked for, and in the default "all"
+        assert rp.main(["--scale", scale_name, "--out", str(work), "--dry-run", *only]) == 0
+        lines = [x for x in capsys.readouterr().out.splitlines() if x.startswith("procedural: ")]
+        assert len(lines) == 2 and "procedural" in lines[0] and " sweep " in lines[1]
+    assert not work.exists()  # a dry run makes no folder and no link
+    pool = rp.procedural_pool(scale)
+    gen = rp.procedural_data_command(scale, work)
+    assert all(h in " ".join(gen) for h in pool)
+    sweep = rp.sweep_command("procedural", scale, work, [], None)
+    p = scale["procedural"]
+    assert sweep_main(_sweep_args(sweep) + ["--dry-run"]) == 0
+    n_trials = len(p["targets"]) * len(p["tasks"]) * len(scale["seeds"]) * (len(p["subset_sizes"]) * p["subsets_per_size"] + 2)
+    assert capsys.readouterr().out.strip().endswith(f"{n_trials} trials")
+    if not scale["synthetic"]:
+        assert "procedural/4" not in pool and "procedural/15" not in pool and len(pool) == p["count"]
+
+
+def test_the_cpu_procedural_sweep_is_the_documented_run(tmp_path):
+    # the cpu scale's command resolves to configs/sweeps/procedural_scaling.yaml (docs/results.md,
+    # "Beyond the paper"), but for where it writes and reads and the Ray reservation a local sweep ignores
+    import dataclasses
+
+    from crosshand.learn.sweep.trials import load_sweep_config
+
+    rp = load_bench_script("reproduce")
+    args = _sweep_args(rp.sweep_command("procedural", rp.SCALES["cpu"], tmp_path, [], None))
+    assert args[0] == "--config"
+    mine = load_sweep_config(args[1], args[2:])
+    documented = load_sweep_config(str(REPO_ROOT / "configs/sweeps/procedural_scaling.yaml"), [])
+    assert mine.data_path == str(tmp_path / "data" / "sim_procedural" / "{hand}" / "{task}")
+    assert mine.backend == "local"
+    skip = {"out_dir", "data_path", "resources"}
+    differ = [f.name for f in dataclasses.fields(mine) if f.name not in skip
+              and getattr(mine, f.name) != getattr(documented, f.name)]
+    assert differ == []
+
+
+def test_procedural_hands_are_linked_beside_the_robot_hands(tmp_path):
+    rp = load_bench_script("reproduce")
+    scale = dict(rp.SCALES["cpu"], procedural=dict(rp.SCALES["cpu"]["procedural"], count=2))
+    work = tmp_path / "work"
+    done = rp.link_procedural(scale, work)
+    into = work / "data" / "sim_procedural"
+    assert len(done) == 4 + 2
+    assert sorted(p.name for p in into.iterdir()) == ["ability", "allegro", "leap", "procedural_0", "procedural_1",
+                                                      "xhand"]
+    # robot hands point at Fig. 2's data, procedural hands at their own root (folders named as generate names them)
+    assert (into / "xhand").resolve() == (work / "data" / "sim" / "xhand").resolve()
+    assert (into / "procedural_1").resolve() == (work / "data" / "procedural" / "procedural_1").resolve()
+    assert not (work / "data" / "sim").exists()  # nothing is added to data/sim (Fig. 4's sim/*/{task} glob)
+    assert rp.link_procedural(scale, work) == []   # a re-run finds its links
+
+
+def test_the_procedural_section_says_what_was_run(tmp_path):
+    rp = load_bench_script("reproduce")
+    body = rp.section("procedural", "cpu", rp.SCALES["cpu"], ["crosshand sweep ..."], 12.0, tmp_path)
+    assert body.startswith("## Beyond the paper: scaling with procedural hands")
+    assert "x = 1, 2, 4, 8, 16 hands, 3 per size" in body and "16 training-only hands (procedural/0, " in body
+    assert "hand_points=64" in body and "share_training=true" in body   # Fig. 2's recipe at the cpu scale
+    assert "crosshand sweep ..." in body
