@@ -14,6 +14,13 @@
         running controller); on CUDA the timers wait for the device (torch.cuda.synchronize).
         --device cuda: every tensor of the search lives there (FK, hand particles, the model, the
         costs); the host gets the [S] costs once per iteration (the CEM refit is numpy).
+
+    python bench/plan.py lag [--hand xhand --primitive PalmPress --params yaw=-0.7854 dz=-0.0154 --settle 0 4 8]
+        Whether a primitive ends with the scene at rest: from the preset's reset (seed 0), one primitive
+        with the preset's steps and return_steps and each --settle count of steps holding its last
+        targets, then --hold more held steps; per held step, how far the wrist is behind its targets
+        and how far the observed dough particles moved (mean). The drives lag a fast return; a hand
+        still catching up moves the dough after the primitive "ended" (plan/motion.py settle_steps).
 """
 from __future__ import annotations
 
@@ -123,6 +130,59 @@ def latency(samples: int, iterations: int, horizon: int, steps: int, hand: str, 
     return res
 
 
+def lag(preset: str, hand: str, primitive: str, params: dict[str, float], settles: list[int], hold: int,
+        seed: int = 0) -> dict:
+    """Per settle count: the wrist lag (m) after the primitive, then per held step the wrist lag and the
+    dough's mean motion (m) (module doc)."""
+    import dataclasses
+
+    from crosshand.core.config import load_config
+    from crosshand.plan.closed_loop import PlanRunConfig, build_env, hand_lag
+    from crosshand.plan.dynamics import PlanState
+    from crosshand.plan.motion import ActionSpace
+    from crosshand.sim import backend
+    from crosshand.sim.envs.base import Action
+
+    backend.init("cpu")
+    cfg = load_config(PlanRunConfig, preset, [f"hand={hand}", f"seed={seed}"])
+    env = build_env(cfg)
+    out: dict = {"preset": preset, "hand": hand, "primitive": primitive, "params": params, "seed": seed,
+                 "action": dataclasses.asdict(cfg.action), "settle": {}}
+    try:
+        for k in settles:
+            space = ActionSpace(env.hand, env.spec.task, dataclasses.replace(cfg.action, settle_steps=k))
+            env.reset(seed)
+            state = PlanState.from_env(env)
+            j = list(space.names).index(primitive)
+            prim = space.prims[j]
+            unknown = sorted(set(params) - set(prim.param_names))
+            if unknown:
+                raise SystemExit(f"lag: {primitive} takes {list(prim.param_names)}, not {unknown}")
+            vec = np.zeros((1, 1, space.param_dim))
+            vec[0, 0, :prim.dim] = [params.get(n, 0.5 * (lo + hi)) for n, lo, hi in zip(prim.param_names, prim.low, prim.high)]
+            m = space.motion(np.array([[j]]), space.to_unit(np.array([[j]]), vec), state.qpos, state.wrist)
+            w7 = m.wrist_poses()
+            for t in range(1, m.n_steps + 1):
+                obs = env.step(Action(m.q[:, t].astype(np.float32), w7[:, t].astype(np.float32)))
+            row = {"after_primitive_wrist_lag_m": hand_lag(env)["wrist_m"], "held": []}
+            x = np.asarray(obs.object_particles[0], np.float64)
+            q, w = env.targets()
+            for _ in range(hold):
+                obs = env.step(Action(q.astype(np.float32), w.astype(np.float32)))
+                y = np.asarray(obs.object_particles[0], np.float64)
+                row["held"].append({"wrist_lag_m": hand_lag(env)["wrist_m"],
+                                    "dough_mean_move_m": float(np.linalg.norm(y - x, axis=1).mean())})
+                x = y
+            out["settle"][k] = row
+            print(f"settle {k}: wrist lag after the primitive {row['after_primitive_wrist_lag_m'] * 1e3:.1f} mm; per "
+                  f"held step, dough mean move / wrist lag (mm): "
+                  + " ".join(f"{h['dough_mean_move_m'] * 1e3:.2f}/{h['wrist_lag_m'] * 1e3:.1f}" for h in row["held"]),
+                  flush=True)
+    finally:
+        env.close()
+    return out
+
+
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="what", required=True)
@@ -147,9 +207,25 @@ def main(argv: list[str]) -> int:
     lat.add_argument("--repeats", type=int, default=3, help="timed replans; the median is reported")
     lat.add_argument("--no-prune", action="store_true", help="keep every hand particle (the model's rollout_samples)")
     lat.add_argument("--out")
+    lg = sub.add_parser("lag")
+    lg.add_argument("--preset", default="configs/plan/table1_cpu.yaml", help="closed-loop config (scene, action space)")
+    lg.add_argument("--hand", default="xhand")
+    lg.add_argument("--primitive", default="PalmPress")
+    lg.add_argument("--params", nargs="*", default=["yaw=-0.7854", "dz=-0.0154"],
+                    help="name=value of the primitive's parameters (others: the middle of their bounds)")
+    lg.add_argument("--settle", nargs="+", type=int, default=[0, 4, 8], help="settle_steps values to compare")
+    lg.add_argument("--hold", type=int, default=13, help="held steps after the primitive")
+    lg.add_argument("--seed", type=int, default=0)
+    lg.add_argument("--out")
     a = ap.parse_args(argv)
     if a.what == "reach":
         res = reach(a.hands, a.seeds, a.per_seed, a.steps, a.preset, a.no_descent)
+    elif a.what == "lag":
+        try:
+            params = {k: float(v) for k, v in (x.split("=", 1) for x in a.params)}
+        except ValueError:
+            raise SystemExit(f"lag: --params takes name=value pairs, got {a.params}") from None
+        res = lag(a.preset, a.hand, a.primitive, params, a.settle, a.hold, a.seed)
     else:
         res = latency(a.samples, a.iterations, a.horizon, a.steps, a.hand, a.device, a.object_particles,
                       a.serial_samples, not a.no_prune, a.warmup, a.repeats)

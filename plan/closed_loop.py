@@ -7,8 +7,9 @@ execute the first `execute` primitives of the plan in the env, and score the obs
 against the target (Chamfer; exact EMD by assignment). Writes into `out`:
 
     config.yaml     the resolved config
-    metrics.json    per step: CD, EMD (m), the plan (primitives, predicted cost), replan seconds; the
-                    world model's kept hand particles (hand_points)
+    metrics.json    per step: CD, EMD (m), the plan (primitives, predicted cost), replan seconds, how
+                    far the hand lags its targets after it (hand_lag); the world model's kept hand
+                    particles (hand_points)
     step_<k>.png    top and side view of the object (blue) against the target (red)
     run.gif         the steps as frames
 Each file is written atomically; a rerun overwrites the directory's files.
@@ -180,7 +181,7 @@ def run(cfg: PlanRunConfig, progress: bool = True, dynamics: Any = None,
     mpc = build_mpc(cfg, env, target, dynamics)
     objs = [np.asarray(obs.object_particles[0], np.float64)]
     recent = [objs[0]]  # observed object frames, oldest first: the history of models that use it
-    steps = [{"step": 0, **score(objs[0], target)}]
+    steps = [{"step": 0, **score(objs[0], target), "hand_lag": hand_lag(env)}]
     gain_errors: list[float] = []  # per executed replan (hold_margin_adaptive)
     bar = progress_bar() if progress else None
     if bar is not None:
@@ -212,7 +213,7 @@ def run(cfg: PlanRunConfig, progress: bool = True, dynamics: Any = None,
                 gain_errors.append(gain["error"])
             row = {"step": k + 1, **score(objs[-1], target), "predicted_cost": plan.task_cost, "predicted_cost_with_penalties": plan.cost,
                    "cost_before": now, "predicted_cost_still": still,
-                   "held": held, "hold_margin": margin, "executed_gain": gain,
+                   "held": held, "hold_margin": margin, "executed_gain": gain, "hand_lag": hand_lag(env),
                    "plan": [{"name": n, "params": p} for n, p in plan.primitives],
                    "executed": cfg.execute, "replan_s": plan.seconds, "evaluations": plan.evaluations}
             steps.append(row)
@@ -232,6 +233,16 @@ def run(cfg: PlanRunConfig, progress: bool = True, dynamics: Any = None,
     if own_env:
         env.close()
     return metrics
+
+
+def hand_lag(env: Any) -> dict[str, float]:
+    """How far scene 0's hand is behind its commanded targets now: wrist position (m) and largest joint
+    (rad). The drives lag a fast motion; a hand that has not caught up keeps moving, and may move the
+    object, after its primitive ended (action.settle_steps holds the targets for it)."""
+    q_target, w_target = env.targets()
+    q, _, w = env.measured()
+    return {"wrist_m": float(np.linalg.norm(np.asarray(w_target[0, :3], np.float64) - w[0, :3])),
+            "joint_rad": float(np.abs(np.asarray(q_target[0], np.float64) - q[0]).max()) if q.shape[1] else 0.0}
 
 
 def observed_cost(mpc: Any, obj: np.ndarray) -> float:

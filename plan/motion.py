@@ -10,10 +10,14 @@ joint limits (robots/primitives.py): bounds and limits hold by construction, not
 Commanded motion. Primitive h runs `steps` control steps from the wrist where step h - 1 left it;
 with `return_steps` > 0 it is followed by that many steps back along its own path (the primitive's
 trajectory sampled from s = 1 down to s = 0), so every primitive of a plan starts from the same
-pose and presses or pinches do not pile up. The motion of S samples is
+pose and presses or pinches do not pile up. With `settle_steps` > 0 the hand is then held at the
+last targets for that many steps: the drives lag a fast return (the XHand's wrist ended 56 mm behind
+a 3-step return from a 45-degree yaw press, 2.4 mm behind the 10-step press itself) and a hand still
+catching up moves the dough after the primitive has "ended" (docs/results.md, Table I, session 13).
+The motion of S samples is
 
     q      [S, N + 1, dof]      row 0: the current joint state, rows 1..N: the N = H (steps +
-    wrist  [S, N + 1, 4, 4]     return_steps) joint / wrist targets the env executes, in order
+    wrist  [S, N + 1, 4, 4]     return_steps + settle_steps) joint / wrist targets the env executes
 
 and the particle action of step t is the paper's displacement field through the hand's FK:
     a_t = Phi(q_{t+1}, W_{t+1}) - Phi(q_t, W_t)        ([S, N, Ne, 3], `HandMotion.displacements`)
@@ -45,7 +49,7 @@ class HandMotion:
     choice: np.ndarray                     # [S, H] primitive index per plan step (into names)
     params: np.ndarray                     # [S, H, P] parameters in their bounds (padded with 0)
     names: tuple[str, ...]                 # the primitives the indices refer to
-    steps_per_primitive: int               # control steps per plan step (steps + return_steps)
+    steps_per_primitive: int               # control steps per plan step (steps + return_steps + settle_steps)
     hand_particles: Optional["torch.Tensor"] = None  # [S, N + 1, Ne, 3], filled by ActionSpace.particles
 
     @property
@@ -111,11 +115,12 @@ class ActionSpaceConfig:
     horizon: int = 1                # H primitives per plan
     steps: int = 10                 # control steps of one primitive
     return_steps: int = 0           # steps back along the primitive's path after it (0: stay)
+    settle_steps: int = 0           # steps holding the last targets after that, for the drives to catch up
 
     def validate(self) -> None:
-        if self.horizon < 1 or self.steps < 2 or self.return_steps < 0:
-            raise ConfigError(f"action space: horizon >= 1, steps >= 2 and return_steps >= 0 needed, got "
-                              f"{self.horizon}, {self.steps}, {self.return_steps}")
+        if self.horizon < 1 or self.steps < 2 or self.return_steps < 0 or self.settle_steps < 0:
+            raise ConfigError(f"action space: horizon >= 1, steps >= 2, return_steps >= 0 and settle_steps >= 0 "
+                              f"needed, got {self.horizon}, {self.steps}, {self.return_steps}, {self.settle_steps}")
 
 
 class ActionSpace:
@@ -147,7 +152,7 @@ class ActionSpace:
 
     @property
     def steps_per_primitive(self) -> int:
-        return self.config.steps + self.config.return_steps
+        return self.config.steps + self.config.return_steps + self.config.settle_steps
 
     @property
     def n_steps(self) -> int:
@@ -188,8 +193,8 @@ class ActionSpace:
             raise ValueError(f"plans have {H} steps, the action space's horizon is {self.horizon}")
         params = self.to_params(choice, u)
         W_now = wrist_matrix(wrist_now)
-        T, R = self.config.steps, self.config.return_steps
-        n = T + R
+        T, R, K = self.config.steps, self.config.return_steps, self.config.settle_steps
+        n = T + R + K
         q = np.zeros((S, 1 + H * n, self.hand.dof))
         W = np.zeros((S, 1 + H * n, 4, 4))
         q[:, 0] = np.asarray(q_now, np.float64)
@@ -207,6 +212,9 @@ class ActionSpace:
                     back = prim.trajectory(params[m, h, :prim.dim], R + 1, start_wrist=start[m])
                     qk = np.concatenate([qk, back.q[:, -2::-1]], 1)
                     Wk = np.concatenate([Wk, back.wrist[:, -2::-1]], 1)
+                if K > 0:  # held at the last targets while the drives catch up
+                    qk = np.concatenate([qk, np.repeat(qk[:, -1:], K, 1)], 1)
+                    Wk = np.concatenate([Wk, np.repeat(Wk[:, -1:], K, 1)], 1)
                 q[m, rows] = qk
                 W[m, rows] = Wk
             start = W[:, 1 + (h + 1) * n - 1].copy()

@@ -17,7 +17,10 @@ dynamics: simulator
 hand_points: 64
 sim_batch: 8
 cost: chamfer
-action: {horizon: 1, steps: 10, return_steps: 3}   # the data's 10-step primitives, then back up: presses do not pile up
+# the data's 10-step primitives, then back up (presses do not pile up), then 4 steps holding the start pose: the
+# wrist drives end a 3-step return 45-56 mm behind it, and an XHand catching up dragged the dough 2.4 mm (the
+# session-12 oracle's 'holding still costs 0.4e-3 m', docs/results.md, Table I, session 13); session 12 ran with 0
+action: {horizon: 1, steps: 10, return_steps: 3, settle_steps: 4}
 planner: {method: cem, samples: 16, iterations: 2, elite_fraction: 0.25}
 replans: 2
 execute: 1

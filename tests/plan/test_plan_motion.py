@@ -96,3 +96,24 @@ def test_unknown_primitive_is_a_config_error():
         ActionSpace(get_hand("ability"), "plasticine", ActionSpaceConfig(primitives=["Push"]))
     with pytest.raises(ConfigError, match="task"):
         ActionSpace(get_hand("ability"), "juggle", ActionSpaceConfig())
+
+
+def test_settle_steps_hold_the_last_targets_after_each_primitive():
+    # the same plans with and without 4 settle steps: the settled motion is the other one with each
+    # primitive's last row repeated 4 times (a copy: exact), so the next primitive starts from the same pose
+    hand = get_hand("ability")
+    rng = np.random.default_rng(1)
+    plain = ActionSpace(hand, "plasticine", ActionSpaceConfig(horizon=2, steps=5, return_steps=2))
+    held = ActionSpace(hand, "plasticine", ActionSpaceConfig(horizon=2, steps=5, return_steps=2, settle_steps=4))
+    choice, u = plain.uniform(6, rng)
+    a, b = plain.motion(choice, u, hand.rest_q, _start()), held.motion(choice, u, hand.rest_q, _start())
+    assert held.steps_per_primitive == 11 and b.n_steps == 22 == held.n_steps and a.n_steps == 14
+    for h in range(2):
+        np.testing.assert_array_equal(b.q[:, 1 + 11 * h:1 + 11 * h + 7], a.q[:, 1 + 7 * h:1 + 7 * (h + 1)])
+        np.testing.assert_array_equal(b.wrist[:, 1 + 11 * h:1 + 11 * h + 7], a.wrist[:, 1 + 7 * h:1 + 7 * (h + 1)])
+        for k in range(7, 11):
+            np.testing.assert_array_equal(b.q[:, 1 + 11 * h + k], a.q[:, 7 * (h + 1)])
+            np.testing.assert_array_equal(b.wrist[:, 1 + 11 * h + k], a.wrist[:, 7 * (h + 1)])
+    assert held.still(hand.rest_q, _start()).n_steps == 22  # holding still lasts as long as a plan
+    with pytest.raises(ConfigError, match="settle_steps"):
+        ActionSpace(hand, "plasticine", ActionSpaceConfig(settle_steps=-1))
