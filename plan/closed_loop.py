@@ -78,14 +78,8 @@ class PlanRunConfig:
         if self.replans < 1 or not 1 <= self.execute <= self.action.horizon or self.sim_batch < 1:
             raise ConfigError(f"replans >= 1, 1 <= execute <= action.horizon ({self.action.horizon}) and "
                               f"sim_batch >= 1 needed, got {self.replans}, {self.execute}, {self.sim_batch}")
-        if self.dynamics != "simulator":
-            if not Path(self.dynamics).is_file():
-                raise ConfigError(f"dynamics {self.dynamics!r}: give `simulator` or an existing checkpoint file")
-            from crosshand.learn.checkpoint import read_checkpoint
-            from crosshand.plan.dynamics import checkpoint_hand_points
-
-            # a hand_points that contradicts the checkpoint's record is refused here, before any env is built
-            checkpoint_hand_points(read_checkpoint(self.dynamics), self.hand_points, self.dynamics)
+        if self.dynamics != "simulator" and not Path(self.dynamics).is_file():
+            raise ConfigError(f"dynamics {self.dynamics!r}: give `simulator` or an existing checkpoint file")
 
 
 def check_hold_settings(reference: str, margin: float, where: str = "") -> None:
@@ -131,11 +125,20 @@ def build_env(cfg: PlanRunConfig, batch: int = 1):
     return make_env(load_env_config(cfg.env, [f"hand={cfg.hand}", f"batch={batch}", *cfg.env_overrides]))
 
 
+def world_model_dynamics(cfg: PlanRunConfig):
+    """The checkpoint's model as dynamics, keeping the hand particles it was trained on (a hand_points
+    that contradicts the checkpoint's record is a ConfigError: plan/dynamics.checkpoint_hand_points)."""
+    from crosshand.plan.dynamics import WorldModelDynamics
+
+    return WorldModelDynamics.from_checkpoint(cfg.dynamics, cfg.device, chunk=cfg.planner.samples,
+                                              hand_points=cfg.hand_points)
+
+
 def build_mpc(cfg: PlanRunConfig, env: Any, target: Any, dynamics: Any = None):
     """The MPC of a run: the env's hand and task, the configured dynamics, cost and planner."""
     from crosshand.plan.cem import PlanSearch
     from crosshand.plan.costs import BoxPoseCost, ChamferCost, SinkhornEMDCost, TablePenalty
-    from crosshand.plan.dynamics import SimulatorDynamics, WorldModelDynamics
+    from crosshand.plan.dynamics import SimulatorDynamics
     from crosshand.plan.motion import ActionSpace
     from crosshand.plan.mpc import MPC
 
@@ -144,8 +147,7 @@ def build_mpc(cfg: PlanRunConfig, env: Any, target: Any, dynamics: Any = None):
         if cfg.dynamics == "simulator":
             dynamics = SimulatorDynamics(build_env(cfg, cfg.sim_batch))
         else:
-            dynamics = WorldModelDynamics.from_checkpoint(cfg.dynamics, cfg.device, chunk=cfg.planner.samples,
-                                                          hand_points=cfg.hand_points)
+            dynamics = world_model_dynamics(cfg)
     if env.spec.task == "push":
         cost = BoxPoseCost()
     else:
@@ -174,6 +176,8 @@ def run(cfg: PlanRunConfig, progress: bool = True, dynamics: Any = None,
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     save_config(cfg, out / "config.yaml")
+    if dynamics is None and cfg.dynamics != "simulator":  # the checkpoint first: its refusals before the env's build
+        dynamics = world_model_dynamics(cfg)
     own_env = env is None
     env = build_env(cfg) if own_env else env
     obs = env.reset(cfg.seed)

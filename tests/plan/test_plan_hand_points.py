@@ -104,14 +104,18 @@ def test_the_plan_config_takes_the_checkpoint_record_when_it_names_none(checkpoi
     assert build_mpc(agreeing, env, target).dynamics.hand_points == KEPT
 
 
-def test_a_contradicting_hand_points_is_refused(checkpoints):
-    from crosshand.plan.closed_loop import PlanRunConfig
+def test_a_contradicting_hand_points_is_refused(checkpoints, tmp_path, ti_backend):
+    from crosshand.plan.closed_loop import PlanRunConfig, run
 
     for path, wrong in ((checkpoints["reduced"], KEPT + 1), (checkpoints["reduced"], 0), (checkpoints["full"], 64)):
         with pytest.raises(ConfigError, match=r"hand_points=\d+ but .* trained on"):
-            PlanRunConfig(dynamics=path, hand_points=wrong).validate()
-        with pytest.raises(ConfigError, match="recorded hand_points"):
             WorldModelDynamics.from_checkpoint(path, hand_points=wrong)
+    # the closed loop reads the checkpoint before it builds an env: a push env for the toy model would
+    # take seconds, the refusal comes first (and the env preset below does not even exist)
+    cfg = PlanRunConfig(dynamics=checkpoints["reduced"], hand_points=KEPT + 1, out=str(tmp_path / "run"))
+    cfg.env = str(tmp_path / "no_such_env.yaml")
+    with pytest.raises(ConfigError, match="recorded hand_points"):
+        run(cfg, progress=False)
 
 
 def test_a_checkpoint_older_than_the_record_keeps_the_configured_value(checkpoints, tmp_path):
