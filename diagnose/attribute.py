@@ -17,9 +17,11 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from crosshand.core.errors import CrosshandError
 from crosshand.diagnose import final_refit
 from crosshand.diagnose import library as lib
 from crosshand.diagnose import stats
+from crosshand.diagnose.bootstrap import BootstrapConfig, bias_corrected_estimate
 from crosshand.diagnose.compare import Comparison, from_distances
 from crosshand.diagnose.evaluate import Evaluator
 from crosshand.diagnose.fit import FitResult, Parts, cma_es, gauss_newton
@@ -54,6 +56,8 @@ class AttributeConfig:
                                     # prediction, the line searched for the shortlist with the base held
     all_episodes: bool = True       # once decided, refit the accepted model on every episode and give
                                     # jackknife-over-episodes intervals (diagnose.estimate)
+    bootstrap: BootstrapConfig = field(default_factory=BootstrapConfig)  # bias correction of that
+                                    # all-episode estimate (diagnose.bootstrap; refits=0: off)
     numerical: bool = True          # test the numerical pseudo-effects (substeps, grid)
     numerical_grid: bool = False    # ... the grid one too (a second compiled engine, 16x a replay's work)
     candidates: list[str] | None = None  # restrict the library to these (None: every missing effect)
@@ -295,6 +299,7 @@ def stronger_unidentifiable(decisions: list[stats.Decision]) -> list[stats.Decis
 def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = None,
               calibration: list[int] | None = None, held_out: list[int] | None = None) -> Attribution:
     cfg = cfg or AttributeConfig()
+    cfg.bootstrap.validate()      # a bad refit count is refused before anything is simulated
     model = replay.model
     from crosshand.diagnose.measured import action_kind
 
@@ -495,6 +500,15 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
 
         est, parts_cur, dropped = final_refit.settle(ev, parts_cur, fit_cur.theta, everything,
                                                      max(cfg.iterations, 4), neff_all, cfg.gates, drop)
+        if est is not None and cfg.bootstrap.refits:
+            # the decision stands on the estimate as fitted; the reported parameters are corrected
+            # for the estimator's bias under the sensor noise (diagnose.bootstrap)
+            try:
+                est = bias_corrected_estimate(ev, est, cfg.bootstrap)
+            except CrosshandError as e:
+                # a copy the model cannot replay (its refill beyond the capacity, an unstable refit)
+                # leaves the estimate as fitted, and says so
+                est.bias_correction = {"error": f"{type(e).__name__}: {e}", "refits": cfg.bootstrap.refits}
         if est is not None:
             all_eps = {"base": {p.name: float(np.exp(t) if p.log else t)
                                 for p, t in zip(base.params, est.theta[:base.k])}, **est.to_json()}
@@ -511,7 +525,9 @@ def attribute(replay: Replay, floor: NoiseFloor, cfg: AttributeConfig | None = N
                           "theta": est.theta[sl].tolist(),
                           "interval": [est.interval[0][sl].tolist(), est.interval[1][sl].tolist()],
                           "se": est.se[sl].tolist(),
-                          "estimate": "all episodes; jackknife over episodes united with the profile interval",
+                          "estimate": "all episodes; jackknife over episodes united with the profile interval" +
+                                      ("; bias-corrected (parametric bootstrap)"
+                                       if (est.bias_correction or {}).get("theta_uncorrected") else ""),
                           "parameters": {p.name: float(t) for p, t in zip(c.params, est.theta[sl])}})
             verdicts = [(est.profile or {}).get(str(j), {}).get("bound") for j in range(sl.start, sl.stop)]
             entry["one_sided"] = [v.get("one_sided") if v else None for v in verdicts]

@@ -49,6 +49,8 @@ class Estimate:
     profile: dict[str, Any] | None = None    # per profiled parameter index: grid, losses, interval
     correlation: np.ndarray | None = None    # of theta, from the Gauss-Newton information J^T J at the
                                              # estimate (the collinearity arm of identifiability)
+    bias_correction: dict[str, Any] | None = None  # diagnose.bootstrap's record where theta and the
+                                                   # interval were bias-corrected (None: as fitted)
 
     def to_json(self) -> dict[str, Any]:
         return {"theta": self.theta.tolist(), "interval": [self.interval[0].tolist(), self.interval[1].tolist()],
@@ -56,7 +58,10 @@ class Estimate:
                 "loss": self.loss, "profile": self.profile,
                 "correlation": None if self.correlation is None else self.correlation.tolist(),
                 "method": "all episodes; jackknife over episodes (t_{0.975, n-1}) united with a profile "
-                          "likelihood-ratio interval on n_eff"}
+                          "likelihood-ratio interval on n_eff" + (
+                              "; bias-corrected by a parametric bootstrap (bias_correction)"
+                              if (self.bias_correction or {}).get("theta_uncorrected") else ""),
+                "bias_correction": self.bias_correction}
 
 
 def episode_rows(ev: Evaluator, episodes: Sequence[int]) -> list[slice]:

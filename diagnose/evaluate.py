@@ -36,26 +36,39 @@ class Evaluator:
     def per_frame(self, param_sets: Sequence[dict[str, Any]], episodes: Sequence[int]
                   ) -> list[list[list[np.ndarray]]]:
         """Raw signed distances [m]: [set][episode][frame] -> [M_t] (frame 0 included)."""
+        return self.per_frame_pairs([(p, episodes) for p in param_sets])
+
+    def per_frame_pairs(self, pairs: Sequence[tuple[dict[str, Any], Sequence[int]]]
+                        ) -> list[list[list[np.ndarray]]]:
+        """per_frame for (parameter set, its own episodes) pairs, all in one batched run: fits of
+        different episode sets side by side (the bootstrap's replicas). A simulation shared by
+        several pairs (the same set on the same episode) runs once."""
         rp = self.replay
-        keys = [_sim_key(p) for p in param_sets]
-        unique = list(dict.fromkeys(keys))
-        first = {k: param_sets[keys.index(k)] for k in unique}
-        jobs = [Job(e, 0, rp.measurements[e].n_frames, first[k]) for k in unique for e in episodes]
-        preds = rp.run(jobs, self.dt)
-        self.runs += -(-len(jobs) // rp.model.scenes)
-        self.scene_frames += sum(j.n_frames for j in jobs)
-        by_key = {k: preds[i * len(episodes):(i + 1) * len(episodes)] for i, k in enumerate(unique)}
+        keys = [_sim_key(p) for p, _ in pairs]
+        jobs: dict[tuple[str, int], Job] = {}
+        for (p, eps), k in zip(pairs, keys):
+            for e in eps:
+                if (k, e) not in jobs:
+                    jobs[(k, e)] = Job(e, 0, rp.measurements[e].n_frames, p)
+        order = list(jobs)
+        preds = rp.run([jobs[k] for k in order], self.dt)
+        self.runs += -(-len(order) // rp.model.scenes)
+        self.scene_frames += sum(j.n_frames for j in jobs.values())
+        by_job = dict(zip(order, preds))
         sp, off = rp.model.particle_spacing, rp.model.surface
         out = []
-        for p, k in zip(param_sets, keys):
+        for (p, eps), k in zip(pairs, keys):
             per_ep = []
-            for e, pred in zip(episodes, by_key[k]):
+            for e in eps:
                 m = rp.measurements[e]
-                pred = apply_measurement(pred, p, m.dt)
+                pred = apply_measurement(by_job[(k, e)], p, m.dt)
                 per_ep.append([rs.signed_distance(corrected_points(m, t, p), pred[t], sp, off)
                                for t in range(m.n_frames)])
             out.append(per_ep)
         return out
+
+    def vectors_pairs(self, pairs: Sequence[tuple[dict[str, Any], Sequence[int]]]) -> list[np.ndarray]:
+        return [self.vector(r) for r in self.per_frame_pairs(pairs)]
 
     def vectors(self, param_sets: Sequence[dict[str, Any]], episodes: Sequence[int]) -> list[np.ndarray]:
         raw = self.per_frame(param_sets, episodes)

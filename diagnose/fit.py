@@ -90,13 +90,18 @@ def perturbed(parts: Parts, theta: np.ndarray) -> tuple[list[np.ndarray], np.nda
 
 
 def gauss_newton(ev: Evaluator, parts_list: Sequence[Parts], starts: Sequence[np.ndarray], episodes: Sequence[int],
-                 iterations: int = 3, lam0: float = 1e-2) -> list[FitResult]:
-    """Fit every Parts from its start, side by side (one batched solve per iteration)."""
+                 iterations: int = 3, lam0: float = 1e-2,
+                 episode_sets: Sequence[Sequence[int]] | None = None) -> list[FitResult]:
+    """Fit every Parts from its start, side by side (one batched solve per iteration), on
+    `episodes`, or each Parts on its own episodes (`episode_sets`, one per Parts: the bootstrap's
+    replicas, each a copy of the data)."""
+    if episode_sets is not None and len(episode_sets) != len(parts_list):
+        raise ValueError(f"gauss_newton: {len(episode_sets)} episode sets for {len(parts_list)} fits")
     states = [dict(parts=p, theta=np.asarray(s, float).copy(), best=None, lam=lam0, hist=[])
               for p, s in zip(parts_list, starts)]
     for it in range(iterations + 1):
         final = it == iterations
-        sets, meta = [], []
+        sets, meta, own = [], [], []
         for i, st in enumerate(states):
             if final:
                 th_sets, hs = [st["theta"]], None
@@ -104,7 +109,8 @@ def gauss_newton(ev: Evaluator, parts_list: Sequence[Parts], starts: Sequence[np
                 th_sets, hs = perturbed(st["parts"], st["theta"])
             meta.append((i, len(sets), len(th_sets), hs))
             sets += [st["parts"].overrides(t) for t in th_sets]
-        vecs = ev.vectors(sets, episodes)
+            own += [episodes if episode_sets is None else episode_sets[i]] * len(th_sets)
+        vecs = ev.vectors(sets, episodes) if episode_sets is None else ev.vectors_pairs(list(zip(sets, own)))
         for i, a, n, hs in meta:
             st = states[i]
             r = vecs[a]

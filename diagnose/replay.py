@@ -272,10 +272,31 @@ class Replay:
             raise ConfigError(f"frame interval {self.frame_dt} s is not a whole number of substeps of {dt} s")
         return int(round(n))
 
+    def sibling(self, measurements: Sequence[Measurement]) -> "Replay":
+        """A replay of other measurements of the same hand (the same link particle sets) on this
+        replay's compiled engine and hand proxies: no second engine is compiled (the bootstrap's
+        synthetic copies of the data). The settling drop is this replay's (a property of the
+        model); fills and settled states are the sibling's own. Closing the sibling leaves the
+        engine with this replay; use it while this one is idle (they share one solver)."""
+        ms = list(measurements)
+        if not ms:
+            raise ConfigError("replay: no measured episode")
+        if {round(m.dt, 9) for m in ms} != {round(self.frame_dt, 9)}:
+            raise ConfigError(f"replay sibling: frame intervals {sorted({m.dt for m in ms})}, this replay's "
+                              f"{self.frame_dt}")
+        other = copy.copy(self)
+        other.measurements = ms
+        other.poses = [hand_proxy.link_poses(self.proxies, m.hand, m.link_ids, m.link_names) for m in ms]
+        other._fills, other._static, other._settled = {}, {}, {}
+        other._solver = self.solver()     # the current engine, at the model's dt
+        other._borrowed = True
+        return other
+
     def close(self) -> None:
         """Hand the compiled engine back to the pool (the next Replay of this model reuses it)."""
         if self._solver is not None:
-            self._solver.close()
+            if not getattr(self, "_borrowed", False):
+                self._solver.close()
             self._solver = None
 
     # ---- running ---------------------------------------------------------------------------------
@@ -283,6 +304,8 @@ class Replay:
         from crosshand.sim.mpm.solver import Solver
 
         dt = float(dt or self.solver_config.dt)
+        if getattr(self, "_borrowed", False) and (self._solver is None or self._solver.dt != dt):
+            raise ConfigError("a sibling replay runs on its parent's solver, at its dt only")
         if self._solver is None or self._solver.dt != dt:
             # a new dt: a new Solver on the same compiled engine (dt is not compiled in; materials
             # re-derive their dt-dependent values when the engine is re-bound)

@@ -25,22 +25,48 @@ def surface_mask(particles: np.ndarray, spacing: float) -> np.ndarray:
 
 def signed_distance(points: np.ndarray, particles: np.ndarray, spacing: float, r: float | None = None) -> np.ndarray:
     """[m] signed distance of each point [M, 3] to the surface of particles [n, 3] (offset r)."""
-    r = 0.5 * spacing if r is None else float(r)
-    d_all, nearest = cKDTree(particles).query(points)
-    out = d_all - r
-    inside = out < 0.0
-    if inside.any():
-        on_surface = surface_mask(particles, spacing)
-        surf = particles[on_surface]
-        # within a surface particle's ball: depth r - |x - p| (0 on the surface, r at its centre);
-        # nearest to an interior particle: depth r + distance to the nearest surface particle
-        layer = inside & on_surface[nearest]
-        out[layer] = d_all[layer] - r
-        deep = inside & ~on_surface[nearest]
-        if deep.any() and len(surf):
-            d_s, _ = cKDTree(surf).query(points[deep])
-            out[deep] = -(d_s + r)
-    return out
+    return Surface(particles, spacing, r).distance(points)
+
+
+class Surface:
+    """The predicted body of `particles` (offset r, signed_distance's rule) with its search trees
+    built once: for many distance queries against one prediction (the bootstrap's ray search)."""
+
+    def __init__(self, particles: np.ndarray, spacing: float, r: float | None = None):
+        self.particles = np.asarray(particles, np.float64)
+        self.spacing = float(spacing)
+        self.r = 0.5 * spacing if r is None else float(r)
+        self.tree = cKDTree(self.particles)
+        self._on_surface: np.ndarray | None = None
+        self._surf_tree: cKDTree | None = None
+
+    def _surface(self) -> tuple[np.ndarray, cKDTree | None]:
+        if self._on_surface is None:
+            self._on_surface = surface_mask(self.particles, self.spacing)
+            surf = self.particles[self._on_surface]
+            self._surf_tree = cKDTree(surf) if len(surf) else None
+        return self._on_surface, self._surf_tree
+
+    def nearest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(distance to the nearest particle [M], its index [M])."""
+        return self.tree.query(points)
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        r = self.r
+        d_all, nearest = self.tree.query(points)
+        out = d_all - r
+        inside = out < 0.0
+        if inside.any():
+            on_surface, surf_tree = self._surface()
+            # within a surface particle's ball: depth r - |x - p| (0 on the surface, r at its centre);
+            # nearest to an interior particle: depth r + distance to the nearest surface particle
+            layer = inside & on_surface[nearest]
+            out[layer] = d_all[layer] - r
+            deep = inside & ~on_surface[nearest]
+            if deep.any() and surf_tree is not None:
+                d_s, _ = surf_tree.query(points[deep])
+                out[deep] = -(d_s + r)
+        return out
 
 
 def chamfer(a: np.ndarray, b: np.ndarray) -> float:

@@ -27,6 +27,17 @@ import numpy as np
 HELP = "compare a model with measurements, find the missing effect, add it, report (and the benchmark)"
 
 
+def _attribute_config(args: argparse.Namespace):
+    from crosshand.diagnose.attribute import AttributeConfig
+    from crosshand.diagnose.bootstrap import BootstrapConfig
+
+    cfg = AttributeConfig(fitter=args.fitter, numerical_grid=not args.no_grid_check)
+    if args.bootstrap_refits is not None:
+        cfg.bootstrap = BootstrapConfig(refits=args.bootstrap_refits)
+    cfg.bootstrap.validate()          # a bad count is refused before anything is simulated
+    return cfg
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="crosshand diagnose", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -45,6 +56,9 @@ def _parser() -> argparse.ArgumentParser:
             q.add_argument("--fitter", default="gauss_newton", choices=["gauss_newton", "cma"])
             q.add_argument("--no-grid-check", action="store_true",
                            help="skip the grid-resolution pseudo-effect (a second compiled engine at half the cell)")
+            q.add_argument("--bootstrap-refits", type=int, default=None,
+                           help="synthetic copies refitted to correct the reported parameters' bias under the "
+                                "sensor noise (parametric bootstrap; default 4, 0: off)")
         if name == "report":
             q.add_argument("--attribution", default=None, help="attribution.json (else attribute runs first)")
     for name, help_ in (("threeway", "world model vs measurement, simulator vs measurement, world model vs simulator"),
@@ -67,6 +81,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--out", default="runs/diagnose_bench")
     b.add_argument("--model", default=None, help="base model YAML (default: configs/diagnose/tiny.yaml)")
     b.add_argument("--arch", default="cpu", choices=["auto", "cpu", "cuda"])
+    b.add_argument("--bootstrap-refits", type=int, default=None,
+                   help="bias-correction refits per accepted model (default: the size's; 0: off)")
     return p
 
 
@@ -92,7 +108,7 @@ def main(argv: list[str]) -> int:
     if args.cmd == "bench":
         from crosshand.diagnose.benchmark.run import run_benchmark
 
-        for line in run_benchmark(args.size, Path(args.out), args.model):
+        for line in run_benchmark(args.size, Path(args.out), args.model, bootstrap_refits=args.bootstrap_refits):
             print(line)
         return 0
     from crosshand.diagnose import noise_floor as nf
@@ -143,10 +159,10 @@ def main(argv: list[str]) -> int:
                 print(f"{k:<28} excess {v['excess']:.2f}  ({v['n']} points)")
         print(f"top: {loc['top']}; growth exponent {loc['growth_exponent']}; peak lag {loc['peak_lag_frames']} frames -> {out}")
         return 0
-    from crosshand.diagnose.attribute import AttributeConfig, attribute
+    from crosshand.diagnose.attribute import attribute
 
     if args.cmd == "attribute":
-        att = attribute(replay, floor, AttributeConfig(fitter=args.fitter, numerical_grid=not args.no_grid_check))
+        att = attribute(replay, floor, _attribute_config(args))
         out = Path(args.out or "runs/diagnose") / "attribution.json"
         write_json(out, att.to_json())
         print(f"{att.answer} -> {out}")
@@ -159,7 +175,7 @@ def main(argv: list[str]) -> int:
         att_json = read_attribution(args.attribution)
         att = _AttributionView(att_json)
     else:
-        att = attribute(replay, floor, AttributeConfig(fitter=args.fitter, numerical_grid=not args.no_grid_check))
+        att = attribute(replay, floor, _attribute_config(args))
         att_json = jsonable(att.to_json())
     before = compare(replay, params=_base_params(att_json), window=args.window, floor=floor)
     after = compare(replay, params=att_json["final_overrides"], window=0, floor=floor) if att_json["accepted"] else None

@@ -174,16 +174,25 @@ def spec_strengths(strengths: dict, spec: G.DatasetSpec) -> dict[tuple[str, floa
     return {(n, lv): v for (n, lv, k), v in strengths.items() if k == key}
 
 
-def attribute_config(size: str):
-    """The diagnosis settings of a benchmark size (the test size: three candidates, no substep check)."""
+def attribute_config(size: str, bootstrap_refits: int | None = None):
+    """The diagnosis settings of a benchmark size (the test size: three candidates, no substep
+    check, no bias correction); `bootstrap_refits` (None: the default) sets the correction's
+    refits (0: off)."""
     from crosshand.diagnose.attribute import AttributeConfig
+    from crosshand.diagnose.bootstrap import BootstrapConfig
 
     if size == "test":
-        return AttributeConfig(shortlist=2, iterations=2, numerical=False, max_rounds=2,
-                               candidates=["floor_friction", "damping", "gravity_tilt"])
-    # the grid-resolution check compiles a second engine per process and runs 8x the particles at
-    # half the substep: worth it for a user's model, not for every sealed dataset on a CPU
-    return AttributeConfig(numerical_grid=False)
+        cfg = AttributeConfig(shortlist=2, iterations=2, numerical=False, max_rounds=2,
+                              candidates=["floor_friction", "damping", "gravity_tilt"],
+                              bootstrap=BootstrapConfig(refits=0))
+    else:
+        # the grid-resolution check compiles a second engine per process and runs 8x the particles at
+        # half the substep: worth it for a user's model, not for every sealed dataset on a CPU
+        cfg = AttributeConfig(numerical_grid=False)
+    if bootstrap_refits is not None:
+        cfg.bootstrap = BootstrapConfig(refits=bootstrap_refits)
+    cfg.bootstrap.validate()
+    return cfg
 
 
 def _diagnose(model, files: list[Path], cfg=None) -> tuple[Any, Any, float, Any]:
@@ -233,6 +242,8 @@ def score(results: list[dict[str, Any]]) -> dict[str, Any]:
     rec10 = [ok(r) and r["recovery"] <= 0.05 for r in by_level[10.0] if not ok(r) or r["recovery"] is not None]
     covered = [truth_in_interval(r) for r in single if ok(r) and r["recovery"] is not None]
     covered = [c for c in covered if c is not None]
+    # the rows whose reported parameters were bias-corrected (bootstrap), before and after
+    corr = [r for r in single if ok(r) and r["recovery"] is not None and uncorrected_recovery(r) is not None]
     moves = [r for r in single if r["label"]["hidden"][0][0] not in MEASUREMENT_EFFECTS]
     loc = [ok(r) and bool(r["localised"]) for r in moves if not ok(r) or r["localised"] is not None]
     baseline = constant_answer_baseline([r for r in moves if ok(r) and r["localised"] is not None])
@@ -257,6 +268,12 @@ def score(results: list[dict[str, Any]]) -> dict[str, Any]:
         # are honest; session 12 measured 1/9 on the stored rows: a bias common to all episodes,
         # from the sensor noise, that a jackknife over episodes cannot see: docs/diagnose.md)
         "parameter_truth_in_reported_interval": frac(covered),
+        "bias_corrected_rows_truth_in_interval_before_after": (
+            f"{frac([truth_in_interval(r, True) for r in corr])} -> {frac([truth_in_interval(r) for r in corr])}"
+            if corr else "n/a (no bias-corrected row)"),
+        "bias_corrected_rows_recovery_median_before_after": (
+            f"{np.median([uncorrected_recovery(r) for r in corr]):.3f} -> {np.median([r['recovery'] for r in corr]):.3f} "
+            f"(n={len(corr)})" if corr else "n/a (no bias-corrected row)"),
         "localisation_top_region_overlaps": frac(loc),
         "localisation_constant_answer_baseline": baseline,
         "world_model_error_fall": "not measured inside the benchmark (regenerate + init_from fine-tune + threeway, measured once on its floor-friction dataset: docs/diagnose.md)",
@@ -266,17 +283,28 @@ def score(results: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def truth_in_interval(r: dict[str, Any]) -> bool | None:
+def truth_in_interval(r: dict[str, Any], uncorrected: bool = False) -> bool | None:
     """Whether every true parameter of a single hidden effect lies inside the all-episode interval
     the answer reported for it (its row's `all_episodes`: base parameters first, the effect's last);
-    None where the row has no all-episode estimate."""
+    None where the row has no all-episode estimate. uncorrected: the interval before the bootstrap
+    bias correction (None where the row was not corrected)."""
     a = r.get("all_episodes")
     if not a or not r["label"].get("values"):
         return None
+    if uncorrected:
+        bc = a.get("bias_correction")
+        if not bc or "interval_uncorrected" not in bc:
+            return None
+        a = {"interval": bc["interval_uncorrected"]}
     truth = np.ravel(np.asarray(r["label"]["values"][r["label"]["hidden"][0][0]], float))
     k = len(truth)
     lo, hi = np.asarray(a["interval"][0], float)[-k:], np.asarray(a["interval"][1], float)[-k:]
     return bool(np.all((truth >= lo) & (truth <= hi)))
+
+
+def uncorrected_recovery(r: dict[str, Any]) -> float | None:
+    """A bias-corrected row's parameter recovery before the correction (None: not corrected)."""
+    return r.get("recovery_uncorrected")
 
 
 def dataset_level(r: dict[str, Any]) -> float:
@@ -350,6 +378,12 @@ def _score_one(rp, att, label: dict, sigma: float, model) -> dict[str, Any]:
         truth = np.array(label["values"][hidden[0]], float)
         off = np.array(att.accepted[0]["off"], float)
         out["recovery"] = float(np.linalg.norm(fitted - truth) / max(np.linalg.norm(truth - off), 1e-12))
+        bc = (att.all_episodes or {}).get("bias_correction")
+        if bc and "theta_uncorrected" in bc:   # the same figure before the bootstrap bias correction (the first accepted effect's
+            # parameters follow the base's)
+            k0 = len(att.all_episodes.get("base") or {})
+            raw = np.asarray(bc["theta_uncorrected"], float)[k0:k0 + len(truth)]
+            out["recovery_uncorrected"] = float(np.linalg.norm(raw - truth) / max(np.linalg.norm(truth - off), 1e-12))
     if len(hidden) == 1:
         stats = _effect_regions(rp, att, label, sigma)
         out["effect_regions"] = stats
@@ -447,7 +481,8 @@ def localised(top: dict[str, Any] | None, stats: dict[str, dict[str, float]] | N
 
 
 def _run_dataset(model, sp: G.DatasetSpec, strengths: dict, data: Path, labels: Path, rig: G.RigConfig,
-                 size: str, strength_failures: dict | None = None) -> dict[str, Any]:
+                 size: str, strength_failures: dict | None = None, bootstrap_refits: int | None = None
+                 ) -> dict[str, Any]:
     """Generate one sealed dataset (unless its label exists), diagnose it blind, then score it."""
     from crosshand.core.errors import ConfigError
 
@@ -462,7 +497,8 @@ def _run_dataset(model, sp: G.DatasetSpec, strengths: dict, data: Path, labels: 
         G.write_dataset(model, sp, spec_strengths(strengths, sp), data / sp.name, labels, rig, FRAME_DT,
                         G.BenchPrior())
     files = sorted((data / sp.name).glob("*.h5"))
-    att, rp, cost, floor = _diagnose(model, files, attribute_config(size))
+    cfg = attribute_config(size, bootstrap_refits)
+    att, rp, cost, floor = _diagnose(model, files, cfg)
     try:
         label = json.loads(truth_file.read_text())     # read only now, after the answer
         r = _score_one(rp, att, label, floor.sigma, model)
@@ -470,6 +506,7 @@ def _run_dataset(model, sp: G.DatasetSpec, strengths: dict, data: Path, labels: 
         rp.close()
     r["cost_s"] = cost
     r["cost_scene_frames"] = att.cost["scene_frames"]
+    r["bootstrap_refits"] = cfg.bootstrap.refits     # 0: the reported parameters are not bias-corrected
     r["error"] = None
     return r
 
@@ -514,7 +551,8 @@ def source_commit() -> str:
     return head + ("-dirty" if dirty else "")
 
 
-def run_benchmark(size: str, out: Path, model_path: str | None = None) -> Iterator[str]:
+def run_benchmark(size: str, out: Path, model_path: str | None = None, bootstrap_refits: int | None = None
+                  ) -> Iterator[str]:
     from crosshand.core.progress import progress_bar
     from crosshand.diagnose.model import load_model
     from crosshand.core.atomic import write_bytes_atomic
@@ -539,7 +577,7 @@ def run_benchmark(size: str, out: Path, model_path: str | None = None) -> Iterat
                 continue
             try:                                # a failed one is tried again on resume
                 strengths, strength_failures = _strengths(model, spec_list, rig, labels / STRENGTH_CACHE, only=sp)
-                r = _run_dataset(model, sp, strengths, data, labels, rig, size, strength_failures)
+                r = _run_dataset(model, sp, strengths, data, labels, rig, size, strength_failures, bootstrap_refits)
             except Exception as e:  # noqa: BLE001  (any dataset's failure is its row, not the run's end)
                 r = failed_result(sp, labels, e)
             r["commit"] = commit                # a resumed run's rows may come from several commits

@@ -42,8 +42,11 @@ def _attribute(model, files, candidates):
 
     # polish=0: the accepted fit is not iterated further (minutes on two shared cores; measured in
     # docs/diagnose.md on the floor-friction dataset)
+    from crosshand.diagnose.bootstrap import BootstrapConfig
+
+    # no bias correction here (its own test below): the figures measured before it stay comparable
     cfg = AttributeConfig(shortlist=len(candidates), iterations=2, numerical=False, max_rounds=1,
-                          candidates=candidates, polish=0)
+                          candidates=candidates, polish=0, bootstrap=BootstrapConfig(refits=0))
     att, rp, _, _ = _diagnose(model, files, cfg)
     rp.close()
     return att
@@ -149,3 +152,81 @@ def test_a_null_dataset_gets_no_effect_and_is_not_called_unexplained(ti_backend,
 
     st = att.localisation_after["structure"]["acting"]
     assert st["coherent_ms"] < 0.5 * AttributeConfig().unexplained_coherent, st
+
+
+def test_the_bias_corrections_copies_lie_on_the_models_surface(dataset):
+    """diagnose.bootstrap's synthetic copy of measured episodes, made without noise by the true
+    model: every measured point within 4 floors of the prediction is moved along its view ray onto
+    the predicted surface (signed distance 0 to the bisection's rounding, 1e-9 m against the 0.8 mm
+    noise), the others (outliers) stay exactly where they were measured. A copy left at the data,
+    made at other parameters, or moved off the ray's crossing fails."""
+    from crosshand.diagnose import bootstrap as bs
+    from crosshand.diagnose import noise_floor as nf
+    from crosshand.diagnose.measured import read_measurement
+    from crosshand.diagnose.replay import Job, Replay
+    from crosshand.diagnose.residuals import signed_distance
+
+    model, files, out = dataset
+    label = json.loads((out / "labels" / "gravity_tilt_fast.truth.json").read_text())
+    params = label["true_params"]
+    ms = [read_measurement(f) for f in files[:2]]
+    rp = Replay(model, ms)
+    floor = nf.pooled([nf.estimate(m) for m in ms]).sigma
+    try:
+        copy = bs.replica_measurements(rp, params, [0, 1], 0.0, 1, np.random.default_rng(0), floor=floor)[0]
+        preds = rp.run([Job(e, 0, ms[e].n_frames, params) for e in (0, 1)])
+    finally:
+        rp.close()
+    sp, off = model.particle_spacing, model.surface
+    on, n_out = [], 0
+    for e in (0, 1):
+        for t in range(ms[e].n_frames):
+            d = signed_distance(ms[e].points(t), preds[e][t], sp, off)
+            c = signed_distance(copy[e].points(t), preds[e][t], sp, off)
+            out_ = np.abs(d) > 4 * floor
+            np.testing.assert_array_equal(copy[e].points(t)[out_], ms[e].points(t)[out_])
+            on.append(np.abs(c[~out_]) < 1e-9)
+            n_out += int(out_.sum())
+    on = np.concatenate(on)
+    # measured: 99.9% on the surface; the rest are rays that do not cross it within reach, moved to
+    # the nearest ball instead (on the body's surface only outside it)
+    assert on.mean() > 0.98, on.mean()
+    assert n_out < 0.05 * len(on)
+
+
+def test_the_corrected_estimate_is_the_refits_reflection(dataset):
+    """bias_corrected_estimate on three episodes of the tilt dataset (one Gauss-Newton iteration,
+    two copies refitted side by side on the replay's own engine): theta_c = 2 theta_hat - mean of
+    the refits (clipped to the bounds) for every parameter not at a bound, the interval holds it,
+    and the uncorrected estimate is kept in the record."""
+    from crosshand.diagnose import library as lib
+    from crosshand.diagnose import noise_floor as nf
+    from crosshand.diagnose.bootstrap import BootstrapConfig, bias_corrected_estimate
+    from crosshand.diagnose.estimate import over_all_episodes
+    from crosshand.diagnose.evaluate import Evaluator
+    from crosshand.diagnose.fit import Parts
+    from crosshand.diagnose.measured import read_measurement
+    from crosshand.diagnose.replay import Replay
+
+    model, files, out = dataset
+    label = json.loads((out / "labels" / "gravity_tilt_fast.truth.json").read_text())
+    ms = [read_measurement(f) for f in files[:3]]
+    rp = Replay(model, ms)
+    try:
+        ev = Evaluator(rp, nf.pooled([nf.estimate(m) for m in ms]).sigma)
+        base = lib.base_parameters(model)
+        tilt = {c.name: c for c in lib.library(model)}["gravity_tilt"]
+        parts = Parts([base, tilt])
+        truth = np.concatenate([np.log([label["base"][p.name] for p in base.params]), label["values"]["gravity_tilt"]])
+        est = over_all_episodes(ev, parts, truth, [0, 1, 2], 1)
+        cor = bias_corrected_estimate(ev, est, BootstrapConfig(refits=2, iterations=1))
+    finally:
+        rp.close()
+    rec = cor.bias_correction
+    boot = np.array(rec["boot_theta"])
+    assert boot.shape == (2, 4) and rec["theta_uncorrected"] == est.theta.tolist()
+    lo, hi = parts.bounds()
+    free = ~np.array(rec["fixed_at_bound"])
+    np.testing.assert_allclose(cor.theta[free], np.clip(2 * est.theta - boot.mean(axis=0), lo, hi)[free], atol=1e-12)
+    assert np.all(cor.interval[0] <= cor.theta) and np.all(cor.theta <= cor.interval[1])
+    assert np.any(boot != est.theta)            # the copies' refits moved: they were fitted
