@@ -188,9 +188,11 @@ def render(path: str | Path, title: str, before: Any, loc_before: dict[str, Any]
     parts.append(structure_paragraph(loc_before, loc_after))
     if attribution is not None:
         parts.append("<h2>Fitted parameters (accepted effects), with 2-sigma intervals</h2>")
+        # "estimate" says how the values were obtained (all episodes, and bias-corrected or not)
         rows = [{"effect": a["candidate"], "parameters": a["parameters"], "interval": a.get("interval"),
-                 "held-out gain": a.get("held_out_gain"), "base refit": a.get("base")} for a in attribution.accepted]
-        parts.append(_table(rows, ["effect", "parameters", "interval", "held-out gain", "base refit"]) if rows
+                 "estimate": a.get("estimate"), "held-out gain": a.get("held_out_gain"), "base refit": a.get("base")}
+                for a in attribution.accepted]
+        parts.append(_table(rows, ["effect", "parameters", "interval", "estimate", "held-out gain", "base refit"]) if rows
                      else "<p>None accepted.</p>")
         parts.append("<h2>Accept / reject log</h2>")
         parts.append(_table([{**e, "identifiability": identifiability_cell(e)} for e in attribution.log],

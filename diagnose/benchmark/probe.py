@@ -7,10 +7,17 @@ estimated from), then one of the families, each exciting different effects:
     press           both fingers together down into the dough, hold, up         (yield, hardening)
     pinch           fingers either side, squeeze, open, up                       (yield, hand friction)
     push_slide      one finger low beside the dough, pushed across it           (floor friction)
-    lift_release    squeeze, lift 1 cm, open                                     (adhesion, hand friction, gravity)
+    lift_release    squeeze, raise the fingers 1 cm, open                        (hand friction, hand adhesion)
     repeated_press  two presses in one place                                     (hardening)
 and a speed factor (fast and slow strokes: rate-dependent yield, damping). Positions are of the
 capsule centres, world frame, z up; the table is z = 0.
+
+lift_release does not lift the dough (measured in session 12, docs/diagnose.md): at the model's
+hand friction 0.5 the two capsules squeeze the soft dough (E 50 kPa, yield 2 kPa) from 8.2 to
+6.5-6.8 mm centroid height and raise it by at most 0.9 mm, no bottom particle leaves the table by
+1 mm; it lifts only with hand adhesion (~4 kPa). So it excites what acts between the fingers and
+the dough while they rise (hand friction, hand adhesion), not gravity or floor adhesion; the name
+is kept because the benchmark's dataset names and strength caches carry it.
 """
 from __future__ import annotations
 
