@@ -237,3 +237,26 @@ def test_the_coverage_figure_counts_a_truth_outside_its_reported_interval():
     assert truth_in_interval(_null_row("c")) is None
     fig = score([inside, one_out, _null_row("c")])
     assert fig["parameter_truth_in_reported_interval"] == "0.50 (1/2)"
+
+
+def test_the_bias_corrected_rows_are_scored_before_and_after():
+    from crosshand.diagnose.benchmark.run import score, truth_in_interval
+
+    def corrected(name, truth, before, after, rec_before, rec_after):
+        return dict(_null_row(name), label={"name": name, "hidden": [["damping", 10.0]], "outside": None,
+                                            "values": {"damping": [truth]}},
+                    accepted=["damping"], top1="damping", top1_accepted="damping", correct_accepted=True,
+                    recovery=rec_after, recovery_uncorrected=rec_before,
+                    all_episodes={"theta": [10.0, 7.0, 0.0], "interval": [[9.0, 6.0, after[0]], [11.0, 8.0, after[1]]],
+                                  "bias_correction": {"theta_uncorrected": [10.0, 7.0, 0.0],
+                                                      "interval_uncorrected": [[9.0, 6.0, before[0]],
+                                                                               [11.0, 8.0, before[1]]]}})
+
+    a = corrected("a", 15.6, (15.7, 16.1), (15.5, 16.0), 0.02, 0.010)     # missed before, held after
+    b = corrected("b", 14.8, (13.9, 15.5), (13.4, 16.5), 0.006, 0.012)    # held both times
+    assert truth_in_interval(a, uncorrected=True) is False and truth_in_interval(a) is True
+    assert truth_in_interval(_null_row("c"), uncorrected=True) is None
+    fig = score([a, b, _null_row("c")])
+    assert fig["bias_corrected_rows_truth_in_interval_before_after"] == "0.50 (1/2) -> 1.00 (2/2)"
+    assert fig["bias_corrected_rows_recovery_median_before_after"] == "0.013 -> 0.011 (n=2)"
+    assert score([_null_row("c")])["bias_corrected_rows_truth_in_interval_before_after"].startswith("n/a")
