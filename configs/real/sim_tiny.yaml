@@ -17,7 +17,11 @@ planner:
   dynamics: simulator
   cost: chamfer
   execute: 1
-  action_space: {primitives: [PalmPress], horizon: 1, steps: 4, return_steps: 2}   # press, then lift
+  # press, lift, then 4 steps holding the lifted pose: the simulated drives end the 2-step lift of a
+  # 45-degree yaw press 45 mm behind it (0.7 mm after 4 held steps; an unturned 3 cm press: 8.0 -> 0.1 mm),
+  # and the cameras would see the hand still travelling over the dough (configs/plan/tiny.yaml: the same
+  # env, hand and primitive; `python bench/plan.py lag --preset configs/plan/tiny.yaml --hand ability`)
+  action_space: {primitives: [PalmPress], horizon: 1, steps: 4, return_steps: 2, settle_steps: 4}
   search: {samples: 6, iterations: 2, elite_fraction: 0.34}
 sim:
   env: configs/envs/plasticine_tiny.yaml

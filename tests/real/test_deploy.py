@@ -20,9 +20,12 @@ from crosshand.real.perception.rig import load_rig
 
 PRESET = REPO_ROOT / "configs" / "real" / "sim_tiny.yaml"
 # the smallest budget that still plans: 3 candidate presses, one CEM round, press 3 steps and lift 1
-# the quarter-VGA ring keeps rendering and perception cheap (returns ~3 mm apart at 0.55 m)
+# (no settle steps: these tests count commands and frames of that motion; the preset's settling is
+# tests/plan/test_plan_presets_settle.py's); the quarter-VGA ring keeps rendering and perception cheap
+# (returns ~3 mm apart at 0.55 m)
 SMALL = ["steps=1", "planner.search.samples=3", "planner.search.iterations=1",
-         "planner.action_space.steps=3", "planner.action_space.return_steps=1", "renders=true",
+         "planner.action_space.steps=3", "planner.action_space.return_steps=1",
+         "planner.action_space.settle_steps=0", "renders=true",
          "rig=configs/real/sim_ring4_qvga.yaml", "perception.cluster_radius=0.008"]
 
 
