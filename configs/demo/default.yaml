@@ -66,6 +66,9 @@ diagnose:
   shortlist: 2                         # candidates fitted after screening (3 x 2 rounds: 27 batched solves;
   max_rounds: 1                        # 2 x 1 round: 11, and the same answer on this data)
   numerical: false
+  bootstrap_refits: 0                  # off: 4 refits cost ~190 s here (the whole demo 10.1 min on a cold
+                                       # 2-core machine instead of ~7), and the effect's parameter here ends
+                                       # at its range's bound, which the correction leaves as it is
 min_free_disk_mb: 500
 # steps whose Taichi kernels build without the advanced optimisation passes: ~0.3x the build time,
 # ~1.45x the run time; data and planning are compile-bound, the diagnosis is run-bound

@@ -97,6 +97,8 @@ class DiagnoseStepConfig:
     shortlist: int = 3
     max_rounds: int = 2
     numerical: bool = False                     # the substep pseudo-effect check (one more model per round)
+    bootstrap_refits: int = 4                   # parametric-bootstrap refits correcting the reported parameters'
+                                                # bias under the sensor noise (diagnose.bootstrap; 0: off)
 
 
 @dataclass
@@ -156,6 +158,9 @@ class DemoConfig:
         if unknown:
             raise ConfigError(f"fast_compile: {unknown} are not steps that build Taichi kernels; choose from "
                               f"{', '.join(taichi_steps)}")
+        if self.diagnose.bootstrap_refits < 0 or self.diagnose.bootstrap_refits == 1:
+            raise ConfigError(f"diagnose.bootstrap_refits must be 0 (off) or >= 2 (a spread), got "
+                              f"{self.diagnose.bootstrap_refits}")
         if self.min_free_disk_mb < 0:
             raise ConfigError(f"min_free_disk_mb must be >= 0, got {self.min_free_disk_mb}")
 

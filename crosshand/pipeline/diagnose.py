@@ -139,6 +139,7 @@ def run(ctx: Context) -> StepResult:
     from crosshand.core.progress import progress_bar
     from crosshand.diagnose import noise_floor as nf
     from crosshand.diagnose.attribute import AttributeConfig, attribute
+    from crosshand.diagnose.bootstrap import BootstrapConfig
     from crosshand.diagnose.compare import compare
     from crosshand.diagnose.library import apply_to_model
     from crosshand.diagnose.localise import localise
@@ -173,7 +174,8 @@ def run(ctx: Context) -> StepResult:
         write_json(folder / "localise.json", loc)
         tick(2)
         att = attribute(replay, floor, AttributeConfig(fitter=d.fitter, shortlist=d.shortlist,
-                                                       max_rounds=d.max_rounds, numerical=d.numerical))
+                                                       max_rounds=d.max_rounds, numerical=d.numerical,
+                                                       bootstrap=BootstrapConfig(refits=d.bootstrap_refits)))
         write_json(folder / "attribution.json", att.to_json())
         tick(3)
         base = compare(replay, params=dict(att.base_fit["parameters"]), window=d.window, floor=floor)

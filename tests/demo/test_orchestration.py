@@ -190,3 +190,16 @@ def test_index_renders_in_headless_chromium_with_its_pictures(tmp_path):
     assert red.sum() > 0.8 * 400 * 120, red.sum()
     dark = (img.max(axis=2) < 100).mean()   # text of the table is drawn too
     assert dark > 0.002, dark
+
+
+def test_preset_bootstrap_refits_decode_and_a_single_refit_is_refused():
+    # the demo turns the parametric-bootstrap correction off for its time budget; a refit count
+    # of 1 has no spread to read an interval from and must be refused before any step runs
+    from crosshand.core.paths import REPO_ROOT
+    from crosshand.pipeline.config import load_demo_config
+
+    preset = str(REPO_ROOT / "configs" / "demo" / "default.yaml")
+    assert load_demo_config(preset, []).diagnose.bootstrap_refits == 0
+    assert load_demo_config(preset, ["diagnose.bootstrap_refits=3"]).diagnose.bootstrap_refits == 3
+    with pytest.raises(ConfigError, match="bootstrap_refits"):
+        load_demo_config(preset, ["diagnose.bootstrap_refits=1"])
