@@ -134,21 +134,19 @@ def onto_surface(points: np.ndarray, rays: np.ndarray | None, surface, reach: fl
         out[ok] = pts[ok] - best_s[ok, None] * rays[ok]
         done = ok
     if (~done).any():
-        p = pts[~done]
-        _, i = surface.nearest(p)
-        c = surface.particles[i]
-        v = p - c
-        n = np.linalg.norm(v, axis=1, keepdims=True)
-        v = np.where(n > 0, v / np.where(n > 0, n, 1.0), np.array([0.0, 0.0, 1.0]))
+        c, v = _nearest_ball_normals(pts[~done], surface)
         out[~done] = c + surface.r * v
     return out
 
 
-def _normals(points: np.ndarray, surface) -> np.ndarray:
+def _nearest_ball_normals(points: np.ndarray, surface) -> tuple[np.ndarray, np.ndarray]:
+    """Each point's nearest particle [M, 3] and the unit vector from it to the point [M, 3] (+z for a
+    point at the centre): the outward normal of that particle's ball."""
     _, i = surface.nearest(points)
-    v = points - surface.particles[i]
+    c = surface.particles[i]
+    v = points - c
     n = np.linalg.norm(v, axis=1, keepdims=True)
-    return np.where(n > 0, v / np.where(n > 0, n, 1.0), np.array([0.0, 0.0, 1.0]))
+    return c, np.where(n > 0, v / np.where(n > 0, n, 1.0), np.array([0.0, 0.0, 1.0]))
 
 
 def replica_measurements(replay, params: dict[str, Any], episodes: Sequence[int], sigma: float, copies: int,
@@ -177,7 +175,7 @@ def replica_measurements(replay, params: dict[str, Any], episodes: Sequence[int]
             surf = Surface(pred[t], sp, off)
             rays = view_rays(m, t) if len(m.camera_eyes) else None
             q = onto_surface(pts, rays, surf, reach=max(keep_beyond * floor, sp))
-            u = rays if rays is not None else _normals(q, surf)
+            u = rays if rays is not None else _nearest_ball_normals(q, surf)[1]
             keep = np.abs(surf.distance(pts)) > keep_beyond * floor     # outliers stay as measured
             clean.append(np.where(keep[:, None], pts, q))
             rays_all.append(u)
