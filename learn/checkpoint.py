@@ -188,8 +188,11 @@ def resolve_device(name: str | torch.device) -> torch.device:
     return torch.device(name)
 
 
-def load_world_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> ParticleWorldModel:
-    """The world model stored in a checkpoint, in eval mode on `device`. Needs no config file."""
+def load_world_model(path: str | os.PathLike, device: str | torch.device = "cpu",
+                     payload: dict | None = None) -> ParticleWorldModel:
+    """The world model stored in a checkpoint, in eval mode on `device`. Needs no config file.
+    `payload`: the checkpoint already read (read_checkpoint(path)) by a caller that needs its other
+    records too, so the file is not read twice."""
     dev = resolve_device(device)
-    payload = read_checkpoint(path)
+    payload = read_checkpoint(path) if payload is None else payload
     return model_from_payload(payload, str(path)).to(dev).eval()

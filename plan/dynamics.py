@@ -88,12 +88,11 @@ class WorldModelDynamics:
         """The checkpoint's model with the hand particles it was trained on: `hand_points` None takes
         the checkpoint's record (0 for a checkpoint older than the record); a value is checked
         against the record (checkpoint_hand_points)."""
-        from crosshand.learn.checkpoint import model_from_payload, read_checkpoint, resolve_device
+        from crosshand.learn.checkpoint import load_world_model, read_checkpoint
 
         payload = read_checkpoint(path)
         n = checkpoint_hand_points(payload, hand_points, str(path))
-        model = model_from_payload(payload, str(path)).to(resolve_device(device)).eval()
-        return WorldModelDynamics(model, device, chunk, prune_margin, n)
+        return WorldModelDynamics(load_world_model(path, device, payload), device, chunk, prune_margin, n)
 
     def reduced_hand(self, hand: torch.Tensor) -> torch.Tensor:
         """Hand particles [S, N + 1, Ne, 3] -> [S, N + 1, hand_points, 3] (class doc). Every sample
