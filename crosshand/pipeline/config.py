@@ -158,9 +158,12 @@ class DemoConfig:
         if unknown:
             raise ConfigError(f"fast_compile: {unknown} are not steps that build Taichi kernels; choose from "
                               f"{', '.join(taichi_steps)}")
-        if self.diagnose.bootstrap_refits < 0 or self.diagnose.bootstrap_refits == 1:
-            raise ConfigError(f"diagnose.bootstrap_refits must be 0 (off) or >= 2 (a spread), got "
-                              f"{self.diagnose.bootstrap_refits}")
+        from crosshand.diagnose.bootstrap import BootstrapConfig
+
+        try:  # the correction's own rule, refused here before any step runs
+            BootstrapConfig(refits=self.diagnose.bootstrap_refits).validate()
+        except ConfigError as e:
+            raise ConfigError(f"diagnose.bootstrap_refits: {e}") from None
         if self.min_free_disk_mb < 0:
             raise ConfigError(f"min_free_disk_mb must be >= 0, got {self.min_free_disk_mb}")
 
