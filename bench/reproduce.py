@@ -232,16 +232,13 @@ def sweep_command(fig: str, scale: dict, work: Path, extra: list[str], ray_addre
         train = train + ["device=auto"]
     horizons = scale.get(f"eval_horizons_{recipe}", scale["eval_horizons"])
     common = [f"out_dir={work / fig}", f"seeds={_flow(scale['seeds'])}", f"eval_horizons={_flow(horizons)}",
-              f"base_overrides={_flow(train)}", *scale.get("sweep", [])]
-    if fig != "procedural":
-        common += scale.get(f"{fig}_sweep", [])
+              f"base_overrides={_flow(train)}", *scale.get("sweep", []), *scale.get(f"{recipe}_sweep", [])]
     if scale.get("gpus"):
         common.append(f"resources.gpus={scale['gpus']}")
     if fig == "procedural":  # Fig. 2's recipe at this scale, the sampled subsets of the curve
         p = scale["procedural"]
         cmd = crosshand("sweep", "--config", "configs/sweeps/embodiment_scaling.yaml", *common,
-                        *scale.get("fig2_sweep", []), f"hands={_flow(scale['hands'])}",
-                        f"targets={_flow(p['targets'])}", f"train_pool={_flow(procedural_pool(scale))}",
+                        f"hands={_flow(scale['hands'])}", f"targets={_flow(p['targets'])}", f"train_pool={_flow(procedural_pool(scale))}",
                         f"subset_sizes={_flow(p['subset_sizes'])}", f"subsets_per_size={p['subsets_per_size']}",
                         "subset_seed=0", f"tasks={_flow(p['tasks'])}",
                         f"data_path={data / 'sim_procedural' / '{hand}' / '{task}'}")
