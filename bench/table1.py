@@ -137,18 +137,49 @@ def noise_floor(preset: str, overrides: list[str], letters: list[str]) -> dict[s
 
 
 def paired_difference(trials: dict[tuple[str, str], dict[tuple[str, int], dict]], first: str, second: str,
-                      hand: str, key: str = "cd") -> Optional[dict]:
-    """`first` minus `second` on one hand, trial by trial: the final `key` of the two methods' runs of
-    the same letter and trial seed (the same dough and planner seed), mean +- 95 % half-width over the
-    pairs, and how many pairs the first is lower in. None when no (letter, trial) ran with both."""
-    a, b = trials.get((first, hand), {}), trials.get((second, hand), {})
+                      hand: str | tuple[str, ...], key: str = "cd") -> Optional[dict]:
+    """`first` minus `second` trial by trial: the final `key` of the two methods' runs of the same hand,
+    letter and trial seed (the same dough and planner seed), mean +- 95 % half-width over the pairs, and
+    how many pairs the first is lower in. `hand` is one hand, or a tuple of hands pooled (its label joins
+    them with '+'). Only the runs both methods have are paired (the oracle row's trial 0 against a
+    model's 5 trials: 4 pairs a hand). None when no (hand, letter, trial) ran with both."""
+    hands = (hand,) if isinstance(hand, str) else tuple(hand)
+    a = {(h, *k): m for h in hands for k, m in trials.get((first, h), {}).items()}
+    b = {(h, *k): m for h in hands for k, m in trials.get((second, h), {}).items()}
     both = sorted(set(a) & set(b))
     if not both:
         return None
     d = [a[k]["final"][key] - b[k]["final"][key] for k in both]
     mean, half = ci95(d)
-    return {"hand": hand, "first": first, "second": second, "key": key, "n": len(d), "mean": mean, "half": half,
-            "first_lower": int(sum(x < 0 for x in d))}
+    return {"hand": "+".join(hands), "first": first, "second": second, "key": key, "n": len(d), "mean": mean,
+            "half": half, "first_lower": int(sum(x < 0 for x in d))}
+
+
+def all_pairs(trials: dict[tuple[str, str], dict[tuple[str, int], dict]], hands: list[str]) -> list[dict]:
+    """The paired differences the table is read by: co-train minus human only per hand and both hands
+    pooled, then each model minus the oracle per hand (on the oracle's trials), for CD and EMD; the
+    pairs whose methods did not both run are left out."""
+    pooled = [tuple(hands)] if len(hands) > 1 else []
+    wanted = [("co-train", "human only", h) for h in [*hands, *pooled]]
+    wanted += [(model, "simulator oracle", h) for model in ("co-train", "human only") for h in hands]
+    return [p for first, second, h in wanted for key in ("cd", "emd")
+            if (p := paired_difference(trials, first, second, h, key)) is not None]
+
+
+def run_order(methods: list[tuple[str, str]], letters: list[str], trials: int, oracle_trials: Optional[int],
+              order: str = "method") -> list[tuple[str, str, str, int]]:
+    """(method, source, letter, trial) of one hand's runs in the order they run. "method": each method's
+    letters x trials in turn (as before); "trial": trial 0 of every letter and method, then trial 1, ...,
+    so a run stopped part way leaves every method with the same (letter, trial) runs, the pairs the
+    paired differences are made of. The oracle runs `oracle_trials` per letter (None: `trials`)."""
+    if order not in ("method", "trial"):
+        raise ValueError(f"run order {order!r}: expected 'method' or 'trial'")
+    runs = [(method, source, letter, trial)
+            for method, source in methods for letter in letters
+            for trial in range(oracle_trials if source == "simulator" and oracle_trials is not None else trials)]
+    if order == "trial":  # stable: within a trial, letters in their order, methods in theirs
+        runs.sort(key=lambda r: (r[3], letters.index(r[2])))
+    return runs
 
 
 def run_trials(a: argparse.Namespace, methods: list[tuple[str, str]]) -> tuple[list[dict], dict]:
@@ -163,38 +194,34 @@ def run_trials(a: argparse.Namespace, methods: list[tuple[str, str]]) -> tuple[l
         env: Optional[Any] = None
         dyn: dict[str, Any] = {}
         try:
-            for method, source in methods:
-                oracle = source == "simulator"
-                extra = a.oracle_overrides if oracle else []
-                trials = a.oracle_trials if oracle and a.oracle_trials is not None else a.trials
-                for letter in a.letters:
-                    for trial in range(trials):
-                        tag = f"{method.replace(' ', '_')}/{hand}/{letter}/{trial}"
-                        done = out / tag / "metrics.json"
-                        if done.is_file():
-                            m = json.loads(done.read_text())
-                        elif a.collect_only:
-                            continue
-                        else:
-                            cfg = trial_config(a.preset, [*a.overrides, *extra, f"hand={hand}", f"target.letter={letter}",
-                                                          f"dynamics={source}", f"seed={trial}",
-                                                          f"planner.seed={trial}"], out / tag)
-                            env = env if env is not None else build_env(cfg)
-                            if method not in dyn:
-                                dyn[method] = (SimulatorDynamics(build_env(cfg, cfg.sim_batch)) if source == "simulator"
-                                               else WorldModelDynamics.from_checkpoint(source, cfg.device,
-                                                                                       chunk=cfg.planner.samples,
-                                                                                       hand_points=cfg.hand_points))
-                            t0 = time.perf_counter()
-                            m = run(cfg, progress=False, dynamics=dyn[method], env=env)
-                            m["seconds"] = time.perf_counter() - t0
-                        results.setdefault((method, hand), {})[(letter, trial)] = m
-                        lags = [s["hand_lag"]["wrist_m"] for s in m["steps"] if s.get("hand_lag")]
-                        print(f"{tag}: CD {m['initial']['cd'] * 1e3:.2f} -> {m['final']['cd'] * 1e3:.2f}, EMD "
-                              f"{m['initial']['emd'] * 1e3:.2f} -> {m['final']['emd'] * 1e3:.2f} (x1e-3 m)"
-                              # a hand far behind its targets when observed: the scene was not at rest
-                              + (f", wrist lag up to {max(lags) * 1e3:.1f} mm" if lags else "")
-                              + (f", {m['seconds']:.0f} s" if "seconds" in m else ""), flush=True)
+            for method, source, letter, trial in run_order(methods, a.letters, a.trials, a.oracle_trials, a.order):
+                extra = a.oracle_overrides if source == "simulator" else []
+                tag = f"{method.replace(' ', '_')}/{hand}/{letter}/{trial}"
+                done = out / tag / "metrics.json"
+                if done.is_file():
+                    m = json.loads(done.read_text())
+                elif a.collect_only:
+                    continue
+                else:
+                    cfg = trial_config(a.preset, [*a.overrides, *extra, f"hand={hand}", f"target.letter={letter}",
+                                                  f"dynamics={source}", f"seed={trial}",
+                                                  f"planner.seed={trial}"], out / tag)
+                    env = env if env is not None else build_env(cfg)
+                    if method not in dyn:
+                        dyn[method] = (SimulatorDynamics(build_env(cfg, cfg.sim_batch)) if source == "simulator"
+                                       else WorldModelDynamics.from_checkpoint(source, cfg.device,
+                                                                               chunk=cfg.planner.samples,
+                                                                               hand_points=cfg.hand_points))
+                    t0 = time.perf_counter()
+                    m = run(cfg, progress=False, dynamics=dyn[method], env=env)
+                    m["seconds"] = time.perf_counter() - t0
+                results.setdefault((method, hand), {})[(letter, trial)] = m
+                lags = [s["hand_lag"]["wrist_m"] for s in m["steps"] if s.get("hand_lag")]
+                print(f"{tag}: CD {m['initial']['cd'] * 1e3:.2f} -> {m['final']['cd'] * 1e3:.2f}, EMD "
+                      f"{m['initial']['emd'] * 1e3:.2f} -> {m['final']['emd'] * 1e3:.2f} (x1e-3 m)"
+                      # a hand far behind its targets when observed: the scene was not at rest
+                      + (f", wrist lag up to {max(lags) * 1e3:.1f} mm" if lags else "")
+                      + (f", {m['seconds']:.0f} s" if "seconds" in m else ""), flush=True)
         finally:
             for d in dyn.values():
                 if isinstance(d, SimulatorDynamics):
@@ -213,7 +240,10 @@ def summary_row(method: str, hand: str, ms: list[dict]) -> dict:
     def stat(get) -> tuple[float, float]:
         return ci95([get(m) for m in ms])
 
-    return {"hand": hand, "method": method, "n": len(ms),
+    # the wrist's lag behind its targets when each run ended (metrics.json's hand_lag of the last step;
+    # None for runs recorded before it): with settle steps the final dough is scored with the hand at rest
+    lags = [m["steps"][-1]["hand_lag"]["wrist_m"] for m in ms if m["steps"] and m["steps"][-1].get("hand_lag")]
+    return {"hand": hand, "method": method, "n": len(ms), "wrist_lag_end_max": max(lags) if lags else None,
             "cd": stat(lambda m: m["final"]["cd"]), "emd": stat(lambda m: m["final"]["emd"]),
             "initial_cd": stat(lambda m: m["initial"]["cd"]), "initial_emd": stat(lambda m: m["initial"]["emd"]),
             "cd_change": stat(lambda m: m["final"]["cd"] - m["initial"]["cd"]),
@@ -224,12 +254,13 @@ def summary_row(method: str, hand: str, ms: list[dict]) -> dict:
 
 def table_markdown(rows: list[dict]) -> str:
     lines = ["| hand | method | n | CD x1e-3 | EMD x1e-3 | initial CD | initial EMD | CD - initial | EMD - initial "
-             "| held |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "| held | wrist lag at the end (max) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     f = lambda mh: f"{mh[0] * 1e3:.2f} +- {mh[1] * 1e3:.2f}"  # noqa: E731
     for r in rows:
+        lag = r.get("wrist_lag_end_max")
         lines.append(f"| {r['hand']} | {r['method']} | {r['n']} | {f(r['cd'])} | {f(r['emd'])} | "
                      f"{f(r['initial_cd'])} | {f(r['initial_emd'])} | {f(r['cd_change'])} | {f(r['emd_change'])} | "
-                     f"{r['held']} of {r['replans']} |")
+                     f"{r['held']} of {r['replans']} | {'n/a' if lag is None else f'{lag * 1e3:.1f} mm'} |")
     return "\n".join(lines)
 
 
@@ -252,6 +283,9 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--collect-only", action="store_true",
                     help="tabulate the trials already under --out, run none (n says how many each row has)")
     ap.add_argument("--oracle-trials", type=int, help="trials per letter of the oracle row (default: --trials)")
+    ap.add_argument("--order", choices=["method", "trial"], default="method",
+                    help="method: each method's runs in turn; trial: trial 0 of every letter and method first, "
+                         "then trial 1, ... (a run stopped part way leaves the methods' pairs complete)")
     ap.add_argument("--oracle-overrides", nargs="*", default=[],
                     help="dotted overrides for the oracle's trials only (its search budget: one candidate is a simulation)")
     t = ap.add_argument_group("training the two checkpoints (--train)")
@@ -303,8 +337,7 @@ def main(argv: list[str]) -> int:
             f"{floor['same_letter_resampled'] * 1e3:.2f}e-3 m, between different letters "
             f"{floor['other_letters'] * 1e3:.2f}e-3 m, letter against the unpressed slab "
             f"{floor['flat_slab'] * 1e3:.2f}e-3 m")
-    pairs = [p for hand in a.hands for key in ("cd", "emd")
-             if (p := paired_difference(trials, "co-train", "human only", hand, key)) is not None]
+    pairs = all_pairs(trials, a.hands)
     paired = "\n".join(paired_markdown(p) for p in pairs)
     print(table)
     print(note)

@@ -28,6 +28,31 @@ def test_paired_difference_matches_letter_and_trial():
     assert t1.paired_difference(trials, "co-train", "human only", "ability") is None
 
 
+def test_pooled_pairs_keep_hands_apart_and_oracle_pairs_use_its_trials():
+    t1 = load_bench_script("table1")
+    trials = {("co-train", "xhand"): {("X", 0): _m(5.0, 1.0), ("X", 1): _m(7.0, 1.0)},
+              ("human only", "xhand"): {("X", 0): _m(6.0, 3.0), ("X", 1): _m(9.0, 2.0)},
+              # the same (letter, trial) keys on the other hand: pooling must not pair across hands
+              ("co-train", "ability"): {("X", 0): _m(8.0, 1.0)},
+              ("human only", "ability"): {("X", 0): _m(2.0, 1.0)},
+              ("simulator oracle", "xhand"): {("X", 0): _m(4.0, 0.5)}}
+    pooled = t1.paired_difference(trials, "co-train", "human only", ("ability", "xhand"))
+    # pairs ability X0 (+6), xhand X0 (-1), xhand X1 (-2): mean 1, sample variance (25 + 4 + 9) / 2 = 19
+    assert pooled["hand"] == "ability+xhand" and pooled["n"] == 3 and pooled["first_lower"] == 2
+    assert pooled["mean"] == pytest.approx(1.0, abs=1e-12)
+    assert pooled["half"] == pytest.approx(4.302652729911275 * math.sqrt(19 / 3), rel=1e-9)
+    pairs = {(p["first"], p["second"], p["hand"], p["key"]): p for p in t1.all_pairs(trials, ["ability", "xhand"])}
+    # EMD pairs: 1 - 1, 1 - 3, 1 - 2
+    assert pairs[("co-train", "human only", "ability+xhand", "emd")]["mean"] == pytest.approx(-1.0, abs=1e-12)
+    # the oracle ran trial 0 only: one pair on xhand (5 - 4), none on ability (no oracle run there)
+    ox = pairs[("co-train", "simulator oracle", "xhand", "cd")]
+    assert ox["n"] == 1 and ox["mean"] == pytest.approx(1.0, abs=1e-12) and math.isnan(ox["half"])
+    assert pairs[("human only", "simulator oracle", "xhand", "emd")]["mean"] == pytest.approx(2.5, abs=1e-12)
+    assert ("co-train", "simulator oracle", "ability", "cd") not in pairs
+    # one hand: no pooled row
+    assert not [p for p in t1.all_pairs(trials, ["xhand"]) if "+" in p["hand"]]
+
+
 def test_noise_floor_orders_same_below_flat_for_carvable_strokes():
     # session 6: 300 points, strokes 12 mm wide and 1.5 cm deep in the 4 cm slab: a second sampling
     # of the letter (here of the env's 100 observed points) is ~1e-3 m closer to it than the
@@ -55,3 +80,34 @@ def test_summary_row_takes_the_change_run_by_run():
     assert r["emd_change"][0] == pytest.approx(-1.0, abs=1e-12)
     assert r["cd"][0] == pytest.approx(7.0, abs=1e-12) and r["cd"][1] > 1.0  # t(0.975, 1) * 0.5 = 6.35
     assert r["initial_cd"][0] == pytest.approx(7.5, abs=1e-12)
+    assert r["wrist_lag_end_max"] is None  # runs recorded before hand_lag: no lag column value
+
+
+def test_summary_row_reports_the_largest_wrist_lag_at_the_runs_end():
+    t1 = load_bench_script("table1")
+
+    def run(lags: list[float]) -> dict:
+        steps = [{"step": k, "held": False, "hand_lag": {"wrist_m": x, "joint_rad": 0.0}} for k, x in enumerate(lags)]
+        return {"initial": {"cd": 1.0, "emd": 1.0}, "final": {"cd": 1.0, "emd": 1.0}, "steps": steps}
+
+    # the last step's lag of each run (0.0008 and 0.0003), not the largest of any step (0.05)
+    r = t1.summary_row("co-train", "xhand", [run([0.0, 0.05, 0.0008]), run([0.0, 0.0003])])
+    assert r["wrist_lag_end_max"] == 0.0008
+    assert "0.8 mm |" in t1.table_markdown([r]).splitlines()[-1]
+
+
+def test_run_order_trial_major_keeps_pairs_together_and_runs_each_once():
+    t1 = load_bench_script("table1")
+    methods = [("co-train", "a.pt"), ("human only", "b.pt"), ("simulator oracle", "simulator")]
+    by_method = t1.run_order(methods, ["X", "R"], 2, 1, "method")
+    by_trial = t1.run_order(methods, ["X", "R"], 2, 1, "trial")
+    # the same runs either way: 2 letters x 2 trials per model, 2 x 1 for the oracle
+    assert sorted(by_method) == sorted(by_trial) and len(by_trial) == 2 * 2 * 2 + 2
+    assert [(m, lt, k) for m, _, lt, k in by_method[:3]] == [("co-train", "X", 0), ("co-train", "X", 1),
+                                                              ("co-train", "R", 0)]
+    assert [(m, lt, k) for m, _, lt, k in by_trial] == [
+        ("co-train", "X", 0), ("human only", "X", 0), ("simulator oracle", "X", 0),
+        ("co-train", "R", 0), ("human only", "R", 0), ("simulator oracle", "R", 0),
+        ("co-train", "X", 1), ("human only", "X", 1), ("co-train", "R", 1), ("human only", "R", 1)]
+    with pytest.raises(ValueError, match="run order"):
+        t1.run_order(methods, ["X"], 1, None, "letter")
