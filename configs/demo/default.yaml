@@ -3,8 +3,8 @@
 #   crosshand demo --out runs/demo_big sim.episodes=40 measured.episodes=40 train.epochs=40 \
 #       train.steps_per_epoch=50 train.hidden=128 plan.samples=128 plan.iterations=5 plan.replans=4
 out: runs/demo
-env: configs/demo/plasticine.yaml      # the story's plasticine scene (1 cm grid, frictionless table): the
-                                       # robots' simulator, the measured domain's and the planner's
+env: configs/demo/plasticine.yaml      # the story's plasticine scene (1 cm grid, frictionless table): the robots'
+                                       # simulator, the measured domain's and the planner's (whose table grips: plan.table_friction)
 sim:                                   # crosshand generate on configs/data/tiny.yaml (coarse envs)
   preset: configs/data/tiny.yaml
   hands: [ability, leap]               # the robot hands the models learn from
@@ -54,6 +54,9 @@ plan:                                  # crosshand plan on configs/plan/tiny.yam
   oracle: false                        # true: also plan with the simulator itself as dynamics (the reference
                                        # row; ~4 CPU minutes more: 24 x 3 x 3 held all 3 replans on this scene)
   hold_if_worse: true                  # a replan whose best plan is predicted not to help executes nothing
+  table_friction: 1.0                  # the robot presses on the measured world's table, which grips (the
+                                       # centre of measured.hidden's floor.friction draw); on the frictionless
+                                       # table of the robots' data a press sets the dough gliding for good
   # the letter as the 1 cm grid can carve it: strokes 30% of the 4 cm slab wide (1.2 cm), pressed
   # 1.5 cm deep; 100 target points like the scene's 100 observed particles; the slab 2.7 cm high,
   # so its top layer sits where the settled dough's top particles do (26 mm; at 3 cm every press

@@ -2,7 +2,8 @@
 # 0.2 ms substep, von Mises plasticine at the env's defaults, gravity straight down) on a
 # frictionless table. The robots' simulator, the measured domain and the planner all use it; the
 # measured domain adds its hidden effect on top (configs/demo/default.yaml, measured.hidden), so
-# the diagnosis model (configs/demo/diagnose_model.yaml) is this scene and lacks only that.
+# the diagnosis model (configs/demo/diagnose_model.yaml) is this scene and lacks only that. The
+# planner's robot acts in the measured world: it gets that world's table grip (plan.table_friction).
 type: plasticine
 hand: ability
 dt: 0.02

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, field
+from typing import Optional
 
 from crosshand.core.errors import ConfigError
 from crosshand.sim.generate.config import PriorSpec
@@ -85,6 +86,11 @@ class PlanStepConfig:
     # execute the best plan even when the model predicts no gain (the preset holds instead): on the
     # 1 cm demo grid a press rarely lowers the Chamfer to a letter, and a run that holds shows nothing
     hold_if_worse: bool = False
+    # Coulomb coefficient of the table the robot presses on (None: the env's own). The robot acts in
+    # the world the measured data comes from, whose table grips (the measured domain's hidden effect),
+    # not in the frictionless one its simulated data was made in: on that one a press sets the dough
+    # gliding for good, and the final Chamfer measures when the dough was looked at
+    table_friction: Optional[float] = None
     overrides: list[str] = field(default_factory=list)
 
 
@@ -105,7 +111,8 @@ class DiagnoseStepConfig:
 class DemoConfig:
     out: str = "runs/demo"
     # the plasticine scene of the whole story: the robots' simulator, the measured domain (which adds
-    # only its hidden effect) and the planner's simulator; the diagnosis model is this scene
+    # only its hidden effect) and the planner's simulator (with plan.table_friction's table); the diagnosis
+    # model is this scene
     env: str = "configs/demo/plasticine.yaml"
     sim: SimDataConfig = field(default_factory=SimDataConfig)
     measured: MeasuredConfig = field(default_factory=MeasuredConfig)
@@ -136,6 +143,9 @@ class DemoConfig:
                         ("plan.samples", self.plan.samples), ("plan.replans", self.plan.replans)):
             if n < 1:
                 raise ConfigError(f"{name} must be >= 1, got {n}")
+        if self.plan.table_friction is not None and not self.plan.table_friction >= 0:
+            raise ConfigError(f"plan.table_friction must be >= 0 (a Coulomb coefficient) or null, got "
+                              f"{self.plan.table_friction}")
         if self.measured.episodes < 4:
             raise ConfigError(f"measured.episodes must be >= 4 (calibration and held-out episodes for the "
                               f"diagnosis, validation episodes for training), got {self.measured.episodes}")

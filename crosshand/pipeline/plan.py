@@ -29,6 +29,8 @@ def plan_config(cfg: Any, dynamics: str, out: Path):
     env = Path(plan_cfg.env)
     if not env.exists():
         plan_cfg.env = str(REPO_ROOT / env)
+    if p.table_friction is not None:   # after the preset's own env overrides: the demo's world wins
+        plan_cfg.env_overrides = [*plan_cfg.env_overrides, f"floor_friction={p.table_friction}"]
     return plan_cfg
 
 

@@ -12,6 +12,7 @@ long each step took and under what load it was measured.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -20,7 +21,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+import yaml
+
 from crosshand.core.atomic import write_bytes_atomic
+from crosshand.core.paths import REPO_ROOT
 
 RECORD = "step.json"
 STARTED = "step_started.json"   # the knobs a step started with: a cut-off step made with others starts afresh
@@ -71,11 +75,41 @@ def fingerprint(cfg: Any, sections: tuple[str, ...]) -> dict[str, Any]:
     return {k: d.get(k) for k in sections}
 
 
+def preset_digests(value: Any) -> dict[str, str]:
+    """sha256 of every YAML file a config value names (a step's preset, env, diagnosis model), and of
+    the YAML files those name, transitively: editing a preset changes what the step makes although
+    the demo config's text stays the same. Paths as written (relative to the working directory, else
+    to the repository); names of files that do not exist are left to the step to refuse."""
+    found: dict[str, str] = {}
+    todo = [value]
+    while todo:
+        v = todo.pop()
+        if isinstance(v, dict):
+            todo.extend(v.values())
+        elif isinstance(v, (list, tuple)):
+            todo.extend(v)
+        elif isinstance(v, str) and v.endswith((".yaml", ".yml")) and v not in found:
+            path = next((p for p in (Path(v), REPO_ROOT / v) if p.is_file()), None)
+            if path is None:
+                continue
+            data = path.read_bytes()
+            found[v] = hashlib.sha256(data).hexdigest()
+            try:
+                todo.append(yaml.safe_load(data))
+            except yaml.YAMLError:
+                pass   # a malformed preset is the step's to refuse, with its own message
+    return dict(sorted(found.items()))
+
+
 def step_knobs(step: Step, cfg: Any) -> dict[str, Any]:
-    """Everything a step's outputs depend on: its config sections and, for a step that builds Taichi
-    kernels, whether they build fast (DemoConfig.fast_compile: the unoptimised kernels round
-    differently, so the outputs differ at float level)."""
+    """Everything a step's outputs depend on: its config sections, the contents of the presets they
+    name (preset_digests) and, for a step that builds Taichi kernels, whether they build fast
+    (DemoConfig.fast_compile: the unoptimised kernels round differently, so the outputs differ at
+    float level)."""
     knobs = fingerprint(cfg, step.sections)
+    digests = preset_digests(knobs)
+    if digests:
+        knobs["preset files"] = digests
     if step.taichi:
         knobs["fast_compile"] = step.key in getattr(cfg, "fast_compile", ())
     return knobs

@@ -203,3 +203,26 @@ def test_preset_bootstrap_refits_decode_and_a_single_refit_is_refused():
     assert load_demo_config(preset, ["diagnose.bootstrap_refits=3"]).diagnose.bootstrap_refits == 3
     with pytest.raises(ConfigError, match="bootstrap_refits"):
         load_demo_config(preset, ["diagnose.bootstrap_refits=1"])
+
+
+def test_an_edited_preset_redoes_the_step_that_names_it(tmp_path):
+    """A step's knobs include the contents of the YAML files its config sections name, and of the
+    files those name: editing a preset (not the demo config) redoes the step; an untouched one skips."""
+    calls: dict[str, int] = {}
+    inner = tmp_path / "inner.yaml"
+    inner.write_text("dx: 0.01\n")
+    outer = tmp_path / "outer.yaml"
+    outer.write_text(f"env: {inner}\nsteps: 3\n")
+    cfg = _cfg(tmp_path)
+    cfg.sim.preset = str(outer)                # the first step's section names the outer preset
+    run_demo(cfg, steps=_steps(calls), log=lambda s: None)
+    run_demo(cfg, steps=_steps(calls), log=lambda s: None)
+    assert calls == {"first": 1, "second": 1}
+    outer.write_text(f"env: {inner}\nsteps: 4\n")
+    lines: list[str] = []
+    run_demo(cfg, steps=_steps(calls), log=lines.append)
+    assert calls == {"first": 2, "second": 2}
+    assert any("made with other preset files knobs" in x for x in lines), lines
+    inner.write_text("dx: 0.02\n")             # a file the preset names, one level down
+    run_demo(cfg, steps=_steps(calls), log=lambda s: None)
+    assert calls == {"first": 3, "second": 3}

@@ -289,3 +289,28 @@ def test_measured_data_use_one_fixed_key_unless_told_otherwise(tmp_path):
     bad.measured.secret = "not hex"
     with pytest.raises(ConfigError, match="measured.secret"):
         bad.validate()
+
+
+def test_the_planner_presses_on_the_measured_worlds_table_and_nothing_else_differs(tmp_path):
+    """plan.table_friction: the demo's planner runs the story's scene with the table's grip of the
+    measured world (the centre of the hidden friction's draw), applied after the plan preset's own
+    env overrides; every other env field is the scene's."""
+    from crosshand.core.config import config_to_dict
+    from crosshand.core.paths import REPO_ROOT
+    from crosshand.pipeline.config import load_demo_config
+    from crosshand.sim.envs import load_env_config
+
+    cfg = load_demo_config(str(REPO_ROOT / "configs" / "demo" / "default.yaml"), [])
+    spec = cfg.measured.hidden["floor.friction"]
+    assert cfg.plan.table_friction == (spec.low + spec.high) / 2
+    ckpt = tmp_path / "best.pt"
+    ckpt.write_bytes(b"x")
+    planner = plan.plan_config(cfg, str(ckpt), tmp_path / "out")
+    world = load_env_config(planner.env, [f"hand={planner.hand}", *planner.env_overrides])
+    scene = load_env_config(str(REPO_ROOT / cfg.env), [f"hand={planner.hand}"])
+    assert scene.floor_friction == 0.0 and world.floor_friction == cfg.plan.table_friction
+    a, b = config_to_dict(world), config_to_dict(scene)
+    a.pop("floor_friction"), b.pop("floor_friction")
+    assert a == b
+    cfg.plan.table_friction = None                      # null: the scene's own table
+    assert plan.plan_config(cfg, str(ckpt), tmp_path / "out").env_overrides == planner.env_overrides[:-1]
