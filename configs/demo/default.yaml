@@ -53,7 +53,8 @@ plan:                                  # crosshand plan on configs/plan/tiny.yam
   replans: 2
   oracle: false                        # true: also plan with the simulator itself as dynamics (the reference
                                        # row; ~4 CPU minutes more: 24 x 3 x 3 held all 3 replans on this scene)
-  hold_if_worse: true                  # a replan whose best plan is predicted not to help executes nothing
+  hold_if_worse: false                 # execute each replan's best plan: at this scale the models' predicted
+                                       # gains are below their own error (true held every replan of both)
   table_friction: 1.0                  # the robot presses on the measured world's table, which grips (the
                                        # centre of measured.hidden's floor.friction draw); on the frictionless
                                        # table of the robots' data a press sets the dough gliding for good

@@ -76,10 +76,11 @@ def fingerprint(cfg: Any, sections: tuple[str, ...]) -> dict[str, Any]:
 
 
 def preset_digests(value: Any) -> dict[str, str]:
-    """sha256 of every YAML file a config value names (a step's preset, env, diagnosis model), and of
-    the YAML files those name, transitively: editing a preset changes what the step makes although
-    the demo config's text stays the same. Paths as written (relative to the working directory, else
-    to the repository); names of files that do not exist are left to the step to refuse."""
+    """sha256 of the content of every YAML file a config value names (a step's preset, env,
+    diagnosis model), and of the YAML files those name, transitively: editing a preset changes what
+    the step makes although the demo config's text stays the same. Paths as written (relative to the
+    working directory, else to the repository); names of files that do not exist are left to the
+    step to refuse."""
     found: dict[str, str] = {}
     todo = [value]
     while todo:
@@ -93,11 +94,13 @@ def preset_digests(value: Any) -> dict[str, str]:
             if path is None:
                 continue
             data = path.read_bytes()
-            found[v] = hashlib.sha256(data).hexdigest()
-            try:
-                todo.append(yaml.safe_load(data))
+            try:   # the parsed content: an edited comment or layout changes nothing the step makes
+                content = yaml.safe_load(data)
+                data = json.dumps(content, sort_keys=True, default=str).encode()
+                todo.append(content)
             except yaml.YAMLError:
                 pass   # a malformed preset is the step's to refuse, with its own message
+            found[v] = hashlib.sha256(data).hexdigest()
     return dict(sorted(found.items()))
 
 

@@ -226,3 +226,6 @@ def test_an_edited_preset_redoes_the_step_that_names_it(tmp_path):
     inner.write_text("dx: 0.02\n")             # a file the preset names, one level down
     run_demo(cfg, steps=_steps(calls), log=lambda s: None)
     assert calls == {"first": 3, "second": 3}
+    inner.write_text("# a comment and another layout\ndx:   0.02\n")   # the same content: skipped
+    run_demo(cfg, steps=_steps(calls), log=lambda s: None)
+    assert calls == {"first": 3, "second": 3}
