@@ -54,8 +54,8 @@ from crosshand.learn.model.batch import ParticleBatch
 from crosshand.learn.model.clusters import clusters_torch, global_cluster_ids
 from crosshand.learn.model.graph_net import Graph, GraphNetConfig, Hierarchy, PropagationNetwork
 from crosshand.learn.model.neighbors import all_pairs_within, radius_edges
-from crosshand.learn.model.physics_prior import (BASES, GATED, NEEDS_HISTORY, base_displacement, gated_base,
-                                                 rigid_projection)
+from crosshand.learn.model.physics_prior import (BASES, CONTACT_RULES, GATED, NEEDS_HISTORY, base_displacement,
+                                                 gated_base, rigid_projection)
 
 FEATURE_SPEC_VERSION = 2  # 2: hand nodes skip the node update
 AGGREGATIONS = ("sum", "mean")
@@ -86,7 +86,12 @@ class WorldModelConfig:
                                   # constant_velocity | follows_hand | follows_hand_rigid |
                                   # velocity_or_follows_hand | velocity_or_follows_hand_rigid |
                                   # gated_velocity_follows_hand | gated_velocity_follows_hand_rigid
-    base_contact_distance: float = 0.01  # m, contact of the follows-hand bases
+    base_contact_distance: float = 0.01  # m, contact of the follows-hand bases (push_out: the shell's thickness)
+    base_contact_rule: str = "distance"  # which hand particles move a rigid base's object, and by how much
+                                  # (physics_prior.py): distance (within base_contact_distance, their mean
+                                  # displacement) | push_out (the part of their step into a shell of that
+                                  # thickness, along the contact normal; rigid bases only). distance stays
+                                  # the default so that earlier checkpoints predict the same
     residual_scale: float = 1.0   # with a base: the network's correction is residual_scale x s_o x f, so
                                   # one unit of output moves the prediction by residual_scale x s_o (below
                                   # 1: a finer correction of a base that is already close; with_prior)
@@ -120,6 +125,14 @@ class WorldModelConfig:
             raise ValueError("model.residual_scale scales the correction of a base: it needs model.base")
         if any("follows_hand" in n for n in (self.base, *self.prior_inputs)) and not self.base_contact_distance > 0:
             raise ValueError(f"model.base_contact_distance must be > 0 m, got {self.base_contact_distance}")
+        if self.base_contact_rule not in CONTACT_RULES:
+            raise ValueError(f"model.base_contact_rule {self.base_contact_rule!r}; known: {', '.join(CONTACT_RULES)}")
+        if self.base_contact_rule != "distance":
+            follows = [n for n in (self.base, *self.prior_inputs) if "follows_hand" in n]
+            if not follows or not all(n.endswith("_rigid") for n in follows):
+                raise ValueError(f"model.base_contact_rule={self.base_contact_rule} moves a rigid object: it needs "
+                                 f"rigid follows-hand bases only (e.g. follows_hand_rigid), got base={self.base}, "
+                                 f"prior_inputs={self.prior_inputs}")
         for name in self.prior_inputs:
             if name not in BASES or name == "none":
                 raise ValueError(f"model.prior_inputs: unknown predictor {name!r}; known: {', '.join(BASES[1:])}")
@@ -163,6 +176,8 @@ def feature_spec(cfg: WorldModelConfig) -> dict:
             spec["prior"]["inputs"] = list(cfg.prior_inputs)
         if cfg.rigid_projection_at_inference:  # only then: earlier specs stay equal
             spec["prior"]["rigid_projection_at_inference"] = True
+        if cfg.base_contact_rule != "distance":  # only then: earlier specs stay equal
+            spec["prior"]["base_contact_rule"] = cfg.base_contact_rule
         if cfg.residual_scale != 1.0:  # only then: earlier specs stay equal
             spec["prior"]["output"] = (f"(base displacement + {cfg.residual_scale:g} s_o f) projected onto a "
                                        "rigid motion if rigid_projection")
@@ -265,13 +280,15 @@ class ParticleWorldModel(nn.Module):
 
     def prior_input_displacements(self, b: ParticleBatch) -> torch.Tensor:
         """[No, 3k] m: the displacements of the k predictors of model.prior_inputs, side by side."""
-        return torch.cat([base_displacement(name, b, self.cfg.base_contact_distance, self.cfg.neighbor_backend)
+        return torch.cat([base_displacement(name, b, self.cfg.base_contact_distance, self.cfg.neighbor_backend,
+                                            self.cfg.base_contact_rule)
                           for name in self.cfg.prior_inputs], 1)
 
     def base_displacement(self, b: ParticleBatch) -> torch.Tensor | None:
         """[No, 3] m: the base predictor's displacement (None without a base; a gated base: its
         two candidates [No, 6], blended by the network's gate in with_prior)."""
-        return base_displacement(self.cfg.base, b, self.cfg.base_contact_distance, self.cfg.neighbor_backend)
+        return base_displacement(self.cfg.base, b, self.cfg.base_contact_distance, self.cfg.neighbor_backend,
+                                 self.cfg.base_contact_rule)
 
     def _hierarchy(self, b: ParticleBatch) -> Hierarchy:
         cfg = self.cfg
