@@ -273,7 +273,7 @@ def _bound_verdicts(ev: Evaluator, fits: Sequence[FitResult], cands: Sequence[li
     for f, c in zip(fits, cands):
         lo, hi = f.parts.bounds()
         idx = list(range(p_cur, p_cur + c.k))
-        at = stats.at_bound(f.theta[idx], c.off, lo[idx], hi[idx], gates.bound_margin)
+        at = stats.wald_at_bound(f.theta, f.covariance(n_eff), idx, c.off, lo, hi, gates)   # as decide tests it
         row: list[dict[str, Any] | None] = [None] * c.k
         if np.any(at):
             prof = profile_losses(ev, f.parts, f.theta, [j for j, a in zip(idx, at) if a], episodes)

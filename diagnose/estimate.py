@@ -21,7 +21,8 @@ accepted effect also gets a profile over its bounds (the others held at the esti
 solve) and the likelihood-ratio interval on the effective sample size: the values where
 n_eff ln(L / L_min) <= chi2_{0.95, 1} (3.84). The reported interval is the union of the two.
 
-A parameter at a bound of its range gets the profile's verdict (bound_verdict): a plateau (the
+A parameter at a bound of its range (stats.at_bound: the jackknife interval reaches the bound, or
+the value lies on it to float rounding) gets the profile's verdict (bound_verdict): a plateau (the
 loss flat up to the bound: a one-sided interval, the value a lower or upper bound), a loss still
 falling at the bound (the bound, not the data, decided the value), or a minimum inside. The
 diagnosis's identifiability gate uses the same verdict on the calibration episodes.
@@ -35,6 +36,7 @@ import numpy as np
 
 from crosshand.diagnose.evaluate import Evaluator
 from crosshand.diagnose.fit import FitResult, Parts, gauss_newton, perturbed
+from crosshand.diagnose.stats import at_bound
 
 
 @dataclass
@@ -116,11 +118,6 @@ def profile_interval(grid: np.ndarray, losses: np.ndarray, n_eff: float, level: 
     return (cross(a, a - 1) if a > 0 else float(g[0])), (cross(b, b + 1) if b < len(g) - 1 else float(g[-1]))
 
 
-def at_bound_of(value: float, lo: float, hi: float, margin: float = 0.01) -> bool:
-    """Within `margin` x the range of either bound."""
-    return bool(min(value - lo, hi - value) < margin * (hi - lo))
-
-
 def _interp(grid: np.ndarray, losses: np.ndarray, v: float) -> float:
     order = np.argsort(grid)
     return float(np.interp(v, np.asarray(grid, float)[order], np.asarray(losses, float)[order]))
@@ -189,7 +186,7 @@ def profile_losses(ev: Evaluator, parts: Parts, theta: np.ndarray, indices: Sequ
 
 def over_all_episodes(ev: Evaluator, parts: Parts, start: np.ndarray, episodes: Sequence[int],
                       iterations: int = 4, profiled: Sequence[int] = (), n_eff: float | None = None,
-                      points: int = 9, margin: float = 0.01) -> Estimate:
+                      points: int = 9) -> Estimate:
     """Refit `parts` from `start` on every episode, then the jackknife interval at the optimum
     (one more batched solve for the Jacobian there) and, for the parameter indices `profiled`
     (with n_eff, the effective sample size of all episodes), the profile interval: `points`
@@ -213,9 +210,10 @@ def over_all_episodes(ev: Evaluator, parts: Parts, start: np.ndarray, episodes: 
         for j, (g, L) in profile_losses(ev, parts, fit.theta, profiled, episodes, points).items():
             a, b = profile_interval(g, L, n_eff)
             prof[str(j)] = {"grid": g.tolist(), "losses": L.tolist(), "interval": [a, b], "n_eff": float(n_eff)}
-            if at_bound_of(fit.theta[j], lo[j], hi[j], margin):
-                # at a bound: a plateau makes the interval one-sided (the value is a lower or upper
-                # bound); a loss still falling there is reported as such (the bound decided it)
+            if at_bound(fit.theta[j], lo[j], hi[j], q * se[j])[()]:
+                # at a bound (its jackknife interval reaches it, or on it to rounding: stats.at_bound):
+                # a plateau makes the interval one-sided (the value is a lower or upper bound); a loss
+                # still falling there is reported as such (the bound decided it)
                 prof[str(j)]["bound"] = bound_verdict(g, L, float(fit.theta[j]), lo[j], hi[j], n_eff)
             lo_i[j], hi_i[j] = min(lo_i[j], a), max(hi_i[j], b)
     return Estimate(parts, fit.theta.copy(), (lo_i, hi_i), se, loo, episodes, float(np.mean(r ** 2)), prof,

@@ -199,7 +199,6 @@ class GateConfig:
     collinearity: float = 0.95    # |correlation| with a base parameter above this: not identifiable
     kind_worse: float = 0.05      # no action kind's held-out error may rise by more than this share
                                   # (kind_gains; the same relevance floor as min_gain)
-    bound_margin: float = 0.01    # within this share of the range of a bound: stuck at it
     interval_z: float = 2.0       # interval = theta +- z se
     off_level: float = 0.95       # ... or the likelihood-ratio test rejects the off value at this level
 
@@ -213,12 +212,40 @@ class Decision:
     reason: str = ""
 
 
-def at_bound(theta: np.ndarray, off: np.ndarray, lo: np.ndarray, hi: np.ndarray, margin: float) -> np.ndarray:
-    """Per parameter: the fit lies within `margin` x the range of a bound (a lower bound that is
-    also the off value does not count: an effect may well be off)."""
-    theta, off, lo, hi = (np.asarray(x, float) for x in (theta, off, lo, hi))
-    rng = hi - lo
-    return ((theta - lo < margin * rng) & (np.abs(off - lo) > margin * rng)) | (hi - theta < margin * rng)
+BOUND_ROUNDING = 16 * np.finfo(float).eps   # x max(|lo|, |hi|): a value the optimiser's projection
+                                             # put on a bound (np.clip is exact; bvls' theta + x h with
+                                             # x = (lo - theta) / h rounds within a few ulps of it)
+
+
+def at_bound(theta: np.ndarray, lo: np.ndarray, hi: np.ndarray, reach: np.ndarray | float = 0.0,
+             off: np.ndarray | None = None) -> np.ndarray:
+    """Per parameter: is the fit at a bound of its range? Yes where the bound lies within `reach`
+    of the value (the half-width of the fit's own interval, z x its standard error: the data do
+    not tell the value from the bound, so the bound may be what decided it) or within float
+    rounding of it (BOUND_ROUNDING: the optimiser's projection was active). Not a share of the
+    range: until session 14 "within 1% of the range" put hardening at 2.6 kPa (range 0-500 kPa,
+    s.e. ~60 Pa) at its bound. With `off` (the gates), a lower bound equal to the off value does
+    not count: an effect may well be off, and the off-value arm tests that. A reach that is not
+    finite (a parameter the data do not determine) reaches any bound."""
+    theta, lo, hi = (np.asarray(x, float) for x in (theta, lo, hi))
+    reach = np.broadcast_to(np.nan_to_num(np.abs(np.asarray(reach, float)), nan=np.inf), theta.shape)
+    tol = np.maximum(reach, BOUND_ROUNDING * np.maximum(np.abs(lo), np.abs(hi)))
+    lower = theta - lo <= tol
+    if off is not None:
+        off = np.asarray(off, float)
+        lower &= np.abs(off - lo) > BOUND_ROUNDING * np.maximum(np.abs(lo), np.abs(hi))
+    return lower | (hi - theta <= tol)
+
+
+def wald_at_bound(theta: np.ndarray, cov: np.ndarray, index: Sequence[int], off: np.ndarray, lo: np.ndarray,
+                  hi: np.ndarray, cfg: "GateConfig") -> np.ndarray:
+    """at_bound of theta[index] with the reach of its Wald interval (cfg.interval_z x the Gauss-Newton
+    s.e. from `cov`): what decide's "not stuck at a bound" arm tests, and so where attribute
+    computes the profile verdicts that arm reads (both call this: they must agree)."""
+    idx = list(index)
+    sd = np.sqrt(np.maximum(np.diag(np.asarray(cov, float))[idx], 0.0))
+    return at_bound(np.asarray(theta, float)[idx], np.asarray(lo, float)[idx], np.asarray(hi, float)[idx],
+                    cfg.interval_z * sd, off)
 
 
 def decide(name: str, gain: float, se: float, dof: int, dbic: float, theta: np.ndarray, cov: np.ndarray, eff_index: Sequence[int],
@@ -233,11 +260,14 @@ def decide(name: str, gain: float, se: float, dof: int, dbic: float, theta: np.n
     (floor friction once the dough sticks: the loss is flat above the fit, so the curvature-based
     interval is wide and symmetric, and reaches back past off although the loss there is far worse).
 
-    "Not stuck at a bound": a parameter fitted at a bound fails unless its `bound_verdicts` entry
-    (estimate.bound_verdict of its profile) says "plateau": the loss is flat up to the bound, so the
-    data determine a one-sided interval (the value is a lower or upper bound) and the bound only
-    ends the range. Where the loss still falls at the bound ("past bound": the bound, not the data,
-    decides the value) or the profile's minimum lies inside (the fit is not at it), it fails.
+    "Not stuck at a bound": a parameter fitted at a bound (at_bound: its Wald interval reaches the
+    bound, or it lies on it to float rounding; a lower bound that is the off value does not count)
+    fails unless its `bound_verdicts` entry (estimate.bound_verdict of its profile) says "plateau":
+    the loss is flat up to the bound, so the data determine a one-sided interval (the value is a
+    lower or upper bound) and the bound only ends the range. Where the loss still falls at the bound
+    ("past bound": the bound, not the data, decides the value) it fails; where the profile's minimum
+    lies inside, it fails if the fit is on the bound (the optimiser stopped there, not at the
+    optimum) and is not at the bound otherwise (the data place it inside).
 
     `names`: the parameter names of theta (for the record of which base parameter an effect
     parameter is collinear with); figures["identifiability"] holds each of the three arms with its
@@ -256,8 +286,14 @@ def decide(name: str, gain: float, se: float, dof: int, dbic: float, theta: np.n
     lr_threshold = float(chi2.ppf(cfg.off_level, max(len(ei), 1)))
     lr_excludes = bool(lr_off is not None and np.isfinite(lr_off) and lr_off > lr_threshold)
     excludes_off = wald_excludes or lr_excludes
-    at = at_bound(th, off, lo[ei], hi[ei], cfg.bound_margin)
+    at = wald_at_bound(theta, cov, ei, off, lo, hi, cfg)    # the Wald interval reaches the bound
     verdicts = list(bound_verdicts) if bound_verdicts is not None else [None] * len(ei)
+    # a fit near a bound (within its Wald reach) but not on it, whose profile has its minimum inside
+    # with the bound outside the likelihood-ratio interval, is not at the bound: the data place it
+    # inside (on the bound, the same verdict says the optimiser stopped there short of the optimum)
+    on = at_bound(th, lo[ei], hi[ei], 0.0, off)
+    inner = np.array([v is not None and v.get("verdict") == "interior minimum" for v in verdicts], bool)
+    at = at & ~(inner & ~on)
     plateau = np.array([v is not None and v.get("verdict") == "plateau" for v in verdicts], bool)
     stuck = bool(np.any(at & ~plateau))
     for i in np.flatnonzero(at & plateau):

@@ -30,9 +30,9 @@ import numpy as np
 from crosshand.core.errors import ConfigError
 from crosshand.diagnose import library as lib
 
-HIDDEN_MARGIN = 0.1   # share of the off-to-bound span a hidden value keeps from the bound (the fit's
-                      # own stuck-at-bound margin is 1%, stats.GateConfig.bound_margin: this leaves an
-                      # interval of +-2 s.e. room inside the range)
+HIDDEN_MARGIN = 0.1   # share of the off-to-bound span a hidden value keeps from the bound, so that a
+                      # fit's interval of +-2 s.e. has room inside the range (stats.at_bound: a fit
+                      # whose interval reaches the bound is at it)
 KNEE_SHARE = 0.9      # a capped strength: where the displacement first reaches this share of the most
                       # the effect reaches inside its admissible range
 LOWEST_SHARE = 1e-9   # the calibration grid extends down to this share of the span at most

@@ -79,9 +79,9 @@ def test_a_plateau_at_the_lower_bound_gives_an_upper_bound():
     assert v["interval"][0] == lo and v["interval"][1] < hi
 
 
-def _decide(theta, verdicts=None):
+def _decide(theta, verdicts=None, var=1.0):
     cfg = stats.GateConfig()
-    args = dict(theta=np.array([0.0, 0.0, theta]), cov=np.diag([1e-4, 1e-4, 1.0]), eff_index=[2],
+    args = dict(theta=np.array([0.0, 0.0, theta]), cov=np.diag([1e-4, 1e-4, var]), eff_index=[2],
                 base_index=[0, 1], off=np.array([0.0]), lo=np.array([-1, -1, LO]), hi=np.array([1, 1, HI]),
                 region_before=3.0, region_after=1.5, cfg=cfg, lr_off=100.0)
     return stats.decide("floor_friction", 0.6, 0.05, 4, -50.0, **args, bound_verdicts=verdicts)
@@ -100,9 +100,11 @@ def test_the_gate_accepts_a_plateau_at_the_bound_and_reports_its_one_sided_inter
         bad = _decide(HI, [v])
         assert not bad.gates["identifiable"] and bad.figures["stuck_at_bound"]
     assert not _decide(HI).gates["identifiable"]                      # no profile: stuck, as before
-    # away from the bound a verdict changes nothing
-    mid = _decide(0.6, [past])
+    # away from the bound (its Wald interval 0.6 +- 0.02 far from either end) a verdict changes nothing
+    mid = _decide(0.6, [past], var=1e-4)
     assert mid.accepted and not mid.figures["at_bound"] and mid.figures["one_sided"] == [None]
+    # ... but where that interval reaches the bound (s.e. 1 on a range of 1.2) the bound may decide it
+    assert _decide(0.6, [past]).figures["stuck_at_bound"]
 
 
 def test_the_answer_says_when_a_value_is_only_bounded_or_ended_by_its_range():

@@ -197,8 +197,9 @@ def test_the_bias_corrections_copies_lie_on_the_models_surface(dataset):
 def test_the_corrected_estimate_is_the_refits_reflection(dataset):
     """bias_corrected_estimate on three episodes of the tilt dataset (one Gauss-Newton iteration,
     two copies refitted side by side on the replay's own engine): theta_c = 2 theta_hat - mean of
-    the refits (clipped to the bounds) for every parameter not at a bound, the interval holds it,
-    and the uncorrected estimate is kept in the record."""
+    the refits (clipped to the bounds) for every parameter not at a bound whose shift the refits
+    resolve (2 standard errors), theta_hat elsewhere; the interval holds it, and the uncorrected
+    estimate is kept in the record."""
     from crosshand.diagnose import library as lib
     from crosshand.diagnose import noise_floor as nf
     from crosshand.diagnose.bootstrap import BootstrapConfig, bias_corrected_estimate
@@ -223,10 +224,17 @@ def test_the_corrected_estimate_is_the_refits_reflection(dataset):
     finally:
         rp.close()
     rec = cor.bias_correction
+    assert rec["dropped"] == [] and rec["refits_used"] == 2     # both refits' one step was taken
     boot = np.array(rec["boot_theta"])
     assert boot.shape == (2, 4) and rec["theta_uncorrected"] == est.theta.tolist()
     lo, hi = parts.bounds()
+    applied = np.array(rec["applied"])
+    # the shift subtracted where it exceeds 2 of its standard errors (s* / sqrt(2)), nowhere else
+    z = np.abs(boot.mean(axis=0) - est.theta) / (boot.std(axis=0, ddof=1) / np.sqrt(2))
     free = ~np.array(rec["fixed_at_bound"])
-    np.testing.assert_allclose(cor.theta[free], np.clip(2 * est.theta - boot.mean(axis=0), lo, hi)[free], atol=1e-12)
+    np.testing.assert_array_equal(applied, free & (z > 2.0))
+    np.testing.assert_allclose(cor.theta[applied], np.clip(2 * est.theta - boot.mean(axis=0), lo, hi)[applied],
+                               atol=1e-12)
+    np.testing.assert_array_equal(cor.theta[~applied], est.theta[~applied])
     assert np.all(cor.interval[0] <= cor.theta) and np.all(cor.theta <= cor.interval[1])
     assert np.any(boot != est.theta)            # the copies' refits moved: they were fitted

@@ -271,11 +271,12 @@ def test_the_identifiability_log_names_the_arm_that_failed_with_its_statistics()
     assert a["collinearity"]["pair"] == ["mu", "yield"] and a["collinearity"]["max_abs_correlation"] == pytest.approx(0.97)
     assert a["failed"][0] == "collinear with a base parameter: |corr(mu, yield)| = 0.970 >= 0.95"
 
-    # two arms at once: both named, in the gate's order
+    # several arms at once: each named, in the gate's order (s.e. 100 on a range of 3: the Wald
+    # interval also reaches the bound, and no profile was given, so the bound arm fails as well)
     both = stats.decide("x", 0.3, 0.05, 4, -10.0, **_identifiability_args(cov=np.array(
         [[1e-4, 0, 0], [0, 1e-4, -0.97], [0, -0.97, 1e4]])))
     assert [f.split(":")[0] for f in both.figures["identifiability"]["failed"]] == [
-        "interval holds the off value", "collinear with a base parameter"]
+        "interval holds the off value", "stuck at a bound", "collinear with a base parameter"]
     # other gates keep their plain names in the reason
     assert stats.decide("x", 0.01, 0.0, 4, -10.0, **_identifiability_args()).reason == "failed: held_out_gain"
 
