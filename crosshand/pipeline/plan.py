@@ -89,6 +89,10 @@ def run(ctx: Context) -> StepResult:
         f"toward the first)")
     if not lower:
         res.notes.append(no_gain_note(start, floor, all_steps))
+    if p.table_friction is not None:
+        res.notes.append(f"The robot presses on a table of Coulomb friction {p.table_friction:g} (plan.table_friction: "
+                         f"the measured world's grip), not on the frictionless table of the robots' simulated data, "
+                         f"where a press sets the dough gliding and the Chamfer depends on when it is observed.")
     res.notes.append(f"Letter {p.letter} on the {p.hand} hand, {p.replans} replans of CEM with {p.samples} samples x "
                      f"{p.iterations} iterations; one seed, so a single trial each: a difference this size says "
                      f"nothing without repeats (raise plan.* and run again for intervals).")
