@@ -255,11 +255,13 @@ def summary_row(method: str, hand: str, ms: list[dict]) -> dict:
 def table_markdown(rows: list[dict]) -> str:
     lines = ["| hand | method | n | CD x1e-3 | EMD x1e-3 | initial CD | initial EMD | CD - initial | EMD - initial "
              "| held | wrist lag at the end (max) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
-    f = lambda mh: f"{mh[0] * 1e3:.2f} +- {mh[1] * 1e3:.2f}"  # noqa: E731
+    f = lambda mh, sign="": f"{mh[0] * 1e3:{sign}.2f} +- {mh[1] * 1e3:.2f}"  # noqa: E731
     for r in rows:
         lag = r.get("wrist_lag_end_max")
+        # the changes signed: a plan that made the dough worse reads +, one that helped -
         lines.append(f"| {r['hand']} | {r['method']} | {r['n']} | {f(r['cd'])} | {f(r['emd'])} | "
-                     f"{f(r['initial_cd'])} | {f(r['initial_emd'])} | {f(r['cd_change'])} | {f(r['emd_change'])} | "
+                     f"{f(r['initial_cd'])} | {f(r['initial_emd'])} | {f(r['cd_change'], '+')} | "
+                     f"{f(r['emd_change'], '+')} | "
                      f"{r['held']} of {r['replans']} | {'n/a' if lag is None else f'{lag * 1e3:.1f} mm'} |")
     return "\n".join(lines)
 

@@ -93,7 +93,10 @@ def test_summary_row_reports_the_largest_wrist_lag_at_the_runs_end():
     # the last step's lag of each run (0.0008 and 0.0003), not the largest of any step (0.05)
     r = t1.summary_row("co-train", "xhand", [run([0.0, 0.05, 0.0008]), run([0.0, 0.0003])])
     assert r["wrist_lag_end_max"] == 0.0008
-    assert "0.8 mm |" in t1.table_markdown([r]).splitlines()[-1]
+    line = t1.table_markdown([r]).splitlines()[-1]
+    assert line.endswith("| 0.8 mm |")
+    # final = initial: the change columns carry their sign (+0.00, as session 12's table printed them)
+    assert "| +0.00 +- 0.00 | +0.00 +- 0.00 |" in line
 
 
 def test_run_order_trial_major_keeps_pairs_together_and_runs_each_once():
