@@ -125,8 +125,11 @@ def push_out_displacement(obj_pos: torch.Tensor, obj_batch: torch.Tensor, hand_p
     """[No, 3] m: the push-out rule (module docstring) for rigid objects, one displacement per scene;
     scenes no hand particle pushes get `otherwise` [No, 3] (default 0)."""
     out = torch.zeros_like(obj_pos) if otherwise is None else otherwise.to(obj_pos.dtype).clone()
-    g_now, _ = hull_gaps(obj_pos, obj_batch, hand_pos, hand_batch, num_graphs)
-    g_next, normal = hull_gaps(obj_pos, obj_batch, hand_pos + hand_disp, hand_batch, num_graphs)
+    # one hull per scene for both ends of the step: the queries are the hand at t and at t+1
+    n = hand_pos.shape[0]
+    gap, normals = hull_gaps(obj_pos, obj_batch, torch.cat([hand_pos, hand_pos + hand_disp]),
+                             torch.cat([hand_batch, hand_batch]), num_graphs)
+    g_now, g_next, normal = gap[:n], gap[n:], normals[n:]
     push = (torch.clamp(g_now, max=shell) - g_next).clamp(min=0)  # the step's part inside the shell
     pushing = torch.nonzero(push > 0).flatten()
     if pushing.numel():
