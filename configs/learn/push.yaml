@@ -30,6 +30,12 @@ model:
   # ablations); the rigid projection on top made 10-step errors worse there (7.2e-4 -> 9.5e-4), so off
   base: follows_hand_rigid
   base_contact_distance: 0.01
+  # the box moves only by the part of each hand particle's step that enters a 1 cm shell around the hull of
+  # its particles, along the face normal (physics_prior.py), not by the mean step of the hand particles within
+  # 1 cm: held out (allegro, 64 kept hand particles, seed 0), every column below the DPI-Net configuration,
+  # each significantly per episode, one-step MSE 7.94e-6 against 8.85e-6 (the distance rule lost it there,
+  # 9.66e-6), 10-step Chamfer 1.17 cm against 1.53 (docs/results.md, tenth round; one seed)
+  base_contact_rule: push_out
   # the prediction projected onto the closest rigid motion in eval mode only (training fits the per-particle
   # field; model.rigid_projection, which trains through it, made 10-step errors worse above): on the 93
   # validation episodes of the training hands lower on every column at both seeds and at both of the last two
