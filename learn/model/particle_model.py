@@ -128,11 +128,12 @@ class WorldModelConfig:
         if self.base_contact_rule not in CONTACT_RULES:
             raise ValueError(f"model.base_contact_rule {self.base_contact_rule!r}; known: {', '.join(CONTACT_RULES)}")
         if self.base_contact_rule != "distance":
-            follows = [n for n in (self.base, *self.prior_inputs) if "follows_hand" in n]
-            if not follows or not all(n.endswith("_rigid") for n in follows):
+            # without a follows-hand base the rule is unused (e.g. push.yaml with model.base=none, the README's
+            # plain one-step model); with a deformable one it has no meaning
+            deformable = [n for n in (self.base, *self.prior_inputs) if "follows_hand" in n and not n.endswith("_rigid")]
+            if deformable:
                 raise ValueError(f"model.base_contact_rule={self.base_contact_rule} moves a rigid object: it needs "
-                                 f"rigid follows-hand bases only (e.g. follows_hand_rigid), got base={self.base}, "
-                                 f"prior_inputs={self.prior_inputs}")
+                                 f"rigid follows-hand bases (e.g. follows_hand_rigid), got {', '.join(deformable)}")
         for name in self.prior_inputs:
             if name not in BASES or name == "none":
                 raise ValueError(f"model.prior_inputs: unknown predictor {name!r}; known: {', '.join(BASES[1:])}")

@@ -144,7 +144,9 @@ def test_push_out_configuration_errors():
     with pytest.raises(ValueError, match="rigid"):
         WorldModelConfig(base="follows_hand", base_contact_rule="push_out").validate()
     with pytest.raises(ValueError, match="rigid"):
-        WorldModelConfig(base="constant_velocity", history=1, base_contact_rule="push_out").validate()
+        WorldModelConfig(base="follows_hand_rigid", prior_inputs=["follows_hand"], base_contact_rule="push_out").validate()
+    # no follows-hand base: the rule is unused, not an error (push.yaml with model.base=none)
+    WorldModelConfig(base="none", base_contact_rule="push_out").validate()
     WorldModelConfig(base="velocity_or_follows_hand_rigid", history=1, base_contact_rule="push_out").validate()
     with pytest.raises(ValueError, match="rigid"):
         follows_hand_displacement(torch.zeros(1, 3), torch.zeros(1, dtype=torch.long), torch.zeros(1, 3),
