@@ -3,7 +3,8 @@ in-degree (how many neighbours a dough point sums messages from) of the training
 evaluation's, and the model's rollout with the in-degree cap (model.max_neighbors) lowered at
 inference only, on the same held-out measured clouds.
 
-The graph network sums its relation messages (learn/model/graph_net.py), so a node's input grows with
+With model.aggregation=sum (the default; configs/learn/plasticine.yaml averages since session 13) the
+graph network sums its relation messages (learn/model/graph_net.py), so a node's input grows with
 its neighbour count. The cpu-scale simulated episodes carry 50 dough particles (in-degree ~6 within the
 15 mm radius); 300 camera points of the same dough give ~16, the cap. Lowering the cap at inference is
 the causal test: the points, the model and its weights stay, only the neighbour count changes.
