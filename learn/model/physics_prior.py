@@ -90,6 +90,18 @@ def _scatter_mean(v: torch.Tensor, index: torch.Tensor, n: int) -> torch.Tensor:
     return s / c.clamp(min=1)[:, None]
 
 
+def _scene_mean_onto_objects(v: torch.Tensor, v_batch: torch.Tensor, obj_batch: torch.Tensor, num_graphs: int,
+                             out: torch.Tensor) -> torch.Tensor:
+    """`out` [No, 3] with every object particle of a scene that has rows in `v` [M, 3] (scenes
+    `v_batch` [M]) replaced by their mean: a rigid object moved as a whole by its touching hand."""
+    if not v_batch.numel():
+        return out
+    mean = _scatter_mean(v, v_batch, num_graphs)  # [B, 3]
+    has = torch.zeros(num_graphs, dtype=torch.bool, device=out.device)
+    has[v_batch] = True
+    return torch.where(has[obj_batch][:, None], mean[obj_batch].to(out.dtype), out)
+
+
 def hull_gaps(obj_pos: torch.Tensor, obj_batch: torch.Tensor, query: torch.Tensor, query_batch: torch.Tensor,
               num_graphs: int) -> tuple[torch.Tensor, torch.Tensor]:
     """(gap [Nq], outward normal [Nq, 3]) of each query point to the convex hull of its scene's object
@@ -132,13 +144,8 @@ def push_out_displacement(obj_pos: torch.Tensor, obj_batch: torch.Tensor, hand_p
     g_now, g_next, normal = gap[:n], gap[n:], normals[n:]
     push = (torch.clamp(g_now, max=shell) - g_next).clamp(min=0)  # the step's part inside the shell
     pushing = torch.nonzero(push > 0).flatten()
-    if pushing.numel():
-        v = -push[pushing, None] * normal[pushing]  # into the object, along its face normal
-        mean = _scatter_mean(v, hand_batch[pushing], num_graphs)
-        has = torch.zeros(num_graphs, dtype=torch.bool, device=obj_pos.device)
-        has[hand_batch[pushing]] = True
-        out = torch.where(has[obj_batch][:, None], mean[obj_batch].to(out.dtype), out)
-    return out
+    v = -push[pushing, None] * normal[pushing]  # into the object, along its face normal
+    return _scene_mean_onto_objects(v, hand_batch[pushing], obj_batch, num_graphs, out)
 
 
 @torch.no_grad()
@@ -162,12 +169,7 @@ def follows_hand_displacement(obj_pos: torch.Tensor, obj_batch: torch.Tensor, ha
         # hand particles with an object particle within the contact distance of their next position
         _, touching = radius_edges(hand_next, hand_batch, obj_pos, obj_batch, contact_distance, 1,
                                    num_graphs=num_graphs, backend=backend)
-        if touching.numel():
-            mean = _scatter_mean(hand_disp[touching], hand_batch[touching], num_graphs)  # [B, 3]
-            has = torch.zeros(num_graphs, dtype=torch.bool, device=obj_pos.device)
-            has[hand_batch[touching]] = True
-            out = torch.where(has[obj_batch][:, None], mean[obj_batch], out)
-        return out
+        return _scene_mean_onto_objects(hand_disp[touching], hand_batch[touching], obj_batch, num_graphs, out)
     nearest_hand, near_obj = radius_edges(obj_pos, obj_batch, hand_next, hand_batch, contact_distance, 1,
                                           num_graphs=num_graphs, backend=backend)
     out[near_obj] = hand_disp[nearest_hand]
