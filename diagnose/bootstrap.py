@@ -35,7 +35,7 @@ Where the shift is not applied the value stays theta_hat and the interval is wid
 A refit that refused every Gauss-Newton step (its loss never fell below its start's) returned its
 start, theta_hat, exactly; it is dropped, with its reason in the record, and B is reduced (fewer
 than 2 left: no correction). Why it happens (the two session-13 cases, damping 3x copy 1 and
-hardening 3x copy 3, remade exactly: runs/s14_h1/refused.py): not a copy the solver cannot fill
+hardening 3x copy 3, remade exactly: docs/diagnose.md, session 14): not a copy the solver cannot fill
 or fit (hardening's copies fill every episode with the data's particle count; damping's copy 1
 has 5 more particles in one episode than the other copies, one of nine) but the optimiser: the
 first step overshoots (the forward-difference secant, steps of 10% in E and the yield stress,
