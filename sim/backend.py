@@ -41,8 +41,8 @@ def init(arch: str = "auto", debug: bool = False, random_seed: int = 0, **kwargs
         # fixes the order. CUDA atomics have no such switch.
         kwargs.setdefault("cpu_max_num_threads", 1)
     kwargs.setdefault("log_level", ti.WARN)
-    if "TI_OFFLINE_CACHE_FILE_PATH" in os.environ:
-        kwargs.setdefault("offline_cache_file_path", os.environ["TI_OFFLINE_CACHE_FILE_PATH"])
+    # $TI_OFFLINE_CACHE_FILE_PATH is read by Taichi itself; passing it again as an argument only made
+    # Taichi warn that the variable was "overridden" (by the same value) in every run's log
     ti.init(arch=ti.cuda if want == "cuda" else ti.cpu, debug=debug, random_seed=random_seed,
             default_fp=ti.f32, default_ip=ti.i32, **kwargs)
     _STATE["arch"] = want
