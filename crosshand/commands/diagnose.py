@@ -83,6 +83,9 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--arch", default="cpu", choices=["auto", "cpu", "cuda"])
     b.add_argument("--bootstrap-refits", type=int, default=None,
                    help="bias-correction refits per accepted model (default: the size's; 0: off)")
+    b.add_argument("--first", default=None,
+                   help="comma-separated dataset names to run first, in this order (the rest follow in the "
+                        "size's order): a resumed run that cannot finish chooses the figures it covers")
     return p
 
 
@@ -108,7 +111,8 @@ def main(argv: list[str]) -> int:
     if args.cmd == "bench":
         from crosshand.diagnose.benchmark.run import run_benchmark
 
-        for line in run_benchmark(args.size, Path(args.out), args.model, bootstrap_refits=args.bootstrap_refits):
+        for line in run_benchmark(args.size, Path(args.out), args.model, bootstrap_refits=args.bootstrap_refits,
+                                  first=args.first.split(",") if args.first else None):
             print(line)
         return 0
     from crosshand.diagnose import noise_floor as nf

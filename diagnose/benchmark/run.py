@@ -17,7 +17,7 @@ and `datasets_failed` names it. Resumable: a finished dataset is kept, a failed 
 every row records the commit it ran at (`commit`: a resumed run may mix them). The order is the
 figures' first: small and full run a null and the 10x out-of-library case, then every effect's 10x
 with its 3x right after it, the other nulls, the 3x out-of-library and the two-effect case, and the
-1x datasets last; strengths are calibrated when a dataset first needs them, so a run cut short
+1x datasets last (`first`, the CLI's `--first`, moves named datasets to the front); strengths are calibrated when a dataset first needs them, so a run cut short
 spent nothing on datasets it never reached. A strength lies inside the candidate's fit range with a
 margin (strength.py); a level out of reach there is capped, and the dataset counts at the level it
 reached (`strength_capped` lists them).
@@ -98,6 +98,23 @@ def specs(size: str) -> list[G.DatasetSpec]:
         figures_first += nulls[1:] + [outside[0], two]
         lowest += by_level[1.0]
     return figures_first + lowest
+def run_first(spec_list: list[G.DatasetSpec], first: list[str] | None) -> list[G.DatasetSpec]:
+    """`spec_list` with the datasets named in `first` moved to its front, in the order given, and
+    the rest in their own order after them: a resumed run that cannot reach every dataset chooses
+    which figures its rows cover. The datasets themselves (names, seeds, strengths' reference
+    worlds) do not depend on the order, so a reordered run's rows are the same rows."""
+    if not first:
+        return list(spec_list)
+    by_name = {sp.name: sp for sp in spec_list}
+    unknown = [n for n in first if n not in by_name]
+    if unknown:
+        raise ValueError(f"--first: no dataset named {', '.join(unknown)} in this size "
+                         f"(its datasets: {', '.join(by_name)})")
+    if len(set(first)) != len(first):
+        raise ValueError(f"--first names a dataset twice: {', '.join(first)}")
+    return [by_name[n] for n in first] + [sp for sp in spec_list if sp.name not in set(first)]
+
+
 def _families(k: int) -> list[str]:
     """Three action families, three episodes each (one calibrates, two are held out)."""
     three = [("press", "push_slide", "pinch"), ("press", "push_slide", "lift_release"),
@@ -551,16 +568,16 @@ def source_commit() -> str:
     return head + ("-dirty" if dirty else "")
 
 
-def run_benchmark(size: str, out: Path, model_path: str | None = None, bootstrap_refits: int | None = None
-                  ) -> Iterator[str]:
+def run_benchmark(size: str, out: Path, model_path: str | None = None, bootstrap_refits: int | None = None,
+                  first: list[str] | None = None) -> Iterator[str]:
     from crosshand.core.progress import progress_bar
     from crosshand.diagnose.model import load_model
     from crosshand.core.atomic import write_bytes_atomic
     from crosshand.diagnose.session import write_json
 
+    spec_list = run_first(specs(size), first)   # a wrong name fails before the model is built
     model = load_model(model_path or Path(__file__).resolve().parents[2] / "configs" / "diagnose" / "tiny.yaml")
     rig = G.RigConfig()
-    spec_list = specs(size)
     data, labels = out / "data", out / "labels"
     G.check_sealed(data, labels)
     t_start = time.time()
@@ -589,8 +606,8 @@ def run_benchmark(size: str, out: Path, model_path: str | None = None, bootstrap
     costs = [r["cost_s"] for r in results if r["cost_s"] is not None]
     figures["cost_seconds_per_dataset_median"] = (f"{np.median(costs):.1f} (CPU, {model.scenes} scenes per solve)"
                                                   if costs else "n/a (no dataset finished)")
-    figures["benchmark_size"] = (f"{size}: {len(results)} datasets x {len(spec_list[0].families)} episodes x "
-                                 f"{spec_list[0].n_frames} frames, "
+    figures["benchmark_size"] = (f"{size}: {len(results)} datasets x {len(specs(size)[0].families)} episodes x "
+                                 f"{specs(size)[0].n_frames} frames, "
                                  f"grid {list(model.solver.grid.res)} at dx {model.solver.grid.dx} m, "
                                  f"particle spacing {model.particle_spacing} m; wall {time.time() - t_start:.0f} s")
     write_json(out / "figures.json", figures)

@@ -260,3 +260,30 @@ def test_the_bias_corrected_rows_are_scored_before_and_after():
     assert fig["bias_corrected_rows_truth_in_interval_before_after"] == "0.50 (1/2) -> 1.00 (2/2)"
     assert fig["bias_corrected_rows_recovery_median_before_after"] == "0.013 -> 0.011 (n=2)"
     assert score([_null_row("c")])["bias_corrected_rows_truth_in_interval_before_after"].startswith("n/a")
+
+
+def test_first_moves_the_named_datasets_to_the_front_and_keeps_the_rest_in_order():
+    from crosshand.diagnose.benchmark.run import run_first, specs
+
+    default = specs("small")
+    names = [s.name for s in default]
+    picked = ["hand_friction_10x_s0", "null_s0_1", "floor_friction_1x_s0"]
+    got = run_first(default, picked)
+    assert [s.name for s in got[:3]] == picked
+    assert [s.name for s in got[3:]] == [n for n in names if n not in picked]
+    # the same dataset objects: reordering changes no seed, family or level
+    assert {s.name: (s.seed, tuple(s.families), tuple(s.hidden)) for s in got} == \
+        {s.name: (s.seed, tuple(s.families), tuple(s.hidden)) for s in default}
+    assert [s.name for s in run_first(default, None)] == names
+
+
+def test_first_rejects_an_unknown_or_repeated_name_before_building_anything(tmp_path):
+    from crosshand.diagnose.benchmark.run import run_benchmark, run_first, specs
+
+    with pytest.raises(ValueError, match="no dataset named hand_friction_30x_s0"):
+        run_first(specs("small"), ["null_s0_1", "hand_friction_30x_s0"])
+    with pytest.raises(ValueError, match="names a dataset twice"):
+        run_first(specs("small"), ["null_s0_1", "null_s0_1"])
+    with pytest.raises(ValueError, match="no dataset named"):
+        next(run_benchmark("small", tmp_path / "out", first=["nope"]))
+    assert not (tmp_path / "out").exists()
