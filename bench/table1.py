@@ -27,6 +27,12 @@ count. A final CD above the first is not a difference in shape the metric can se
     python bench/table1.py --cotrain runs/cotrain/checkpoints/best.pt \\
         --human runs/human/checkpoints/best.pt --trials 5 --out runs/table1
     python bench/table1.py --trials 1 --out runs/table1                        # oracle row only
+    python bench/table1.py --pool s0=runs/table1 s1=runs/table1_s1 --out runs/table1_pooled  # two training seeds
+
+--pool reads the finished runs of several --out folders, one per training seed (each with its own
+co-train and human-only checkpoints, the same preset and trials), and prints each seed's pairs, the
+pairs of all seeds together, and each model's seed-to-seed difference on the same doughs: the seed
+noise a gap between the two models has to exceed. The oracle's runs may sit in any of the folders.
 
 Paper (real robots, 20 runs per cell): co-train CD 6.95 +- 0.10 / 6.85 +- 0.13, EMD 4.92 +- 0.13 /
 4.78 +- 0.15; human-only CD 7.15 +- 0.12 / 7.22 +- 0.19, EMD 5.23 +- 0.17 / 5.18 +- 0.22 (Ability / XHand).
@@ -166,6 +172,114 @@ def all_pairs(trials: dict[tuple[str, str], dict[tuple[str, int], dict]], hands:
             if (p := paired_difference(trials, first, second, h, key)) is not None]
 
 
+# ---- several training seeds ---------------------------------------------------------------------
+METHODS = ("co-train", "human only", "simulator oracle")
+ORACLE = "simulator oracle"
+
+
+def parse_pool(specs: list[str]) -> list[tuple[str, Path]]:
+    """--pool's LABEL=DIR items (a bare DIR is labelled by its folder name): one --out of this script per
+    training seed, each holding that seed's co-train and human-only runs. Labels must differ."""
+    out = []
+    for spec in specs:
+        label, sep, path = spec.partition("=")
+        if not sep:
+            label, path = Path(spec).name, spec
+        if not label or not path:
+            raise ValueError(f"--pool {spec!r}: expected LABEL=DIR or DIR")
+        if not Path(path).is_dir():
+            raise FileNotFoundError(f"--pool {spec!r}: no folder {path}")
+        out.append((label, Path(path)))
+    labels = [lab for lab, _ in out]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"--pool labels repeat: {labels} (give LABEL=DIR)")
+    if len(out) < 2:
+        raise ValueError("--pool needs two or more folders (one per training seed)")
+    return out
+
+
+def collect_runs(out: Path, hands: list[str], letters: list[str]) -> dict[tuple[str, str], dict[tuple[str, int], dict]]:
+    """The finished runs under one --out, as run_trials keys them: (method, hand) -> (letter, trial) ->
+    metrics; a trial folder is <method with _ for spaces>/<hand>/<letter>/<trial>/metrics.json."""
+    runs: dict[tuple[str, str], dict[tuple[str, int], dict]] = {}
+    for method in METHODS:
+        for hand in hands:
+            for letter in letters:
+                for f in sorted((out / method.replace(" ", "_") / hand / letter).glob("*/metrics.json")):
+                    if f.parent.name.isdigit():
+                        runs.setdefault((method, hand), {})[(letter, int(f.parent.name))] = json.loads(f.read_text())
+    return runs
+
+
+def shared_oracle(by_seed: dict[str, dict]) -> dict[tuple[str, str], dict[tuple[str, int], dict]]:
+    """The oracle's runs of all folders, each (hand, letter, trial) once: the oracle does not depend on a
+    training seed, so folders may hold copies of the same runs; copies that differ are an error (two
+    oracle configurations mixed)."""
+    union: dict[tuple[str, str], dict[tuple[str, int], dict]] = {}
+    for label, trials in by_seed.items():
+        for (method, hand), runs in trials.items():
+            if method != ORACLE:
+                continue
+            for key, m in runs.items():
+                seen = union.setdefault((method, hand), {}).get(key)
+                if seen is not None and (seen["final"] != m["final"] or seen["initial"] != m["initial"]):
+                    raise ValueError(f"the oracle's run {hand} {key} differs between the pooled folders ({label})")
+                union[(method, hand)][key] = m
+    return union
+
+
+def gap_runs(trials: dict, hand: str, key: str) -> dict[tuple[str, int], dict]:
+    """co-train minus human only of each (letter, trial) both ran on `hand`, as a run's "final" value."""
+    a, b = trials.get(("co-train", hand), {}), trials.get(("human only", hand), {})
+    return {k: {"final": {key: a[k]["final"][key] - b[k]["final"][key]}} for k in sorted(set(a) & set(b))}
+
+
+def pool_seeds(by_seed: dict[str, dict], hands: list[str]) -> dict:
+    """The table's pairs over several training seeds (by_seed: label -> collect_runs of its folder).
+    per_seed: all_pairs of each seed, its models against every oracle run. pooled: the same with the pairs
+    of all seeds together, keyed (seed, hand, letter, trial); an oracle run pairs with each seed's model
+    run of its key, so in the model-minus-oracle rows it counts once per seed. seed_to_seed: each model
+    of every later seed minus itself at the first seed, paired by (hand, letter, trial) (the same dough
+    and planner seed: what the training seed alone changes), and the gap co-train minus human only of a
+    later seed minus the first's. rows: the summary rows of the models over all seeds, the oracle once."""
+    labels = list(by_seed)
+    oracle = shared_oracle(by_seed)
+    own = {lab: {**{k: v for k, v in t.items() if k[0] != ORACLE}, **oracle} for lab, t in by_seed.items()}
+    combined: dict[tuple[str, str], dict[tuple, dict]] = {}
+    for lab, trials in own.items():
+        for mh, runs in trials.items():
+            for (letter, trial), m in runs.items():
+                combined.setdefault(mh, {})[(lab, letter, trial)] = m
+    pooled_hands = [*hands, tuple(hands)] if len(hands) > 1 else list(hands)
+    seed_to_seed = []
+    first = labels[0]
+    for lab in labels[1:]:
+        for model in ("co-train", "human only"):
+            pair = {(f"{model} {s}", h): own[s].get((model, h), {}) for s in (lab, first) for h in hands}
+            seed_to_seed += [p for h in pooled_hands for key in ("cd", "emd")
+                             if (p := paired_difference(pair, f"{model} {lab}", f"{model} {first}", h, key))]
+        for key in ("cd", "emd"):
+            gaps = {(f"gap {s}", h): gap_runs(own[s], h, key) for s in (lab, first) for h in hands}
+            seed_to_seed += [{**p, "key": key} for h in pooled_hands
+                             if (p := paired_difference(gaps, f"gap {lab}", f"gap {first}", h, key))]
+    rows = [summary_row(f"{method} ({'+'.join(labels)})" if method != ORACLE else method, hand,
+                        list(combined[(method, hand)].values()) if method != ORACLE else list(oracle[(method, hand)].values()))
+            for method in METHODS for hand in hands
+            if (combined if method != ORACLE else oracle).get((method, hand))]
+    return {"seeds": labels, "per_seed": {lab: all_pairs(own[lab], hands) for lab in labels},
+            "pooled": all_pairs(combined, hands), "seed_to_seed": seed_to_seed, "rows": rows}
+
+
+def pooled_markdown(pool: dict) -> str:
+    """pool_seeds' result as the table of the pooled rows and the paired lines, seed by seed."""
+    parts = [table_markdown(pool["rows"])]
+    for lab, pairs in pool["per_seed"].items():
+        parts.append(f"seed {lab}:\n" + "\n".join(paired_markdown(p) for p in pairs))
+    parts.append(f"pooled over {'+'.join(pool['seeds'])}:\n" + "\n".join(paired_markdown(p) for p in pool["pooled"]))
+    parts.append("seed to seed (same hand, letter, trial):\n" + "\n".join(paired_markdown(p) for p in pool["seed_to_seed"]))
+    return "\n\n".join(parts)
+
+
 def run_order(methods: list[tuple[str, str]], letters: list[str], trials: int, oracle_trials: Optional[int],
               order: str = "method") -> list[tuple[str, str, str, int]]:
     """(method, source, letter, trial) of one hand's runs in the order they run. "method": each method's
@@ -290,6 +404,9 @@ def main(argv: list[str]) -> int:
                          "then trial 1, ... (a run stopped part way leaves the methods' pairs complete)")
     ap.add_argument("--oracle-overrides", nargs="*", default=[],
                     help="dotted overrides for the oracle's trials only (its search budget: one candidate is a simulation)")
+    ap.add_argument("--pool", nargs="+", metavar="LABEL=DIR",
+                    help="run nothing: pool the finished runs of several --out folders, one per training seed "
+                         "(per seed, pooled, and seed-to-seed pairs; the table of all seeds' runs) into --out")
     t = ap.add_argument_group("training the two checkpoints (--train)")
     t.add_argument("--train", action="store_true", help="generate data and train the checkpoints not given")
     t.add_argument("--work", help="data and training runs (default: <out>/train)")
@@ -317,6 +434,8 @@ def main(argv: list[str]) -> int:
     a = ap.parse_args(argv)
     a.work = a.work or str(Path(a.out) / "train")
 
+    if a.pool:
+        return pool_main(a)
     t0 = time.perf_counter()
     if a.train and not (a.cotrain and a.human):
         cotrain, human = train_checkpoints(a)
@@ -360,6 +479,26 @@ def main(argv: list[str]) -> int:
                                                                      for (lt, k), m in sorted(runs.items())]},
                                                          indent=1) + "\n").encode())
     write_bytes_atomic(out / "table1.md", (table + "\n\n" + note + "\n" + (f"\n{paired}\n" if paired else "")).encode())
+    return 0
+
+
+def pool_main(a: argparse.Namespace) -> int:
+    """--pool: the pooled table and pairs of several seeds' folders, printed and written to --out."""
+    from crosshand.core.atomic import write_bytes_atomic
+
+    try:
+        folders = parse_pool(a.pool)
+    except (ValueError, FileNotFoundError) as e:
+        print(e, file=sys.stderr)
+        return 2
+    by_seed = {lab: collect_runs(d, a.hands, a.letters) for lab, d in folders}
+    pool = pool_seeds(by_seed, a.hands)
+    text = pooled_markdown(pool)
+    print(text)
+    out = Path(a.out)
+    write_bytes_atomic(out / "table1_pooled.json", (json.dumps({**pool, "folders": {lab: str(d) for lab, d in folders}},
+                                                                 indent=1) + "\n").encode())
+    write_bytes_atomic(out / "table1_pooled.md", (text + "\n").encode())
     return 0
 
 

@@ -114,3 +114,80 @@ def test_run_order_trial_major_keeps_pairs_together_and_runs_each_once():
         ("co-train", "X", 1), ("human only", "X", 1), ("co-train", "R", 1), ("human only", "R", 1)]
     with pytest.raises(ValueError, match="run order"):
         t1.run_order(methods, ["X"], 1, None, "letter")
+
+
+def _seeds() -> dict:
+    """Two training seeds on xhand, letters X and R, trials 0-1; the oracle ran X 0 and R 0 (a copy in both
+    folders). Final CD: co-train s0 5 7 4 6, human only s0 6 8 6 6; co-train s1 6 7 5 8, human only s1 6 9 5 7
+    (keys X0 X1 R0 R1); EMD = CD / 2."""
+    def m(cd: float, emd: float) -> dict:
+        return {**_m(cd, emd), "steps": [{"step": 0}]}  # summary_row reads the steps
+
+    def runs(cds):
+        return {k: m(c, c / 2) for k, c in zip([("X", 0), ("X", 1), ("R", 0), ("R", 1)], cds)}
+    oracle = {("X", 0): m(4.0, 2.0), ("R", 0): m(3.0, 1.5)}
+    return {"s0": {("co-train", "xhand"): runs([5, 7, 4, 6]), ("human only", "xhand"): runs([6, 8, 6, 6]),
+                   ("simulator oracle", "xhand"): oracle},
+            "s1": {("co-train", "xhand"): runs([6, 7, 5, 8]), ("human only", "xhand"): runs([6, 9, 5, 7]),
+                   ("simulator oracle", "xhand"): dict(oracle)}}
+
+
+def test_pool_seeds_pairs_within_seeds_and_across_them():
+    t1 = load_bench_script("table1")
+    pool = t1.pool_seeds(_seeds(), ["xhand"])
+    get = lambda pairs, first, second, key="cd": next(  # noqa: E731
+        p for p in pairs if p["first"] == first and p["second"] == second and p["key"] == key)
+    # per seed: s0 gaps -1 -1 -2 0 (mean -1), s1 gaps 0 -2 0 +1 (mean -0.25)
+    assert get(pool["per_seed"]["s0"], "co-train", "human only")["mean"] == pytest.approx(-1.0, abs=1e-12)
+    assert get(pool["per_seed"]["s1"], "co-train", "human only")["mean"] == pytest.approx(-0.25, abs=1e-12)
+    # pooled: the 8 gaps together (keys carry the seed, so s0's X0 is not overwritten by s1's)
+    pooled = get(pool["pooled"], "co-train", "human only")
+    gaps = [-1, -1, -2, 0, 0, -2, 0, 1]
+    assert pooled["n"] == 8 and pooled["first_lower"] == 4
+    assert pooled["mean"] == pytest.approx(-0.625, abs=1e-12)
+    var = sum((g + 0.625) ** 2 for g in gaps) / 7
+    assert pooled["half"] == pytest.approx(2.364624251592785 * math.sqrt(var / 8), rel=1e-9)  # t(0.975, 7 dof)
+    # each seed's models against the oracle's 2 runs; pooled: 2 per seed
+    assert get(pool["per_seed"]["s1"], "co-train", "simulator oracle")["mean"] == pytest.approx(2.0, abs=1e-12)
+    assert get(pool["pooled"], "co-train", "simulator oracle")["n"] == 4
+    # seed to seed: co-train s1 - s0 = 1 0 1 2 (mean 1), human only 0 1 -1 1 (0.25); the gap s1 - s0 = 1 -1 2 1
+    s2s = pool["seed_to_seed"]
+    assert get(s2s, "co-train s1", "co-train s0")["mean"] == pytest.approx(1.0, abs=1e-12)
+    assert get(s2s, "human only s1", "human only s0", "emd")["mean"] == pytest.approx(0.125, abs=1e-12)
+    gap = get(s2s, "gap s1", "gap s0")
+    assert gap["n"] == 4 and gap["mean"] == pytest.approx(0.75, abs=1e-12)
+    # rows: each model over both seeds (n 8), the oracle once (n 2, not 4)
+    rows = {(r["method"], r["hand"]): r for r in pool["rows"]}
+    assert rows[("co-train (s0+s1)", "xhand")]["n"] == 8 and rows[("simulator oracle", "xhand")]["n"] == 2
+    assert rows[("human only (s0+s1)", "xhand")]["cd"][0] == pytest.approx(53 / 8, abs=1e-12)
+
+
+def test_pool_seeds_refuses_oracle_copies_that_differ():
+    t1 = load_bench_script("table1")
+    seeds = _seeds()
+    seeds["s1"][("simulator oracle", "xhand")][("X", 0)] = _m(4.5, 2.0)
+    with pytest.raises(ValueError, match="oracle's run xhand"):
+        t1.pool_seeds(seeds, ["xhand"])
+
+
+def test_collect_runs_reads_the_trial_folders_and_pool_labels(tmp_path):
+    import json
+
+    t1 = load_bench_script("table1")
+    for tag, cd in (("co-train/xhand/X/0", 5.0), ("human_only/xhand/X/0", 6.0), ("simulator_oracle/xhand/R/3", 4.0)):
+        (tmp_path / "a" / tag).mkdir(parents=True)
+        (tmp_path / "a" / tag / "metrics.json").write_text(json.dumps(_m(cd, 1.0)))
+    (tmp_path / "a" / "co-train/xhand/X/tmp").mkdir()  # not a trial: skipped
+    (tmp_path / "a" / "co-train/xhand/X/tmp/metrics.json").write_text("{}")
+    runs = t1.collect_runs(tmp_path / "a", ["xhand", "ability"], ["X", "R"])
+    assert set(runs) == {("co-train", "xhand"), ("human only", "xhand"), ("simulator oracle", "xhand")}
+    assert runs[("human only", "xhand")] == {("X", 0): _m(6.0, 1.0)}
+    assert list(runs[("simulator oracle", "xhand")]) == [("R", 3)]
+    (tmp_path / "b").mkdir()
+    assert t1.parse_pool([f"s0={tmp_path / 'a'}", str(tmp_path / "b")]) == [("s0", tmp_path / "a"), ("b", tmp_path / "b")]
+    with pytest.raises(ValueError, match="labels repeat"):
+        t1.parse_pool([f"x={tmp_path / 'a'}", f"x={tmp_path / 'b'}"])
+    with pytest.raises(FileNotFoundError, match="no folder"):
+        t1.parse_pool([f"s0={tmp_path / 'a'}", f"s1={tmp_path / 'missing'}"])
+    with pytest.raises(ValueError, match="two or more"):
+        t1.parse_pool([str(tmp_path / "a")])
