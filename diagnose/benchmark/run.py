@@ -33,6 +33,7 @@ import numpy as np
 
 from crosshand.diagnose import library as lib
 from crosshand.diagnose.benchmark import generate as G
+from crosshand.diagnose.benchmark import localisation_score as LS
 from crosshand.diagnose.benchmark import strength as S
 
 LIBRARY_EFFECTS = ("floor_friction", "damping", "gravity_tilt", "gravity_scale", "hardening",
@@ -293,6 +294,9 @@ def score(results: list[dict[str, Any]]) -> dict[str, Any]:
             f"(n={len(corr)})" if corr else "n/a (no bias-corrected row)"),
         "localisation_top_region_overlaps": frac(loc),
         "localisation_constant_answer_baseline": baseline,
+        # the two figures a constant answer cannot pass (localisation_score: beside the best constant and chance)
+        "localisation_where_not_everywhere": LS.where_not_everywhere([r for r in moves if ok(r)]),
+        "localisation_rank_score": LS.rank_figure([r for r in moves if ok(r)]),
         "world_model_error_fall": "not measured inside the benchmark (regenerate + init_from fine-tune + threeway, measured once on its floor-friction dataset: docs/diagnose.md)",
         "datasets_failed": (f"{len(failed)} ({'; '.join(r['label']['name'] + ': ' + r['error'] for r in failed)})"
                             if failed else "0"),

@@ -77,3 +77,55 @@ def test_the_constant_answer_baseline_beside_the_figure():
     # "near floor" is flagged most often; it is where the effect acts in 2 of the 3
     assert line.startswith('0.67 (2/3) always "near floor"') and "2/3 datasets where" in line
     assert constant_answer_baseline([]).startswith("n/a")
+
+
+def _floor_effect(p):
+    return np.where(p[:, 2] < 0.006, 2e-3, 2e-4)[:, None] * np.array([[1.0, 0.0, 0.0]])
+
+
+def _whole_dough(p):
+    return np.tile([[2e-3, 1e-3, 0.0]], (len(p), 1))
+
+
+def _rows(rule):
+    """One row per synthetic effect (near the hand, at the floor, the whole dough), flagged by `rule`
+    (a function of the row's region stats), as the benchmark stores them."""
+    rows = []
+    for effect in (_near_hand_effect, _floor_effect, _whole_dough):
+        stats = region_displacements(_frames(effect), 0.0, SP, SIGMA)
+        rows.append({"effect_regions": stats, "acting_regions": acting_regions(stats),
+                     "flagged": {"region": rule(stats)}})
+    return rows
+
+
+def test_a_constant_answer_scores_below_a_localising_rule_on_both_new_figures():
+    from crosshand.diagnose.benchmark.localisation_score import rank_figure, where_not_everywhere
+
+    real = _rows(lambda s: max(s, key=lambda r: s[r]["rms_displacement"]))   # where the effect moved most
+    const = _rows(lambda s: "near floor")
+    # the old figure cannot tell them apart on the whole dough (any answer is right there); on the
+    # two localised effects the real rule is right twice, "near floor" once; a random region is right
+    # 1/3 of the time on each; the best constant (hindsight) is right once ("near hand" first on the tie)
+    assert where_not_everywhere(real) == '1.00 (2/2); best constant answer 0.50 (always "near hand"); chance 0.33'
+    assert where_not_everywhere(const).startswith("0.50 (1/2); best constant answer 0.50")
+    # rank scores: the real rule 1 (hand), 1 (floor), 0.5 (whole dough: three equal regions, a tie
+    # though their RMS differ in the last digit); "near floor" 0 (hand: both other regions moved more),
+    # 1, 0.5; the best constant is "near hand": 1, 0.25 (a tie with the free surface, both below the
+    # floor), 0.5 -> 7/12
+    assert rank_figure(real) == '0.83 (n=3); best constant answer 0.58 (always "near hand"); chance 0.50'
+    assert rank_figure(const).startswith("0.50 (n=3)")
+
+
+def test_the_rank_score_edge_cases():
+    from crosshand.diagnose.benchmark.localisation_score import rank_score
+
+    stats = region_displacements(_frames(_near_hand_effect), 0.0, SP, SIGMA)
+    assert rank_score("near hand", stats) == 1.0 and rank_score("near floor", stats) == 0.0
+    assert rank_score("free surface", stats) == 0.5      # between 3 mm and 0.6 mm
+    assert rank_score(None, stats) is None and rank_score("near hand", None) is None
+    still = region_displacements(_frames(lambda p: np.full((len(p), 3), 1e-5)), 0.0, SP, SIGMA)
+    assert rank_score("near hand", still) is None       # nothing moved past the noise
+    # a flagged region that holds no surface particle is ranked below every other
+    empty = {**stats, "near hand": {"n": 0.0, "moved": 0.0, "rms_displacement": 0.0}}
+    assert rank_score("near hand", empty) == 0.0
+    assert rank_score("free surface", empty) == 1.0     # one other region, 0.6 mm < 0.70 mm
