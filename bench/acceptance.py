@@ -21,6 +21,12 @@ a seed section: per model the seed mean, standard deviation and range of each co
 its seed mean wins, and its differences to the best rival (and an ablation's to the preset) paired
 by seed with a Student-t interval over the seeds. The per-episode intervals are the uncertainty over
 the held-out episodes at one seed; the seed-paired ones the uncertainty over training seeds.
+
+Stopped runs resume: every model trains in its own folder under --work (named by model, training
+hands and seed), so the same command again continues each training after its last finished epoch
+(the trainer's resume, learn/train/trainer.py; the epoch cut short is lost) and does not train a
+finished one again; a folder moved or copied to another --work resumes the same way. A resumed row's
+train time is this process's share (the table says so).
 """
 from __future__ import annotations
 
@@ -303,8 +309,9 @@ def markdown(results: dict, a, argv: list[str]) -> str:
         for label, p in preds.items():
             cells = [(f"**{_cell(p[k])}**" if best[k] is not None and p[k]["n"] and p[k]["mean"] == best[k]
                       else _cell(p[k])) for k, _ in COLUMNS]
-            t = r["train_s"].get(label)
-            lines.append(f"| {label} | " + " | ".join(cells) + f" | {'' if t is None else f'{t:.0f} s'} |")
+            t, e = r["train_s"].get(label), r.get("resumed", {}).get(label)
+            t = "" if t is None else f"{t:.0f} s" + ("" if e is None else f" (resumed after epoch {e}: this process only)")
+            lines.append(f"| {label} | " + " | ".join(cells) + f" | {t} |")
         roots = r.get("train_data", {})
         if len(set(roots.values())) > 1:  # merged rows trained on other episodes of the training hands
             lines += ["", "Training episodes per row: " + "; ".join(f"{k}: {v}" for k, v in roots.items()) + "."]
@@ -374,6 +381,7 @@ def merge_results(runs: list[dict], names: list[str]) -> dict:
             ev.setdefault("per_episode", {}).update(new.get("per_episode", {}))
             ev.setdefault("curve", {}).update(new.get("curve", {}))
             have["train_s"].update(run["train_s"])
+            have.setdefault("resumed", {}).update(run.get("resumed", {}))
             have.setdefault("train_data", {}).update(run.get("train_data", {}))
     return out
 
@@ -393,6 +401,7 @@ def _label_seed(r: dict) -> dict:
         ev["per_episode"] = {name(k): v for k, v in ev.get("per_episode", {}).items()}
         ev["curve"] = {name(k): v for k, v in ev.get("curve", {}).items()}
         run["train_s"] = {name(k): v for k, v in run["train_s"].items()}
+        run["resumed"] = {name(k): v for k, v in run.get("resumed", {}).items()}
         run["train_data"] = {name(k): v for k, v in run.get("train_data", {}).items()}
     return r
 
@@ -552,7 +561,7 @@ def main(argv: list[str] | None = None) -> int:
     for task in a.tasks:
         for held in a.held_out:
             train_hands = [h for h in a.hands if h != held]
-            trained, times = {}, {}
+            trained, times, resumed = {}, {}, {}
             for label in model_table(a):
                 for seed in seeds_of(a):
                     row = seeded(label, seed) if a.seeds else label
@@ -560,9 +569,13 @@ def main(argv: list[str] | None = None) -> int:
                     res, secs, _ = train_one(task, label, train_hands, a, work, seed)
                     trained[row] = (res, secs, None)
                     times[row] = secs
-                    print(f"  {secs:.0f} s, best validation {res.selection} {res.best_val_loss:.4g}", flush=True)
+                    if res.resumed_from_epoch is not None:  # its time is this process's share only
+                        resumed[row] = res.resumed_from_epoch
+                    print(f"  {secs:.0f} s" + ("" if res.resumed_from_epoch is None else
+                                              f" (resumed after epoch {res.resumed_from_epoch})")
+                          + f", best validation {res.selection} {res.best_val_loss:.4g}", flush=True)
             ev = evaluate_models(task, held, trained, a)
-            results["runs"][f"{task}/{held}"] = {"train_hands": train_hands, "train_s": times, "eval": ev,
+            results["runs"][f"{task}/{held}"] = {"train_hands": train_hands, "train_s": times, "resumed": resumed, "eval": ev,
                                                  "train_data": {row: a.data for row in times}}
             Path(a.json).parent.mkdir(parents=True, exist_ok=True)
             Path(a.json).write_text(json.dumps(results, indent=1))

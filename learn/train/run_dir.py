@@ -12,7 +12,7 @@ Layout:
 
 A re-run into a folder that holds a run is a resume only when it is the same run: the same
 config except for the keys a resume may change (RESUMABLE_KEYS: more epochs, the device, output
-options, the final evaluation's settings) and the same episodes (the dataset fingerprint of the
+options, the final evaluation's settings, the folder's own path) and the same episodes (the dataset fingerprint of the
 checkpoint). Anything else is refused with the differing keys named, before a file is touched.
 With resume=false the folder's earlier run is replaced, but only once the new one is sure to
 start (data loaded, model built): `clear` is called right before the first epoch.
@@ -28,7 +28,8 @@ from crosshand.core.errors import ConfigError
 # dotted keys (or prefixes, ending in '.') a resumed run may change
 # (optim.batch_size is per process: a resume under another number of processes changes it; what must
 # stay is the effective batch, checked against the checkpoint)
-RESUMABLE_KEYS = ("optim.epochs", "early_stopping_patience", "resume", "progress", "final_eval",
+# (run_dir: the folder is the run, so a run folder moved or copied elsewhere resumes there)
+RESUMABLE_KEYS = ("run_dir", "optim.epochs", "early_stopping_patience", "resume", "progress", "final_eval",
                   "keep_epoch_checkpoints", "device",
                   "cpu_threads", "data.num_workers", "eval.", "optim.batch_size")
 
