@@ -6,6 +6,9 @@ target-only model as a dashed line and the all-hands model at x = N (marked N*).
 Co-training (Fig. 4): per task, the held-out real error per ratio; the CI over episodes of the
 trial's evaluation (over seeds when there are several).
 
+Where the results carry per-episode values, each also gets a table and chart of paired differences from
+its reference row (ratio 0, target only; learn/sweep/paired.py), which resolve what the bars hide.
+
 Both tables end with the three baselines of the evaluation (nothing moves, constant velocity,
 follows the hand) on the same held-out episodes, and mark each model row that is below all three
 (`beats_baselines`): a scaling curve above constant velocity says nothing about embodiments.
@@ -228,16 +231,25 @@ def plot_cotrain(rows: list[dict], out_dir: str | Path, suffix: str = "") -> lis
 
 def aggregate(out_dir: str | Path, kind: str, metric: str, suffix: str = "") -> dict:
     """Tables <stem><suffix>.csv/.md and plots of one metric (the sweep's plotted metric: no suffix)."""
+    from crosshand.learn.sweep.paired import paired_rows, plot_paired
+
     results = load_results(out_dir)
     if kind == "embodiment_scaling":
+        stem = "scaling"
         rows = scaling_table(results, metric)
-        tables = write_tables(rows, out_dir, "scaling" + suffix)
+        tables = write_tables(rows, out_dir, stem + suffix)
         plots = plot_scaling(rows, out_dir, suffix) if rows else []
     else:
+        stem = "cotrain"
         rows = cotrain_table(results, metric)
-        tables = write_tables(rows, out_dir, "cotrain" + suffix)
+        tables = write_tables(rows, out_dir, stem + suffix)
         plots = plot_cotrain(rows, out_dir, suffix) if rows else []
-    return {"rows": rows, "tables": [str(p) for p in tables], "plots": [str(p) for p in plots]}
+    # differences from the reference row per episode (learn/sweep/paired.py), where results carry them
+    paired = paired_rows(results, kind, metric)
+    if paired:
+        tables += write_tables(paired, out_dir, f"{stem}_paired{suffix}")
+        plots += plot_paired(paired, out_dir, stem, suffix)
+    return {"rows": rows, "paired": paired, "tables": [str(p) for p in tables], "plots": [str(p) for p in plots]}
 
 
 def wide_markdown(out_dir: str | Path, kind: str, metrics: list[str]) -> str:

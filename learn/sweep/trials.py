@@ -137,10 +137,7 @@ def check_trial_devices(cfg: SweepConfig, trials: list[dict[str, Any]]) -> None:
 def run_trial(trial: dict[str, Any], sweep: dict[str, Any]) -> dict[str, Any]:
     """Train and evaluate one trial; returns its result (the runner writes it). Resumes a killed trial."""
     from crosshand.core.config import decode_config
-    from crosshand.learn.checkpoint import load_world_model, resolve_device
-    from crosshand.learn.data.episodes import expand_paths, load_episode
-    from crosshand.learn.data.mixture import split_episodes
-    from crosshand.learn.evaluate import BASELINES, evaluate_episodes, format_markdown
+    from crosshand.learn.evaluate import BASELINES, format_markdown
     from crosshand.learn.sweep.config import SweepConfig
     from crosshand.learn.train.config import TrainConfig
     from crosshand.learn.train.trainer import train
@@ -155,6 +152,25 @@ def run_trial(trial: dict[str, Any], sweep: dict[str, Any]) -> dict[str, Any]:
                                             for i, s in enumerate(tc.data.sources)], hand_points=cfg.hand_points)
     else:
         res = train(tc)
+    ev, held_out, first = evaluate_trial(cfg, tc, trial, res.best_checkpoint)
+    name = f"eval__{file_name(trial['target'])}.md" if "train_id" in trial else "eval.md"
+    write_text_atomic(Path(tc.run_dir) / name, format_markdown(ev, f"Trial {trial['id']}: held-out episodes"))
+    return {"trial": trial, "metrics": ev["all"]["model"], "baselines": {p: ev["all"][p] for p in BASELINES},
+            "verdict": ev["verdict"]["all"], "groups": ev["groups"], "eval_episodes": [e.name for e in held_out],
+            "episode_values": episode_values(ev), "eval_first_frame": first, "best_val_loss": res.best_val_loss,
+            "epochs_run": res.epochs_run, "checkpoint": str(res.best_checkpoint)}
+
+
+def evaluate_trial(cfg: SweepConfig, tc, trial: dict[str, Any], checkpoint) -> tuple[dict, list, int]:
+    """The sweep's evaluation of one trial's checkpoint: (evaluate_episodes' result, the held-out episodes,
+    the first frame). The held-out split of the target data by the training config's val_fraction and
+    split_seed, the sweep's hand points and measured-cloud points; run_trial and the per-episode backfill
+    (learn/sweep/episodes.py) share it, so a backfilled value is the one the trial would have stored."""
+    from crosshand.learn.checkpoint import load_world_model, resolve_device
+    from crosshand.learn.data.episodes import expand_paths, load_episode
+    from crosshand.learn.data.mixture import split_episodes
+    from crosshand.learn.evaluate import evaluate_episodes
+
     files = expand_paths(trial["eval"]["path"])
     eps = [e for e in (load_episode(f) for f in files) if e.domain == trial["eval"]["domain"]]
     _, held_out = split_episodes(keep_hand_points(eps, cfg.hand_points), tc.data.val_fraction, tc.data.split_seed)
@@ -163,15 +179,20 @@ def run_trial(trial: dict[str, Any], sweep: dict[str, Any]) -> dict[str, Any]:
         raise ValueError(f"trial {trial['id']}: no held-out episodes in {trial['eval']['path']} "
                          f"(val_fraction={tc.data.val_fraction})")
     device = resolve_device(tc.device)
-    model = load_world_model(res.best_checkpoint, device)
+    model = load_world_model(checkpoint, device)
     first = max(cfg.eval_first_frame, model.cfg.history)
     ev = evaluate_episodes(model, held_out, cfg.eval_horizons, device, emd=cfg.eval_emd, first_frame=first)
-    name = f"eval__{file_name(trial['target'])}.md" if "train_id" in trial else "eval.md"
-    write_text_atomic(Path(tc.run_dir) / name, format_markdown(ev, f"Trial {trial['id']}: held-out episodes"))
-    return {"trial": trial, "metrics": ev["all"]["model"], "baselines": {p: ev["all"][p] for p in BASELINES},
-            "verdict": ev["verdict"]["all"], "groups": ev["groups"], "eval_episodes": [e.name for e in held_out],
-            "eval_first_frame": first, "best_val_loss": res.best_val_loss, "epochs_run": res.epochs_run,
-            "checkpoint": str(res.best_checkpoint)}
+    return ev, held_out, first
+
+
+def episode_values(ev: dict) -> dict[str, Any]:
+    """Per-episode values of an evaluation, for paired comparisons between trials scored on the same
+    episodes (learn/sweep/paired.py): {"episodes": [names], predictor: {metric: [value or None per episode]}}
+    for the model and each baseline."""
+    rows = ev["episodes"]
+    predictors = list(rows[0]["values"]) if rows else []  # the model and whichever baselines the evaluation ran
+    return {"episodes": [r["episode"] for r in rows],
+            **{p: {m: [r["values"][p].get(m) for r in rows] for m in ev["metrics"]} for p in predictors}}
 
 
 def write_json_atomic(path: str | os.PathLike, obj: Any) -> Path:
