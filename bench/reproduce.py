@@ -94,7 +94,8 @@ SCALES: dict[str, dict[str, Any]] = {
             # took longer than the trial's training on this CPU (>10 min wall at load 10)
             "fig4_sweep": ["metric=rollout25_chamfer", "eval_points=300"], "eval_horizons_fig4": [10, 25],
             # every ratio of the paper (session 12; 0, 1 and sim-only ran first, and a re-run reuses them)
-            "seeds": [0], "ratios": [0.0, 0.25, 0.5, 1.0, 2.0, 4.0], "table1": None,
+            # Fig. 4's ratios differ by 0.1-0.3 mm, about a seed's spread (session 14): a second seed
+            "seeds": [0], "seeds_fig4": [0, 1], "ratios": [0.0, 0.25, 0.5, 1.0, 2.0, 4.0], "table1": None,
             "base_fig2": "configs/learn/plasticine.yaml", "base_fig4": "configs/learn/plasticine.yaml",
             "data_real": ["envs.plasticine.preset=configs/envs/plasticine_tiny.yaml", "domain.observe.noise.sigma_b=7e-4",
                           "backend=local", "progress=false"],
@@ -224,6 +225,11 @@ def _flow(items: list[Any]) -> str:
     return json.dumps(items)
 
 
+def fig_seeds(fig: str, scale: dict) -> list[int]:
+    """A figure's seeds: `seeds_<fig>` of the scale where it has its own, else the scale's `seeds`."""
+    return list(scale.get(f"seeds_{fig}", scale["seeds"]))
+
+
 def sweep_command(fig: str, scale: dict, work: Path, extra: list[str], ray_address: str | None) -> list[str]:
     data = work / "data"
     recipe = "fig2" if fig == "procedural" else fig  # the procedural curve trains and scores as Fig. 2
@@ -231,7 +237,7 @@ def sweep_command(fig: str, scale: dict, work: Path, extra: list[str], ray_addre
     if not any(o.startswith("device=") for o in train):
         train = train + ["device=auto"]
     horizons = scale.get(f"eval_horizons_{recipe}", scale["eval_horizons"])
-    common = [f"out_dir={work / fig}", f"seeds={_flow(scale['seeds'])}", f"eval_horizons={_flow(horizons)}",
+    common = [f"out_dir={work / fig}", f"seeds={_flow(fig_seeds(fig, scale))}", f"eval_horizons={_flow(horizons)}",
               f"base_overrides={_flow(train)}", *scale.get("sweep", []), *scale.get(f"{recipe}_sweep", [])]
     if scale.get("gpus"):
         common.append(f"resources.gpus={scale['gpus']}")
@@ -301,7 +307,7 @@ def section(fig: str, scale_name: str, scale: dict, commands: list[str], seconds
              f"{scale['sim_episodes']} simulated and {scale['real_episodes']} measured episodes per hand; "
              f"training overrides `{' '.join(train) or '(the presets)'}`"
              + (f"; sweep overrides `{' '.join(sweep)}`" if sweep else "")
-             + f"; seeds {scale['seeds']}; {seconds:.0f} s wall for this invocation"
+             + f"; seeds {fig_seeds(fig, scale)}; {seconds:.0f} s wall for this invocation"
              + (f", {spent:.0f} s wall in the {n} trials' runs (over every invocation that ran them)" if n else "")
              + ".", ""]
     if fig == "procedural":
@@ -320,7 +326,8 @@ def section(fig: str, scale_name: str, scale: dict, commands: list[str], seconds
     stem = {"fig2": "scaling.md", "fig4": "cotrain.md", "procedural": "scaling.md"}.get(fig)
     metrics = scale.get(f"table_metrics_{recipe}", scale.get("table_metrics"))
     if stem and metrics and (work / fig / "results").is_dir():
-        from crosshand.learn.sweep.aggregate import aggregate, wide_markdown
+        from crosshand.learn.sweep.aggregate import aggregate, load_results, wide_markdown
+        from crosshand.learn.sweep.paired import paired_markdown
 
         kind = "cotrain_ratio" if fig == "fig4" else "embodiment_scaling"
         for m in metrics:  # a table and plot per metric (the sweep wrote its plotted metric's)
@@ -329,6 +336,13 @@ def section(fig: str, scale_name: str, scale: dict, commands: list[str], seconds
                   "and seeds for Fig. 2; over seeds, else episodes, for Fig. 4; the baselines' over the held-out episodes); "
                   "bold: below all three baselines in that column.", "",
                   wide_markdown(work / fig, kind, metrics).strip(), ""]
+        paired = paired_markdown(load_results(work / fig), kind, metrics)
+        if paired:  # the differences the table's intervals hide (learn/sweep/paired.py)
+            ref = "the ratio-0 (measured only) trial" if fig == "fig4" else "the target-only trial"
+            lines += [f"Paired differences: each trial minus {ref} of its seed, per held-out episode (averaged over "
+                      "a row's subsets, then over seeds where a row has several: seed 'all'); mean ± 95% t interval "
+                      "over the episodes (lower: episodes below the reference), * where it excludes 0; "
+                      "squared errors in m^2, set distances in mm.", "", paired.strip(), ""]
         lines += plot_lines(fig, scale_name, work, results)
     elif stem and (work / fig / stem).is_file():
         lines += [(work / fig / stem).read_text().strip(), ""]

@@ -172,3 +172,26 @@ def test_the_procedural_section_says_what_was_run(tmp_path):
     assert "x = 1, 2, 4, 8, 16 hands, 3 per size" in body and "16 training-only hands (procedural/0, " in body
     assert "hand_points=64" in body and "share_training=true" in body   # Fig. 2's recipe at the cpu scale
     assert "crosshand sweep ..." in body
+
+
+def test_the_cpu_fig4_has_two_seeds_and_its_section_the_paired_differences(tmp_path):
+    import json
+
+    import numpy as np
+
+    rp = load_bench_script("reproduce")
+    scale = rp.SCALES["cpu"]
+    assert "seeds=[0, 1]" in rp.sweep_command("fig4", scale, tmp_path, [], None)
+    assert "seeds=[0]" in rp.sweep_command("fig2", scale, tmp_path, [], None)
+    results = tmp_path / "fig4" / "results"
+    results.mkdir(parents=True)
+    eps = ["e0", "e1", "e2"]
+    for ratio, vals in ((0.0, [6.0e-3, 6.2e-3, 5.9e-3]), (1.0, [6.3e-3, 6.4e-3, 6.1e-3])):
+        metrics = {m: {"mean": float(np.mean(vals)), "ci95": 1e-4, "n": 3} for m in scale["table_metrics_fig4"]}
+        (results / f"r{ratio}.json").write_text(json.dumps({
+            "trial": {"id": f"r{ratio}", "kind": "cotrain_ratio", "task": "plasticine", "seed": 0, "ratio": ratio},
+            "metrics": metrics, "episode_values": {"episodes": eps, "model": {m: vals for m in metrics}}}))
+    body = rp.section("fig4", "cpu", scale, ["crosshand sweep ..."], 1.0, tmp_path)
+    assert "seeds [0, 1]" in body and "Paired differences: each trial minus the ratio-0" in body
+    # ratio 1 minus ratio 0 per episode: +0.3, +0.2, +0.2 mm -> +0.233 mm, in every column
+    assert "| plasticine | 1 | 0 | 1 | 3 | +0.233 ± " in body
