@@ -4,8 +4,9 @@ Per task and held-out hand: our model (configs/learn/<task>.yaml), the same with
 features (the velocity-input measurement) and the DPI-Net configuration
 (configs/learn/dpi_net_<task>.yaml) are trained on the other hands' episodes with the same
 budget (optimiser steps x batch), then every episode of the held-out hand is evaluated with the
-three baselines (crosshand.learn.evaluate). All predictors are scored on the same frames (windows
-and rollouts start at the largest history of the compared models).
+baselines (crosshand.learn.evaluate; "pushed out of the hand" on rigid objects only). All
+predictors are scored on the same frames (windows and rollouts start at the largest history of
+the compared models).
 
     .venv/bin/python bench/acceptance.py --data runs/acceptance/data --tasks push plasticine \\
         --hands ability xhand allegro --held-out allegro --steps 1500 --batch 32 --device auto \\
@@ -53,7 +54,7 @@ MODELS = {  # label -> (preset, extra overrides)
     "DPI-Net config": ("configs/learn/dpi_net_{task}.yaml", []),
 }
 BASELINE_LABELS = {"nothing_moves": "nothing moves", "constant_velocity": "constant velocity",
-                   "follows_hand": "follows the hand in contact"}
+                   "follows_hand": "follows the hand in contact", "pushed_out": "pushed out of the hand"}
 
 
 def load_episodes(a, hand: str, task: str, root: str | None = None) -> list:
@@ -134,6 +135,8 @@ def evaluate_models(task: str, held_out: str, trained: dict, a) -> dict:
         out["predictors"][label] = ev["all"]["model"]
         out["per_episode"][label] = _episode_values(ev["episodes"], "model")
         for b, name in BASELINE_LABELS.items():
+            if not any(ev["all"][b][k]["applicable"] for k, _ in COLUMNS):
+                continue  # pushed_out on a deformable object: no row rather than a row of n/a
             baselines[name] = ev["all"][b]  # the same frames for every model: the same values
             baseline_rows[name] = _episode_values(ev["episodes"], b)
     out["predictors"].update(baselines)

@@ -3,8 +3,8 @@
     evaluate_episodes(model, episodes, horizons=(5, 10)) -> result dict (runner.py)
     format_markdown(result) -> eval.md text (report.py)
 
-Predictors (baselines.py): the model, "nothing moves", "constant velocity" and "the object follows
-the hand in contact"; metrics (episode.py): one-step MSE / Chamfer / EMD and the same after
+Predictors (baselines.py): the model, "nothing moves", "constant velocity", "the object follows
+the hand in contact" and, for rigid objects, "the object is pushed out of the hand"; metrics (episode.py): one-step MSE / Chamfer / EMD and the same after
 rollouts of each horizon from several start frames; aggregation (stats.py) per (embodiment,
 domain) group and overall, non-finite episode errors counted and failing the row.
 """

@@ -22,7 +22,7 @@ import torch
 from crosshand.learn.data.episodes import Episode
 from crosshand.learn.data.windows import SampleOptions, WindowSet, collate
 from crosshand.learn.evaluate.baselines import BASELINES, CONTACT_DISTANCE, baseline_rollout, contact_onset, velocity
-from crosshand.learn.evaluate.baselines import follow_displacement, RIGID_TASKS
+from crosshand.learn.evaluate.baselines import applies, follow_displacement, pushed_out_displacement, RIGID_TASKS
 from crosshand.learn.losses import chamfer, emd_exact
 from crosshand.learn.model.particle_model import ParticleWorldModel
 
@@ -99,16 +99,20 @@ def episode_errors(model: ParticleWorldModel, ep: Episode, horizons: Sequence[in
     ws = WindowSet([ep], history=hist)  # windows t >= hist; samples carry the model's own history length
     opts = SampleOptions(history=model.cfg.history, n_clusters=model.cfg.n_clusters if model.cfg.hierarchical else 0)
     names = ("model",) + BASELINES
+    scored = ("model",) + tuple(p for p in BASELINES if applies(p, ep))  # the others: None ("n/a")
     per_window = {p: {m: [] for m in SET_METRICS} for p in names}
     rigid = ep.task in RIGID_TASKS
     model_pred = _model_one_step(model, ws, opts, device, batch_size) if len(ws) else []
     for k, t in enumerate(range(hist, ep.num_frames - 1)):
         x, target = ep.obj[t].astype(np.float64), ep.obj[t + 1]
+        h, u = ep.hand[t].astype(np.float64), ep.hand_disp[t].astype(np.float64)
         preds = {"model": model_pred[k], "nothing_moves": x, "constant_velocity": x + velocity(ep, t),
-                 "follows_hand": x + follow_displacement(x, ep.hand[t].astype(np.float64),
-                                                         ep.hand_disp[t].astype(np.float64), contact_distance, rigid)}
+                 "follows_hand": x + follow_displacement(x, h, u, contact_distance, rigid)}
+        if "pushed_out" in scored:
+            preds["pushed_out"] = x + pushed_out_displacement(x, h, u, contact_distance)
         for p in names:
-            for m, v in set_errors(preds[p], target, corr, emd).items():
+            errs = set_errors(preds[p], target, corr, emd) if p in scored else dict.fromkeys(SET_METRICS)
+            for m, v in errs.items():
                 per_window[p][m].append(v)
     values = {p: {f"one_step_{m}": _mean(per_window[p][m]) for m in SET_METRICS} for p in names}
 
@@ -119,12 +123,12 @@ def episode_errors(model: ParticleWorldModel, ep: Episode, horizons: Sequence[in
     by_start: dict[str, dict] = {p: {} for p in names}
     if length >= 1:
         rollouts = {"model": _model_rollouts(model, ep, ws, opts, frames, length, device)}
-        for p in BASELINES:
+        for p in scored[1:]:
             rollouts[p] = np.stack([baseline_rollout(p, ep, s, length, contact_distance) for s in frames])
         for p in names:
             for h in horizons:
-                errs = [set_errors(rollouts[p][j, h - 1], ep.obj[s + h], corr, emd) if h <= length else None
-                        for j, s in enumerate(frames)]
+                errs = [set_errors(rollouts[p][j, h - 1], ep.obj[s + h], corr, emd) if h <= length and p in scored
+                        else None for j, s in enumerate(frames)]
                 for m in SET_METRICS:
                     vals = [None if e is None else e[m] for e in errs]
                     values[p][f"rollout{h}_{m}"] = _mean(vals)

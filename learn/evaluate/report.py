@@ -49,7 +49,9 @@ def format_markdown(result: dict, title: str = "Evaluation") -> str:
              f"Rollouts of {', '.join(map(str, result['horizons']))} steps from the first frame, the contact onset and "
              f"the middle of each episode (averaged); one-step errors over every window. Baselines: nothing moves, "
              f"constant velocity, the object follows the hand in contact "
-             f"(contact distance {result['contact_distance'] * 1000:g} mm). {UNITS}", "",
+             f"(contact distance {result['contact_distance'] * 1000:g} mm), the object is pushed out of the hand "
+             f"(rigid objects: the part of the hand's step into a shell of that thickness around the object's hull; "
+             f"n/a for deformable ones). {UNITS}", "",
              f"Rows marked {LOSS_MARK}: the model loses to a baseline (or diverges) on the marked metrics.", "",
              "| group | episodes | verdict |", "|---|---|---|"]
     for g in names:
