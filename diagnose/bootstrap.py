@@ -44,9 +44,12 @@ raised it 0.13% / 0.59%), and the retry with 4x the damping is the same step (a 
 scale shortens nothing), so with 2 iterations both are refused. Half the step lowers hardening's
 loss by 0.10%, a 10x damped one damping's by 0.005%: the copy's optimum is not theta_hat (its
 refit would have moved as far as the others', 0.05-0.2 steps), so its exact zero shift is not a
-measurement and would pull the mean shift toward zero by 1/B. A retry that shortens the step
-(backtracking, or a damping floor after a refusal) is the fix of the cause; it would change every
-fit of the diagnosis, not only the refits, and is not made here.
+measurement and would pull the mean shift toward zero by 1/B. Since session 15 such a refit
+gets a second chance first (fit.backtrack_refused, one batched solve for all of them: 1/2, 1/4
+and 1/8 of the refused first step, and fresh steps damped by lambda 1 and 10); the lowest loss
+below its start's is taken (its history gains that loss, the record's `backtracked` says what was
+tried), and only a refit that none of these lowers is dropped. gauss_newton itself is unchanged:
+every other fit of the diagnosis is as before.
 
 A synthetic copy (`replica_measurements`): the fitted model is replayed once from each episode's
 filled first frame (what the fit predicts); every measured point is moved along its view ray
@@ -270,7 +273,7 @@ def bias_corrected_estimate(ev, est, cfg: BootstrapConfig):
     import time
 
     from crosshand.diagnose.evaluate import Evaluator
-    from crosshand.diagnose.fit import gauss_newton
+    from crosshand.diagnose.fit import backtrack_refused, gauss_newton
 
     cfg.validate()
     if cfg.refits == 0:
@@ -292,6 +295,8 @@ def bias_corrected_estimate(ev, est, cfg: BootstrapConfig):
             sets = [list(range(i * n, (i + 1) * n)) for i in range(len(copies))]
             fits = gauss_newton(ev2, [parts] * len(copies), [start] * len(copies), [], cfg.iterations,
                                 episode_sets=sets)
+            # a refit that refused every step gets shorter / more damped steps before it is dropped
+            fits, holder["backtracked"] = backtrack_refused(ev2, fits, [], episode_sets=sets)
         finally:
             sib.close()
         ev.runs += ev2.runs
@@ -305,6 +310,7 @@ def bias_corrected_estimate(ev, est, cfg: BootstrapConfig):
                                        refused_refits(holder.get("histories") or []))
     record = {"method": METHOD, "refits": cfg.refits, "iterations": cfg.iterations, "seed": cfg.seed,
               "sigma": float(ev.sigma), "boot_losses": holder.get("losses"), "boot_histories": holder.get("histories"),
+              "backtracked": holder.get("backtracked") or [],
               **rec, "batched_solves": ev.runs - runs0, "seconds": time.time() - t0}
     new = copy.copy(est)
     new.theta, new.interval, new.bias_correction = theta, interval, record

@@ -4,7 +4,8 @@ Gauss-Newton: the Jacobian of the residual vector by forward differences, all co
 candidates simulated side by side in one batched solve (a scene per perturbed parameter set),
 then a bounded, damped least-squares step per candidate (scipy's lsq_linear on the stacked system
 [J; sqrt(lambda) I] du = [-r; 0] in scaled coordinates u = theta / step). A step that raises the
-loss is refused and lambda grows. CMA-ES (`cma`): a population of candidates per generation,
+loss is refused and lambda grows; a fit that refused every step can be given a second chance
+with shorter and more damped steps (backtrack_refused: the bootstrap's refits use it). CMA-ES (`cma`): a population of candidates per generation,
 simulated side by side in one batched solve, for effects whose residual is not smooth.
 """
 from __future__ import annotations
@@ -61,6 +62,7 @@ class FitResult:
     J: np.ndarray               # d r / d theta at theta (natural units)
     n: int
     history: list[float] = field(default_factory=list)
+    trials: list[np.ndarray] = field(default_factory=list)   # every theta evaluated, in order (history's)
 
     def covariance(self, n_eff: float) -> np.ndarray:
         """Gauss-Newton covariance of theta, s^2 (J^T J)^-1 inflated by n / n_eff (correlated
@@ -97,7 +99,7 @@ def gauss_newton(ev: Evaluator, parts_list: Sequence[Parts], starts: Sequence[np
     replicas, each a copy of the data)."""
     if episode_sets is not None and len(episode_sets) != len(parts_list):
         raise ValueError(f"gauss_newton: {len(episode_sets)} episode sets for {len(parts_list)} fits")
-    states = [dict(parts=p, theta=np.asarray(s, float).copy(), best=None, lam=lam0, hist=[])
+    states = [dict(parts=p, theta=np.asarray(s, float).copy(), best=None, lam=lam0, hist=[], trials=[])
               for p, s in zip(parts_list, starts)]
     for it in range(iterations + 1):
         final = it == iterations
@@ -116,6 +118,7 @@ def gauss_newton(ev: Evaluator, parts_list: Sequence[Parts], starts: Sequence[np
             r = vecs[a]
             loss = float(np.mean(r ** 2))
             st["hist"].append(loss)
+            st["trials"].append(st["theta"].copy())
             J = None if hs is None else np.stack([(vecs[a + 1 + j] - r) / hs[j] for j in range(n - 1)], axis=1)
             best = st["best"]
             if best is None or loss < best["loss"]:
@@ -129,8 +132,68 @@ def gauss_newton(ev: Evaluator, parts_list: Sequence[Parts], starts: Sequence[np
     out = []
     for st in states:
         b = st["best"]
-        out.append(FitResult(st["parts"], b["theta"], b["loss"], b["r"], b["J"], len(b["r"]), st["hist"]))
+        out.append(FitResult(st["parts"], b["theta"], b["loss"], b["r"], b["J"], len(b["r"]), st["hist"],
+                             st["trials"]))
     return out
+
+
+BACKTRACK_FRACTIONS = (0.5, 0.25, 0.125)   # of the refused first step, along it
+BACKTRACK_LAMBDAS = (1.0, 10.0)            # Levenberg dampings of a fresh step from the start (_step's scale)
+
+
+def refused_every_step(fit: FitResult) -> bool:
+    """No trial lowered the loss below the start's: the fit returned its start (history[0] is it)."""
+    return len(fit.history) > 1 and min(fit.history[1:]) >= fit.history[0]
+
+
+def backtrack_refused(ev: Evaluator, fits: Sequence[FitResult], episodes: Sequence[int],
+                      episode_sets: Sequence[Sequence[int]] | None = None,
+                      fractions: Sequence[float] = BACKTRACK_FRACTIONS,
+                      lambdas: Sequence[float] = BACKTRACK_LAMBDAS) -> tuple[list[FitResult], list[dict[str, Any]]]:
+    """A second chance for the fits that refused every step (refused_every_step), all tried in one
+    batched solve: shorter steps from the start along the refused first step (`fractions` of it),
+    and steps of the start's own Jacobian with a heavier Levenberg damping (`lambdas`, which also
+    turn the step toward the gradient). The lowest loss below the start's is taken (its residual;
+    the Jacobian stays the start's: it is not evaluated there); where none is below, the fit is
+    returned as it was. Returns the fits (the others unchanged, the same objects) and, per fit
+    tried, a record (index, the losses, what was taken).
+
+    Why (docs/diagnose.md, sessions 14-15): gauss_newton's retry after a refusal re-solves with 4x
+    the damping, which at a damping of 1% of J^T J's scale is the same step again, so a first step
+    that overshoots (a forward-difference secant on a curved loss) leaves a short fit, such as the
+    bootstrap's two iterations, at its start, and a shift of exactly zero that was not measured."""
+    if episode_sets is not None and len(episode_sets) != len(fits):
+        raise ValueError(f"backtrack_refused: {len(episode_sets)} episode sets for {len(fits)} fits")
+    out, records, sets, own, meta = list(fits), [], [], [], []
+    for i, f in enumerate(fits):
+        if not refused_every_step(f) or f.J is None:
+            continue
+        lo, hi = f.parts.bounds()
+        tries, kinds = [], []
+        if len(f.trials) > 1:       # trials[0] is the start, trials[1] the first step from it
+            d = f.trials[1] - f.trials[0]
+            tries += [np.clip(f.theta + a * d, lo, hi) for a in fractions]
+            kinds += [f"{a:g} of the first step" for a in fractions]
+        best = dict(theta=f.theta, r=f.r, J=f.J)
+        tries += [_step(f.parts, best, lam) for lam in lambdas]
+        kinds += [f"a step damped by lambda {lam:g}" for lam in lambdas]
+        meta.append((i, len(sets), tries, kinds))
+        sets += [f.parts.overrides(t) for t in tries]
+        own += [episodes if episode_sets is None else episode_sets[i]] * len(tries)
+    if not sets:
+        return out, records
+    vecs = ev.vectors(sets, episodes) if episode_sets is None else ev.vectors_pairs(list(zip(sets, own)))
+    for i, a, tries, kinds in meta:
+        f = fits[i]
+        losses = [float(np.mean(vecs[a + k] ** 2)) for k in range(len(tries))]
+        k = int(np.argmin(losses))
+        rec = {"fit": i, "start_loss": f.loss, "tried": kinds, "losses": losses, "taken": None}
+        if losses[k] < f.loss:
+            rec["taken"] = kinds[k]
+            out[i] = FitResult(f.parts, tries[k].copy(), losses[k], vecs[a + k], f.J, len(vecs[a + k]),
+                               list(f.history) + [losses[k]], list(f.trials) + [tries[k].copy()])
+        records.append(rec)
+    return out, records
 
 
 def _step(parts: Parts, best: dict, lam: float) -> np.ndarray:

@@ -97,15 +97,28 @@ def _estimate():
                     np.zeros((3, 1)), [0, 1, 2], 0.5)
 
 
-def _fake_fits(monkeypatch, thetas, histories):
+def _fake_fits(monkeypatch, thetas, histories, rescue=None):
+    """gauss_newton returns these refits; the second chance (fit.backtrack_refused) lowers none of
+    the refused ones, or, with `rescue` {index: (theta, loss)}, those."""
     monkeypatch.setattr(bs, "replica_measurements", lambda *a, **k: [[None] * 3 for _ in thetas])
 
     def gauss_newton(ev, parts_list, starts, episodes, iterations, episode_sets=None):
         return [FitResult(p, np.array(th, float), h[-1], np.zeros(1), np.zeros((1, 1)), 1, list(h))
                 for p, th, h in zip(parts_list, thetas, histories)]
 
+    def backtrack_refused(ev, fits, episodes, episode_sets=None):
+        out, recs = list(fits), []
+        for i, f in enumerate(fits):
+            if fit.refused_every_step(f):
+                th, loss = (rescue or {}).get(i, (None, None))
+                recs.append({"fit": i, "taken": None if th is None else "0.5 of the first step"})
+                if th is not None:
+                    out[i] = FitResult(f.parts, np.array(th, float), loss, f.r, f.J, 1, f.history + [loss])
+        return out, recs
+
     import crosshand.diagnose.fit as fit
     monkeypatch.setattr(fit, "gauss_newton", gauss_newton)
+    monkeypatch.setattr(fit, "backtrack_refused", backtrack_refused)
 
 
 def test_a_refit_that_refused_every_step_is_dropped_and_b_reduced(monkeypatch):
@@ -121,6 +134,19 @@ def test_a_refit_that_refused_every_step_is_dropped_and_b_reduced(monkeypatch):
     assert rec["bias"][0] == pytest.approx(0.30, abs=1e-12) and rec["applied"] == [True]
     assert new.theta[0] == pytest.approx(1.70, abs=1e-12)
     assert rec["quantile"] == pytest.approx(t.ppf(0.975, 2), rel=1e-12)   # B - 1 = 2 degrees of freedom
+
+
+def test_a_refused_refit_that_a_shorter_step_lowers_is_kept(monkeypatch):
+    est = _estimate()
+    thetas = [[2.3], [2.0], [2.32], [2.28]]
+    hist = [[0.5, 0.4, 0.39], [0.5, 0.52, 0.51], [0.5, 0.45, 0.44], [0.5, 0.41, 0.42]]
+    _fake_fits(monkeypatch, thetas, hist, rescue={1: ([2.1], 0.49)})
+    rec = bs.bias_corrected_estimate(_Ev(), est, bs.BootstrapConfig(refits=4)).bias_correction
+    assert rec["refits_used"] == 4 and rec["dropped"] == []
+    assert rec["boot_theta"] == [[2.3], [2.1], [2.32], [2.28]]
+    assert rec["boot_histories"][1] == [0.5, 0.52, 0.51, 0.49]
+    assert rec["backtracked"] == [{"fit": 1, "taken": "0.5 of the first step"}]
+    assert rec["bias"][0] == pytest.approx(0.25, abs=1e-12)     # mean(2.3, 2.1, 2.32, 2.28) - 2.0
 
 
 def test_too_few_usable_refits_leave_the_estimate_uncorrected(monkeypatch):
