@@ -326,16 +326,18 @@ def run_trials(a: argparse.Namespace, methods: list[tuple[str, str]]) -> tuple[l
                                        else WorldModelDynamics.from_checkpoint(source, cfg.device,
                                                                                chunk=cfg.planner.samples,
                                                                                hand_points=cfg.hand_points))
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.process_time()
                     m = run(cfg, progress=False, dynamics=dyn[method], env=env)
-                    m["seconds"] = time.perf_counter() - t0
+                    # wall and this process's CPU (user + sys): on a shared machine only the second is the run's cost
+                    m["seconds"], m["cpu_seconds"] = time.perf_counter() - t0, time.process_time() - c0
                 results.setdefault((method, hand), {})[(letter, trial)] = m
                 lags = [s["hand_lag"]["wrist_m"] for s in m["steps"] if s.get("hand_lag")]
                 print(f"{tag}: CD {m['initial']['cd'] * 1e3:.2f} -> {m['final']['cd'] * 1e3:.2f}, EMD "
                       f"{m['initial']['emd'] * 1e3:.2f} -> {m['final']['emd'] * 1e3:.2f} (x1e-3 m)"
                       # a hand far behind its targets when observed: the scene was not at rest
                       + (f", wrist lag up to {max(lags) * 1e3:.1f} mm" if lags else "")
-                      + (f", {m['seconds']:.0f} s" if "seconds" in m else ""), flush=True)
+                      + (f", {m['seconds']:.0f} s" if "seconds" in m else "")
+                      + (f" ({m['cpu_seconds']:.0f} s CPU)" if "cpu_seconds" in m else ""), flush=True)
         finally:
             for d in dyn.values():
                 if isinstance(d, SimulatorDynamics):
