@@ -9,7 +9,7 @@
 # Time caps (seconds), so that one stage running long leaves the others their turn:
 #   TIER_TEST_S (tests, default 300), TIER_BENCH_S (each benchmark, default 120);
 #   TIER_WORKERS: pytest-xdist workers for the tests (default 8; 0 runs them in one process);
-#   TIER_BENCHES: which benchmarks, by log name (default "mpm env_b1 env_b16 wm plan").
+#   TIER_BENCHES: which benchmarks, in the order to run them (default "mpm env_b1 env_b16 wm plan").
 # If the checkout holds .gl/*.deb (the Vulkan/EGL loaders, see the device notes), they are unpacked
 # first so SAPIEN's renderer finds a loader.
 what=${1:-all}
@@ -42,18 +42,20 @@ run_tests() {
   tail -25 "$out/cuda_tests.log"
 }
 run_benches() {
+  # in the order TIER_BENCHES names them, so that a short device budget goes to what matters first
   cap=${TIER_BENCH_S:-120}
-  bench() {  # bench <name> <script and arguments...>
-    local name=$1 log=bench_$1.log; shift
-    case " ${TIER_BENCHES:-mpm env_b1 env_b16 wm plan} " in *" $name "*) ;; *) return 0 ;; esac
-    timeout "$cap" python3 -P "$@" > "$out/$log" 2>&1
-    echo "== $log: exit $? after $(( $(date +%s) - t0 )) s"; tail -15 "$out/$log"
-  }
-  bench mpm bench/mpm.py --arch cuda --stages
-  bench env_b1 bench/env.py --arch cuda --batch 1
-  bench env_b16 bench/env.py --arch cuda --batch 16 --skip-push
-  bench wm bench/world_model.py --device cuda --amp --skip-loop-train
-  bench plan bench/plan.py latency --device cuda --samples 300 --iterations 10 --horizon 3
+  for name in ${TIER_BENCHES:-mpm env_b1 env_b16 wm plan}; do
+    case $name in
+      mpm) args=(bench/mpm.py --arch cuda --stages) ;;
+      env_b1) args=(bench/env.py --arch cuda --batch 1) ;;
+      env_b16) args=(bench/env.py --arch cuda --batch 16 --skip-push) ;;
+      wm) args=(bench/world_model.py --device cuda --amp --skip-loop-train) ;;
+      plan) args=(bench/plan.py latency --device cuda --samples 300 --iterations 10 --horizon 3) ;;
+      *) echo "gpu_tier.sh: unknown benchmark '$name' (mpm env_b1 env_b16 wm plan)" >&2; rc=2; continue ;;
+    esac
+    timeout "$cap" python3 -P "${args[@]}" > "$out/bench_$name.log" 2>&1
+    echo "== bench_$name.log: exit $? after $(( $(date +%s) - t0 )) s"; tail -15 "$out/bench_$name.log"
+  done
 }
 for stage in $what; do
   case $stage in
