@@ -198,15 +198,19 @@ def parse_pool(specs: list[str]) -> list[tuple[str, Path]]:
     return out
 
 
-def collect_runs(out: Path, hands: list[str], letters: list[str]) -> dict[tuple[str, str], dict[tuple[str, int], dict]]:
+def collect_runs(out: Path, hands: list[str], letters: list[str], trials: Optional[int] = None,
+                 oracle_trials: Optional[int] = None) -> dict[tuple[str, str], dict[tuple[str, int], dict]]:
     """The finished runs under one --out, as run_trials keys them: (method, hand) -> (letter, trial) ->
-    metrics; a trial folder is <method with _ for spaces>/<hand>/<letter>/<trial>/metrics.json."""
+    metrics; a trial folder is <method with _ for spaces>/<hand>/<letter>/<trial>/metrics.json. Only
+    trials below `trials` (the oracle's: `oracle_trials`, default `trials`; None: all) are read, so seeds
+    that got different numbers of trials can be compared on the same ones."""
     runs: dict[tuple[str, str], dict[tuple[str, int], dict]] = {}
     for method in METHODS:
+        limit = (oracle_trials if oracle_trials is not None else trials) if method == ORACLE else trials
         for hand in hands:
             for letter in letters:
                 for f in sorted((out / method.replace(" ", "_") / hand / letter).glob("*/metrics.json")):
-                    if f.parent.name.isdigit():
+                    if f.parent.name.isdigit() and (limit is None or int(f.parent.name) < limit):
                         runs.setdefault((method, hand), {})[(letter, int(f.parent.name))] = json.loads(f.read_text())
     return runs
 
@@ -408,7 +412,8 @@ def main(argv: list[str]) -> int:
                     help="dotted overrides for the oracle's trials only (its search budget: one candidate is a simulation)")
     ap.add_argument("--pool", nargs="+", metavar="LABEL=DIR",
                     help="run nothing: pool the finished runs of several --out folders, one per training seed "
-                         "(per seed, pooled, and seed-to-seed pairs; the table of all seeds' runs) into --out")
+                         "(per seed, pooled, and seed-to-seed pairs; the table of all seeds' runs) into --out; "
+                         "only trials below --trials (the oracle's: --oracle-trials) are read")
     t = ap.add_argument_group("training the two checkpoints (--train)")
     t.add_argument("--train", action="store_true", help="generate data and train the checkpoints not given")
     t.add_argument("--work", help="data and training runs (default: <out>/train)")
@@ -493,7 +498,7 @@ def pool_main(a: argparse.Namespace) -> int:
     except (ValueError, FileNotFoundError) as e:
         print(e, file=sys.stderr)
         return 2
-    by_seed = {lab: collect_runs(d, a.hands, a.letters) for lab, d in folders}
+    by_seed = {lab: collect_runs(d, a.hands, a.letters, a.trials, a.oracle_trials) for lab, d in folders}
     pool = pool_seeds(by_seed, a.hands)
     text = pooled_markdown(pool)
     print(text)

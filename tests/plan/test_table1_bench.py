@@ -183,6 +183,12 @@ def test_collect_runs_reads_the_trial_folders_and_pool_labels(tmp_path):
     assert set(runs) == {("co-train", "xhand"), ("human only", "xhand"), ("simulator oracle", "xhand")}
     assert runs[("human only", "xhand")] == {("X", 0): _m(6.0, 1.0)}
     assert list(runs[("simulator oracle", "xhand")]) == [("R", 3)]
+    # trials below a limit only; the oracle's own limit
+    assert ("co-train", "xhand") not in t1.collect_runs(tmp_path / "a", ["xhand"], ["X", "R"], trials=0)
+    assert ("simulator oracle", "xhand") in t1.collect_runs(tmp_path / "a", ["xhand"], ["X", "R"], trials=4)
+    assert ("simulator oracle", "xhand") not in t1.collect_runs(tmp_path / "a", ["xhand"], ["X", "R"], trials=3)
+    assert ("simulator oracle", "xhand") not in t1.collect_runs(tmp_path / "a", ["xhand"], ["X", "R"], 5, 3)
+    assert ("co-train", "xhand") in t1.collect_runs(tmp_path / "a", ["xhand"], ["X", "R"], trials=1)
     (tmp_path / "b").mkdir()
     assert t1.parse_pool([f"s0={tmp_path / 'a'}", str(tmp_path / "b")]) == [("s0", tmp_path / "a"), ("b", tmp_path / "b")]
     with pytest.raises(ValueError, match="labels repeat"):
