@@ -27,13 +27,24 @@ from crosshand.learn.evaluate import mean_ci95
 POOLED = "all"  # the seed column of a row pooled over its seeds
 
 
+def episode_key(name: str) -> str:
+    """An episode's identity across results: its file name. The stored names are paths as each process
+    saw them (relative in one, absolute in another, another checkout's), and the generator's file names
+    (<hand>-<task>-<index>.h5) are unique within a sweep's data."""
+    return Path(name).name
+
+
 def _episode_map(result: dict, metric: str) -> dict[str, float] | None:
-    """episode name -> the model's finite value of `metric`; None without per-episode values."""
+    """episode key -> the model's finite value of `metric`; None without per-episode values."""
     ev = result.get("episode_values")
     if not ev or not ev.get("episodes"):
         return None
     vals = ev.get("model", {}).get(metric, [])
-    return {e: float(v) for e, v in zip(ev["episodes"], vals) if v is not None and math.isfinite(v)}
+    keys = [episode_key(e) for e in ev["episodes"]]
+    if len(set(keys)) != len(keys):
+        raise ValueError(f"trial {result['trial']['id']}: two held-out episodes share a file name, so they cannot "
+                         f"be paired with other trials' by name")
+    return {k: float(v) for k, v in zip(keys, vals) if v is not None and math.isfinite(v)}
 
 
 def _ratio_key(r: dict):

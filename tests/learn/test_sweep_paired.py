@@ -90,6 +90,16 @@ def test_only_episodes_every_trial_scored_are_paired_and_nonfinite_values_drop_o
     assert row["n_episodes"] == 3 and math.isclose(row["mean"], np.mean(d)) and math.isclose(row["ci95"], _half(d))
 
 
+def test_an_episode_pairs_by_its_file_name_whatever_path_a_process_stored(tmp_path):
+    _cot(tmp_path, 0.0, 0, [1.0, 2.0, 4.0], episodes=[f"runs/data/real/h/d/{e}.h5" for e in EPS[:3]])
+    _cot(tmp_path, 1.0, 0, [2.0, 2.5, 4.0], episodes=[f"/elsewhere/runs/data/real/h/d/{e}.h5" for e in EPS[:3]])
+    (row,) = paired_rows(json_results(tmp_path), "cotrain_ratio", M)
+    assert row["n_episodes"] == 3 and math.isclose(row["mean"], 0.5)
+    _cot(tmp_path, 2.0, 0, [1.0, 1.0], episodes=["a/x.h5", "b/x.h5"])
+    with pytest.raises(ValueError, match="share a file name"):
+        paired_rows(json_results(tmp_path), "cotrain_ratio", M)
+
+
 def test_results_without_episode_values_give_no_paired_rows(tmp_path):
     for ratio in (0.0, 1.0):
         write_json_atomic(result_path(tmp_path, f"r{ratio}"), {
