@@ -32,9 +32,11 @@ model:
   base_contact_distance: 0.01
   # the box moves only by the part of each hand particle's step that enters a 1 cm shell around the hull of
   # its particles, along the face normal (physics_prior.py), not by the mean step of the hand particles within
-  # 1 cm: held out (allegro, 64 kept hand particles, seed 0), every column below the DPI-Net configuration,
-  # each significantly per episode, one-step MSE 7.94e-6 against 8.85e-6 (the distance rule lost it there,
-  # 9.66e-6), 10-step Chamfer 1.17 cm against 1.53 (docs/results.md, tenth round; one seed)
+  # 1 cm: held out (allegro, 64 kept hand particles, seeds 0 and 1, each paired per episode), every column below
+  # the DPI-Net configuration at both seeds by the means (significantly all five at seed 0, four at seed 1, all five
+  # with the episodes averaged over the seeds), one-step MSE 7.94e-6 / 7.49e-6 against 8.85e-6 / 7.67e-6 (the
+  # distance rule lost it, 9.66e-6 at seed 0), 10-step Chamfer 1.17 / 1.13 cm against 1.53 / 1.56 (docs/results.md,
+  # tenth and eleventh rounds)
   base_contact_rule: push_out
   # the prediction projected onto the closest rigid motion in eval mode only (training fits the per-particle
   # field; model.rigid_projection, which trains through it, made 10-step errors worse above): on the 93
