@@ -185,9 +185,11 @@ def plot_paired(rows: list[dict], out_dir: str | Path, stem: str, suffix: str = 
             pos = list(range(len(labels)))
             ax.axhline(0.0, color="k", lw=1)
             ax.errorbar(pos, means, yerr=errs, fmt="o", capsize=4, color="C0", label="mean, 95% interval over episodes")
+            labelled = False
             for p, dots in zip(pos, ch["seed_means"]):
                 if dots:
-                    ax.plot([p + 0.15] * len(dots), dots, ".", color="gray")
+                    ax.plot([p + 0.15] * len(dots), dots, ".", color="gray", label=None if labelled else "each seed's mean")
+                    labelled = True
             top = outlier_top(list(np.abs(means) + errs))
             if top is not None:
                 ax.set_ylim(-top, top)
