@@ -11,9 +11,10 @@ for the rows of session 13). The refits' loss histories were not stored before s
 refit that returned the estimate exactly is the one that refused every step (gauss_newton keeps
 its start unless a step lowers the loss).
 
-    python -m crosshand.diagnose.benchmark.rescore OUT [--model CONFIG]
+    python -m crosshand.diagnose.benchmark.rescore OUT [--model CONFIG] [--figures]
 rewrites OUT/results.json (atomically), marking every changed row with `rescored` (the commit and
-what was re-derived); rows already made under the rule are left as they are.
+what was re-derived); rows already made under the rule are left as they are. `--figures` then
+prints the figures of the rows (a partial run's too: it has no figures.json).
 """
 from __future__ import annotations
 
@@ -81,6 +82,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("out", type=Path, help="a benchmark folder (its results.json)")
     ap.add_argument("--model", default=None, help="the diagnosis model config (default: the benchmark's)")
+    ap.add_argument("--figures", action="store_true",
+                    help="then print the figures of the stored rows (run.score; a partial run's too), one name=value a line")
     args = ap.parse_args(argv)
     path = args.out / "results.json"
     if not path.is_file():
@@ -91,7 +94,26 @@ def main(argv: list[str] | None = None) -> int:
     changed = [name for name, r in rows.items() if rescore_row(r, model, commit=commit)]
     write_json(path, rows)          # atomic, as the benchmark writes it
     print(f"rescored {len(changed)} of {len(rows)} rows: {', '.join(changed) or 'none'}")
+    if args.figures:
+        for line in figure_lines(list(rows.values())):
+            print(line)
     return 0
+
+
+def figure_lines(rows: list[dict[str, Any]]) -> list[str]:
+    """DIAGNOSE.md's figures over stored rows (run.score), with how many rows and the commits they
+    ran at: what a benchmark stopped before its end (no figures.json) has measured so far."""
+    import collections
+
+    from crosshand.diagnose.benchmark.run import score
+
+    figs = score(rows)
+    costs = [r["cost_s"] for r in rows if r.get("cost_s") is not None]
+    figs["cost_seconds_per_dataset_median"] = (f"{np.median(costs):.0f} ({min(costs):.0f}-{max(costs):.0f}; "
+                                               f"the diagnosis's wall time)" if costs else "n/a")
+    figs["rows"] = str(len(rows))
+    figs["commits"] = dict(collections.Counter((r.get("commit") or "?")[:7] for r in rows))
+    return [f"{k}={v}" for k, v in figs.items()]
 
 
 if __name__ == "__main__":

@@ -60,3 +60,24 @@ def test_a_row_whose_parameters_do_not_match_the_model_is_refused(model):
     row["accepted"] = ["damping", "hardening"]
     with pytest.raises(ValueError, match="3 stored parameters"):
         rescore_row(row, model)
+
+
+def test_the_figures_of_a_partial_run(tmp_path, capsys):
+    import json
+
+    from crosshand.diagnose.benchmark.rescore import main
+
+    def null(name, accepted, commit, cost):
+        # a null dataset's finished row as run._score_one writes it (no correction: nothing to rescore)
+        return {"label": {"name": name, "hidden": [], "outside": None, "values": {}}, "answer": "no confident answer",
+                "accepted": accepted, "top1": None, "top1_accepted": None, "correct_accepted": False,
+                "error_fall": None, "true_ratio": None, "recovery": None, "localised": None, "cost_s": cost,
+                "log": [], "error": None, "commit": commit}
+
+    rows = {"null_a": null("null_a", [], "abc1234567", 10.0), "null_b": null("null_b", ["damping"], "def7654321", 20.0)}
+    (tmp_path / "results.json").write_text(json.dumps(rows))
+    assert main([str(tmp_path), "--figures"]) == 0
+    lines = dict(x.split("=", 1) for x in capsys.readouterr().out.splitlines()[1:])
+    assert lines["null_no_effect_accepted"] == "0.50 (1/2)"     # the one that accepted damping fails
+    assert lines["rows"] == "2" and lines["commits"] == "{'abc1234': 1, 'def7654': 1}"
+    assert lines["cost_seconds_per_dataset_median"].startswith("15 (10-20;")
