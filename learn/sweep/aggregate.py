@@ -9,9 +9,9 @@ trial's evaluation (over seeds when there are several).
 Where the results carry per-episode values, each also gets a table and chart of paired differences from
 its reference row (ratio 0, target only; learn/sweep/paired.py), which resolve what the bars hide.
 
-Both tables end with the three baselines of the evaluation (nothing moves, constant velocity,
-follows the hand) on the same held-out episodes, and mark each model row that is below all three
-(`beats_baselines`): a scaling curve above constant velocity says nothing about embodiments.
+Both tables end with the baselines of the evaluation (nothing moves, constant velocity, follows the
+hand, and for rigid objects pushed out of the hand) on the same held-out episodes, and mark each model
+row that is below all of them (`beats_baselines`): a scaling curve above constant velocity says nothing about embodiments.
 Every trial of a target (of a co-training task) is scored on the same episodes from the same
 frame, so the baselines are one value per target; they are taken from its first result.
 """
@@ -39,8 +39,10 @@ def _metric(r: dict, metric: str) -> tuple[float, float, int]:
     return m.get("mean", float("nan")), m.get("ci95", float("nan")), m.get("n", 0)
 
 
+# every baseline of the evaluation (learn/evaluate/baselines.py); one that does not apply to a task
+# (pushed out of the hand, on dough) has no value in its results and so no row and no vote
 BASELINE_NAMES = {"nothing_moves": "nothing moves", "constant_velocity": "constant velocity",
-                  "follows_hand": "follows the hand"}
+                  "follows_hand": "follows the hand", "pushed_out": "pushed out of the hand"}
 BASELINE_PREFIX = "baseline: "
 
 
@@ -49,7 +51,7 @@ def _baselines(first: dict, metric: str) -> dict[str, tuple[float, float, int]]:
     out = {}
     for key, name in BASELINE_NAMES.items():
         m = first.get("baselines", {}).get(key, {}).get(metric)
-        if m is not None:
+        if m is not None and m.get("applicable", 1) and m.get("n", 1):   # n/a (dough): no row, no vote
             out[name] = (m.get("mean", float("nan")), m.get("ci95", float("nan")), m.get("n", 0))
     return out
 

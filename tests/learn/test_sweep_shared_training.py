@@ -127,6 +127,25 @@ def test_cotrain_table_lists_the_real_baselines_after_the_ratios(tmp_path):
     assert (aggregate(tmp_path, "cotrain_ratio", "m1")["plots"][0]).endswith("cotrain_plasticine.png")
 
 
+def test_the_pushed_out_baseline_votes_where_it_applies_and_is_left_out_where_it_does_not(tmp_path):
+    # a rigid task: pushed out of the hand (m1 = 1.2) is the strongest baseline and the model (1.5) is
+    # above it, so the row does not beat the baselines; on dough the same baseline is n/a (no applicable
+    # episode, NaN mean) and must neither vote (NaN would make every row lose) nor get a row
+    na = {"mean": float("nan"), "ci95": float("nan"), "n": 0, "nonfinite": 0, "applicable": 0}
+    for task, pushed in (("push", {"mean": 1.2, "ci95": 0.1, "n": 4, "applicable": 4}), ("plasticine", na)):
+        base = {k: {"m1": {"mean": b["m1"], "ci95": 0.1, "n": 4, "applicable": 4}} for k, b in BASE.items()}
+        base["pushed_out"] = {"m1": pushed}
+        write_json_atomic(result_path(tmp_path, f"{task}-r0"),
+                          {"trial": {"id": f"{task}-r0", "kind": "cotrain_ratio", "task": task, "seed": 0, "ratio": 0.0},
+                           "metrics": {"m1": {"mean": 1.5, "ci95": 0.0, "n": 4}}, "baselines": base})
+    rows = cotrain_table([json.loads(f.read_text()) for f in sorted((tmp_path / "results").glob("*.json"))], "m1")
+    push = [r for r in rows if r["task"] == "push"]
+    dough = [r for r in rows if r["task"] == "plasticine"]
+    assert push[0]["beats_baselines"] == "no" and push[-1]["ratio"] == "baseline: pushed out of the hand"
+    assert dough[0]["beats_baselines"] == "yes"      # below 2.0, 2.5, 3.0; the n/a baseline not counted
+    assert "baseline: pushed out of the hand" not in [r["ratio"] for r in dough]
+
+
 def test_a_shared_sweep_trains_once_per_hand_set_and_evaluates_every_target(tmp_path, monkeypatch):
     import crosshand.learn.train.trainer as trainer
     from crosshand.core.paths import REPO_ROOT
