@@ -218,10 +218,14 @@ def plot_paired(rows: list[dict], out_dir: str | Path, stem: str, suffix: str = 
 def paired_markdown(results: list[dict], kind: str, metrics: list[str]) -> str:
     """One markdown table of the paired rows with a column per metric: 'mean ± ci95 (lower/n)' in the
     chart's unit, '*' where the interval excludes zero; '' when no result has per-episode values."""
-    per = {m: {(r.get("target"), r["row"], r["seed"]): r for r in paired_rows(results, kind, m)} for m in metrics}
-    first = paired_rows(results, kind, metrics[0]) if metrics else []
+    def key(r: dict) -> tuple:  # a row's identity across metrics: co-training rows of two tasks share the rest
+        return r["task"], r.get("target"), r["row"], r["seed"]
+
+    rows_of = {m: paired_rows(results, kind, m) for m in metrics}
+    first = rows_of[metrics[0]] if metrics else []
     if not first:
         return ""
+    per = {m: {key(r): r for r in rows} for m, rows in rows_of.items()}
     keys = ("task", "row", "seed") if kind == "cotrain_ratio" else ("task", "target", "row", "seed")
     head = [f"{m} - ref ({unit_scale(m)[1]})" for m in metrics]
     lines = ["| " + " | ".join(keys + ("trials", "episodes")) + " | " + " | ".join(head) + " |",
@@ -230,7 +234,7 @@ def paired_markdown(results: list[dict], kind: str, metrics: list[str]) -> str:
         cells = [("sim only" if row[k] == "sim_only" else f"{row[k]:g}" if isinstance(row[k], float) else str(row[k]))
                  for k in keys] + [str(row["n_trials"]), str(row["n_episodes"])]
         for m in metrics:
-            r = per[m].get((row.get("target"), row["row"], row["seed"]))
+            r = per[m].get(key(row))
             if r is None:
                 cells.append("")
                 continue

@@ -82,6 +82,19 @@ def test_a_difference_hidden_by_the_spread_between_episodes_is_significant_when_
     assert "| dough | 2 | 0 | 1 | 4 | +250 ± " in md and md.rstrip().endswith("(0/4) * |")
 
 
+def test_the_markdown_gives_each_task_its_own_row_of_every_metric(tmp_path):
+    # two co-training tasks with the same ratio and seed: their rows differ only by task, and each line of
+    # the table must carry its own task's difference (a lookup by ratio and seed alone gave both one value)
+    for task, d in (("dough", 0.25), ("box", -0.5)):
+        for ratio, shift in ((0.0, 0.0), (1.0, d)):
+            _write(tmp_path, {"id": f"cot__{task}__r{ratio}", "kind": "cotrain_ratio", "task": task, "seed": 0,
+                              "ratio": ratio, "group": "ratio"}, np.array([5.6, 6.4, 6.0, 6.9]) + shift)
+    md = paired_markdown(json_results(tmp_path), "cotrain_ratio", [M])
+    lines = {ln.split(" | ")[0]: ln for ln in md.splitlines()[2:]}
+    assert lines["| box"].startswith("| box | 1 | 0 | 1 | 4 | -500 ") and "(4/4)" in lines["| box"]
+    assert lines["| dough"].startswith("| dough | 1 | 0 | 1 | 4 | +250 ") and "(0/4)" in lines["| dough"]
+
+
 def test_only_episodes_every_trial_scored_are_paired_and_nonfinite_values_drop_out(tmp_path):
     _cot(tmp_path, 0.0, 0, [1.0, 2.0, 3.0, 4.0])
     _cot(tmp_path, 1.0, 0, [2.0, float("nan"), 4.0, 6.0, 9.0], episodes=EPS + ["e4"])
