@@ -198,10 +198,16 @@ def parse_pool(specs: list[str]) -> list[tuple[str, Path]]:
     return out
 
 
+def run_tag(method: str, hand: str, letter: str, trial) -> str:
+    """A run's folder under --out (run_trials writes it, collect_runs reads it): <method with _ for
+    spaces>/<hand>/<letter>/<trial>."""
+    return f"{method.replace(' ', '_')}/{hand}/{letter}/{trial}"
+
+
 def collect_runs(out: Path, hands: list[str], letters: list[str], trials: Optional[int] = None,
                  oracle_trials: Optional[int] = None) -> dict[tuple[str, str], dict[tuple[str, int], dict]]:
     """The finished runs under one --out, as run_trials keys them: (method, hand) -> (letter, trial) ->
-    metrics; a trial folder is <method with _ for spaces>/<hand>/<letter>/<trial>/metrics.json. Only
+    metrics; a trial folder is run_tag(...)/metrics.json. Only
     trials below `trials` (the oracle's: `oracle_trials`, default `trials`; None: all) are read, so seeds
     that got different numbers of trials can be compared on the same ones."""
     runs: dict[tuple[str, str], dict[tuple[str, int], dict]] = {}
@@ -209,7 +215,7 @@ def collect_runs(out: Path, hands: list[str], letters: list[str], trials: Option
         limit = (oracle_trials if oracle_trials is not None else trials) if method == ORACLE else trials
         for hand in hands:
             for letter in letters:
-                for f in sorted((out / method.replace(" ", "_") / hand / letter).glob("*/metrics.json")):
+                for f in sorted(out.glob(f"{run_tag(method, hand, letter, '*')}/metrics.json")):
                     if f.parent.name.isdigit() and (limit is None or int(f.parent.name) < limit):
                         runs.setdefault((method, hand), {})[(letter, int(f.parent.name))] = json.loads(f.read_text())
     return runs
@@ -314,7 +320,7 @@ def run_trials(a: argparse.Namespace, methods: list[tuple[str, str]]) -> tuple[l
         try:
             for method, source, letter, trial in run_order(methods, a.letters, a.trials, a.oracle_trials, a.order):
                 extra = a.oracle_overrides if source == "simulator" else []
-                tag = f"{method.replace(' ', '_')}/{hand}/{letter}/{trial}"
+                tag = run_tag(method, hand, letter, trial)
                 done = out / tag / "metrics.json"
                 if done.is_file():
                     m = json.loads(done.read_text())
