@@ -99,6 +99,8 @@ def specs(size: str) -> list[G.DatasetSpec]:
         figures_first += nulls[1:] + [outside[0], two]
         lowest += by_level[1.0]
     return figures_first + lowest
+
+
 def run_first(spec_list: list[G.DatasetSpec], first: list[str] | None) -> list[G.DatasetSpec]:
     """`spec_list` with the datasets named in `first` moved to its front, in the order given, and
     the rest in their own order after them: a resumed run that cannot reach every dataset chooses
@@ -113,7 +115,8 @@ def run_first(spec_list: list[G.DatasetSpec], first: list[str] | None) -> list[G
                          f"(its datasets: {', '.join(by_name)})")
     if len(set(first)) != len(first):
         raise ValueError(f"--first names a dataset twice: {', '.join(first)}")
-    return [by_name[n] for n in first] + [sp for sp in spec_list if sp.name not in set(first)]
+    named = set(first)
+    return [by_name[n] for n in first] + [sp for sp in spec_list if sp.name not in named]
 
 
 def _families(k: int) -> list[str]:
