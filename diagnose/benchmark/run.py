@@ -267,6 +267,7 @@ def score(results: list[dict[str, Any]]) -> dict[str, Any]:
     corr = [r for r in single if ok(r) and r["recovery"] is not None and uncorrected_recovery(r) is not None]
     moves = [r for r in single if r["label"]["hidden"][0][0] not in MEASUREMENT_EFFECTS]
     loc = [ok(r) and bool(r["localised"]) for r in moves if not ok(r) or r["localised"] is not None]
+    moves_ok = [r for r in moves if ok(r)]   # the finished rows the localisation figures score
     baseline = constant_answer_baseline([r for r in moves if ok(r) and r["localised"] is not None])
     two = [ok(r) and set(x[0] for x in r["label"]["hidden"]) <= set(r["accepted"])
            for r in results if len(r["label"]["hidden"]) == 2]
@@ -298,8 +299,8 @@ def score(results: list[dict[str, Any]]) -> dict[str, Any]:
         "localisation_top_region_overlaps": frac(loc),
         "localisation_constant_answer_baseline": baseline,
         # the two figures a constant answer cannot pass (localisation_score: beside the best constant and chance)
-        "localisation_where_not_everywhere": LS.where_not_everywhere([r for r in moves if ok(r)]),
-        "localisation_rank_score": LS.rank_figure([r for r in moves if ok(r)]),
+        "localisation_where_not_everywhere": LS.where_not_everywhere(moves_ok),
+        "localisation_rank_score": LS.rank_figure(moves_ok),
         "world_model_error_fall": "not measured inside the benchmark (regenerate + init_from fine-tune + threeway, measured once on its floor-friction dataset: docs/diagnose.md)",
         "datasets_failed": (f"{len(failed)} ({'; '.join(r['label']['name'] + ': ' + r['error'] for r in failed)})"
                             if failed else "0"),
@@ -582,7 +583,8 @@ def run_benchmark(size: str, out: Path, model_path: str | None = None, bootstrap
     from crosshand.core.atomic import write_bytes_atomic
     from crosshand.diagnose.session import write_json
 
-    spec_list = run_first(specs(size), first)   # a wrong name fails before the model is built
+    size_specs = specs(size)
+    spec_list = run_first(size_specs, first)   # a wrong name fails before the model is built
     model = load_model(model_path or Path(__file__).resolve().parents[2] / "configs" / "diagnose" / "tiny.yaml")
     rig = G.RigConfig()
     data, labels = out / "data", out / "labels"
@@ -613,8 +615,8 @@ def run_benchmark(size: str, out: Path, model_path: str | None = None, bootstrap
     costs = [r["cost_s"] for r in results if r["cost_s"] is not None]
     figures["cost_seconds_per_dataset_median"] = (f"{np.median(costs):.1f} (CPU, {model.scenes} scenes per solve)"
                                                   if costs else "n/a (no dataset finished)")
-    figures["benchmark_size"] = (f"{size}: {len(results)} datasets x {len(specs(size)[0].families)} episodes x "
-                                 f"{specs(size)[0].n_frames} frames, "
+    figures["benchmark_size"] = (f"{size}: {len(results)} datasets x {len(size_specs[0].families)} episodes x "
+                                 f"{size_specs[0].n_frames} frames, "
                                  f"grid {list(model.solver.grid.res)} at dx {model.solver.grid.dx} m, "
                                  f"particle spacing {model.particle_spacing} m; wall {time.time() - t_start:.0f} s")
     write_json(out / "figures.json", figures)
